@@ -1,0 +1,1 @@
+"""rawfield: camera ISP and RawNeRF toolkit."""

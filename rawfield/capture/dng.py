@@ -1,0 +1,125 @@
+"""Write real DNG files with tifffile (synthetic captures, simulated bursts, test fixtures).
+
+The files follow DNG 1.4 closely enough that LibRaw (rawpy) and Adobe readers decode them: one
+uncompressed 16-bit IFD, CFA (PhotometricInterpretation 32803) or LinearRaw (34892) data, with
+the colour, white-balance, level, exposure and noise tags. Writes are atomic (temporary file,
+then rename).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+
+from rawfield.errors import InvalidInputError
+from rawfield.isp.cfa import check_cfa
+
+_CFA_CODES = {"R": 0, "G": 1, "B": 2}
+
+
+def _srational(values, den: int = 1_000_000) -> tuple[int, ...]:
+    out: list[int] = []
+    for v in np.ravel(values):
+        out += [int(round(float(v) * den)), den]
+    return tuple(out)
+
+
+def _rational(values) -> tuple[int, ...]:
+    out: list[int] = []
+    for v in np.ravel(values):
+        f = Fraction(float(v)).limit_denominator(1_000_000)
+        out += [f.numerator, f.denominator]
+    return tuple(out)
+
+
+def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
+              black_level: float | np.ndarray = 0.0, white_level: int = 65535,
+              as_shot_neutral: np.ndarray | None = None, color_matrix: np.ndarray | None = None,
+              calibration_illuminant: int = 21, color_matrix2: np.ndarray | None = None,
+              calibration_illuminant2: int = 17, forward_matrix: np.ndarray | None = None,
+              exposure_time: float | None = None, iso: float | None = None, f_number: float | None = None,
+              focal_length: float | None = None, noise_profile: list[tuple[float, float]] | None = None,
+              baseline_exposure: float | None = None, make: str = "rawfield", model: str = "Synthetic",
+              orientation: int = 1, datetime: str | None = None) -> Path:
+    """Write ``data`` as a DNG and return its path.
+
+    Args:
+        data: ``(H, W)`` uint16 Bayer mosaic (with ``cfa``) or ``(H, W, 3)`` uint16 LinearRaw (``cfa=None``).
+        black_level: scalar, or a ``(2, 2)`` pattern (BlackLevelRepeatDim 2x2) for Bayer data.
+        white_level: saturation level in counts.
+        as_shot_neutral: camera neutral ``(3,)`` (WB multipliers are its reciprocal).
+        color_matrix: XYZ→camera ``(3, 3)`` under ``calibration_illuminant`` (EXIF code; 21 = D65).
+        noise_profile: ``[(S, O)]`` per plane (or one pair for all): variance = S·x + O, x in [0, 1].
+    """
+    import tifffile
+
+    path = Path(path)
+    data = np.asarray(data)
+    if data.dtype != np.uint16:
+        raise InvalidInputError(f"write_dng: data must be uint16, got {data.dtype}", path=path)
+    linear = cfa is None
+    if linear != (data.ndim == 3):
+        raise InvalidInputError("write_dng: give (H, W) with a cfa, or (H, W, 3) with cfa=None", path=path)
+    tags: list[tuple] = [
+        (254, "I", 1, 0, True),  # NewSubfileType: main image
+        (271, "s", 0, make, True),
+        (272, "s", 0, model, True),
+        (274, "H", 1, int(orientation), True),
+        (50706, "B", 4, (1, 4, 0, 0), True),  # DNGVersion
+        (50707, "B", 4, (1, 1, 0, 0), True),  # DNGBackwardVersion
+        (50708, "s", 0, f"{make} {model}", True),  # UniqueCameraModel
+        (50717, "I", 1, int(white_level), True),
+    ]
+    black = np.asarray(black_level, dtype=np.float64)
+    if black.ndim == 0:
+        tags.append((50714, "2I", 1, _rational([black])[:2], True))
+    else:
+        if black.shape != (2, 2) or linear:
+            raise InvalidInputError("write_dng: a black-level pattern must be (2, 2) on Bayer data", path=path)
+        tags.append((50713, "H", 2, (2, 2), True))  # BlackLevelRepeatDim
+        tags.append((50714, "2I", 4, _rational(black), True))
+    if not linear:
+        name = check_cfa(cfa)
+        tags += [(33421, "H", 2, (2, 2), True), (33422, "B", 4, tuple(_CFA_CODES[c] for c in name), True),
+                 (50710, "B", 3, (0, 1, 2), True)]  # CFAPlaneColor
+    if color_matrix is not None:
+        tags += [(50721, "2i", 9, _srational(color_matrix, 10000), True),
+                 (50778, "H", 1, int(calibration_illuminant), True)]
+    if color_matrix2 is not None:
+        tags += [(50722, "2i", 9, _srational(color_matrix2, 10000), True),
+                 (50779, "H", 1, int(calibration_illuminant2), True)]
+    if forward_matrix is not None:
+        tags.append((50964, "2i", 9, _srational(forward_matrix, 10000), True))
+    if as_shot_neutral is not None:
+        tags.append((50728, "2I", 3, _rational(as_shot_neutral), True))
+    if exposure_time is not None:
+        tags.append((33434, "2I", 1, _rational([exposure_time]), True))
+    if f_number is not None:
+        tags.append((33437, "2I", 1, _rational([f_number]), True))
+    if iso is not None:
+        tags.append((34855, "H", 1, int(round(iso)), True))
+    if focal_length is not None:
+        tags.append((37386, "2I", 1, _rational([focal_length]), True))
+    if datetime is not None:
+        tags.append((36867, "s", 0, datetime, True))
+    if baseline_exposure is not None:
+        tags.append((50730, "2i", 1, _srational([baseline_exposure], 1000), True))
+    if noise_profile is not None:
+        flat = [float(v) for pair in noise_profile for v in pair]
+        tags.append((51041, "d", len(flat), tuple(flat), True))
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".dng.tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        tifffile.imwrite(tmp, data, photometric=34892 if linear else 32803, planarconfig="contig",
+                         extratags=tags, metadata=None, software="rawfield")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path

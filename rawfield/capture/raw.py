@@ -1,0 +1,203 @@
+"""Reading raw files: :func:`read_raw` (rawpy/LibRaw) and :func:`read_bayer_array` (headerless data).
+
+Supported: Bayer CFAs (RGGB, BGGR, GRBG, GBRG) and 3-colour LinearRaw / already-demosaiced files
+(rawpy ``RawType.Stack``: DNG LinearRaw such as Apple ProRAW, film-scanner NEFs, Kodak YRGB), read
+as 3-channel linear data so that the ISP skips demosaicing. Non-Bayer CFAs (Fuji X-Trans 6x6,
+CYGM and other 4-colour sensors) raise :class:`UnsupportedRawError` naming the pattern.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rawfield.capture.metadata import CameraMetadata, build_metadata, read_tiff_tags
+from rawfield.errors import InvalidInputError, RawDecodeError, UnsupportedRawError
+from rawfield.isp.cfa import BAYER_PATTERNS, check_cfa, tile_pattern
+from rawfield.isp.levels import levels, saturation_mask
+
+
+@dataclass
+class RawImage:
+    """A decoded raw frame, in raw counts (not normalised).
+
+    Attributes:
+        data: float32 ``(1, H, W)`` Bayer mosaic of the visible area, or ``(3, H, W)`` linear RGB.
+        black: float32 black level broadcastable to ``data``: a per-pixel ``(1, H, W)`` map for
+            Bayer data, ``(3, 1, 1)`` per channel for linear data.
+        white: float32 white (saturation) level, same broadcasting as ``black``.
+        cfa: canonical Bayer name, or None for linear (no-CFA) data.
+        metadata: :class:`CameraMetadata`.
+        path: source file (None for in-memory arrays).
+    """
+
+    data: torch.Tensor
+    black: torch.Tensor
+    white: torch.Tensor
+    cfa: str | None
+    metadata: CameraMetadata = field(default_factory=CameraMetadata)
+    path: Path | None = None
+
+    @property
+    def height(self) -> int:
+        return int(self.data.shape[-2])
+
+    @property
+    def width(self) -> int:
+        return int(self.data.shape[-1])
+
+    @property
+    def is_linear(self) -> bool:
+        """True for 3-channel LinearRaw data (no demosaic needed)."""
+        return self.cfa is None
+
+    @property
+    def saturated(self) -> torch.Tensor:
+        """Bool mask (shape of ``data``) of samples at or above the white level."""
+        return saturation_mask(self.data, self.white)
+
+    def normalised(self) -> torch.Tensor:
+        """``levels(data, black, white)``: 0 = black, 1 = white, unclamped."""
+        return levels(self.data, self.black, self.white)
+
+    def black_level_2x2(self) -> list[float]:
+        """Black level of the 2x2 CFA positions in row-major order (per channel R, G, B, G for linear)."""
+        b = self.black.reshape(-1, *self.black.shape[-2:]) if self.black.ndim >= 2 else self.black
+        if self.is_linear:
+            v = self.black.flatten().tolist()
+            return [v[0], v[1], v[2], v[1]]
+        b = self.black[0]
+        if b.shape[-2] < 2 or b.shape[-1] < 2:
+            return [float(b.flatten()[0])] * 4
+        return [float(b[0, 0]), float(b[0, 1]), float(b[1, 0]), float(b[1, 1])]
+
+    def white_level_max(self) -> float:
+        return float(self.white.max())
+
+
+def _cfa_name(raw, path: Path) -> str:
+    pattern = raw.raw_pattern
+    desc = raw.color_desc.decode("ascii", "replace")
+    if pattern is None:
+        raise UnsupportedRawError("no CFA pattern reported", path=path)
+    letters = [[desc[int(c)] if int(c) < len(desc) else "?" for c in row] for row in np.asarray(pattern)]
+    text = "/".join("".join(r) for r in letters)
+    if np.asarray(pattern).shape != (2, 2):
+        raise UnsupportedRawError(
+            f"non-Bayer CFA {np.asarray(pattern).shape[0]}x{np.asarray(pattern).shape[1]} ({text})",
+            path=path, hint="X-Trans and other non-2x2 sensors are not supported; convert to a LinearRaw DNG")
+    name = "".join(letters[0] + letters[1])
+    if name not in BAYER_PATTERNS:
+        raise UnsupportedRawError(f"CFA {text} (colours {desc!r}) is not an RGB Bayer pattern", path=path,
+                                  hint="4-colour (CYGM, RGBE) sensors are not supported")
+    return name
+
+
+def _libraw_error(exc: Exception, path: Path) -> Exception:
+    import rawpy
+
+    if isinstance(exc, rawpy.LibRawFileUnsupportedError):
+        return UnsupportedRawError("LibRaw cannot decode this file (unsupported format, or not a raw file)",
+                                   path=path, hint="convert it to DNG (e.g. Adobe DNG Converter) or check the file")
+    if isinstance(exc, rawpy.LibRawIOError | rawpy.LibRawDataError):
+        return RawDecodeError(f"truncated or corrupt raw data ({exc})", path=path,
+                              hint="copy the file again from the camera/card; the file on disk is incomplete")
+    return RawDecodeError(f"raw decode failed: {exc}", path=path, hint="check that this is a camera raw file")
+
+
+def read_raw(path: str | Path) -> RawImage:
+    """Decode a raw file with rawpy into a :class:`RawImage` (see module doc for what is supported).
+
+    Raises:
+        RawDecodeError: missing, truncated or corrupt files, non-raw files.
+        UnsupportedRawError: formats LibRaw refuses (e.g. GoPro GPR) and non-Bayer CFAs.
+    """
+    import rawpy
+
+    path = Path(path)
+    if not path.is_file():
+        raise RawDecodeError("file not found", path=path, hint="check the path")
+    try:
+        with rawpy.imread(str(path)) as raw:
+            kind = raw.raw_type
+            visible = np.array(raw.raw_image_visible, copy=True)
+            black_pc = np.asarray(raw.black_level_per_channel, dtype=np.float32)
+            white_pc = raw.camera_white_level_per_channel
+            white_level = float(raw.white_level)
+            if kind == rawpy.RawType.Flat:
+                cfa = _cfa_name(raw, path)
+                colors = np.asarray(raw.raw_colors_visible)
+            else:
+                cfa, colors = None, None
+                if raw.num_colors != 3:
+                    raise UnsupportedRawError(f"linear raw with {raw.num_colors} colours", path=path,
+                                              hint="only 3-colour linear data is supported")
+            tags = read_tiff_tags(path)
+            metadata = build_metadata(path, raw, tags)
+    except (RawDecodeError, InvalidInputError):
+        raise
+    except rawpy.LibRawError as exc:
+        raise _libraw_error(exc, path) from None
+    except (OSError, ValueError) as exc:
+        raise RawDecodeError(f"cannot read file: {exc}", path=path) from None
+
+    if cfa is not None:
+        data = torch.from_numpy(visible.astype(np.float32))[None]
+        black = torch.from_numpy(black_pc[colors])[None]
+        if white_pc is not None and any(white_pc):
+            white = torch.from_numpy(np.asarray(white_pc, dtype=np.float32)[colors])[None]
+        else:
+            white = torch.full((1, 1, 1), white_level)
+        black = black + _black_deltas(tags, data.shape[-2], data.shape[-1])
+    else:
+        rgb = visible[..., :3] if visible.ndim == 3 else np.repeat(visible[..., None], 3, -1)
+        data = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)).astype(np.float32))
+        black = torch.from_numpy(black_pc[:3].copy()).reshape(3, 1, 1)
+        if float(data.max()) > white_level:  # LibRaw rescaled 8-bit data to 16 bits
+            white_level = 65535.0
+        white = torch.full((3, 1, 1), white_level)
+    return RawImage(data=data, black=black, white=white, cfa=cfa, metadata=metadata, path=path)
+
+
+def _black_deltas(tags: dict, h: int, w: int) -> torch.Tensor:
+    """DNG BlackLevelDeltaH (per column) + BlackLevelDeltaV (per row), or 0."""
+    out = torch.zeros(1, h, w)
+    dh, dv = tags.get("BlackLevelDeltaH"), tags.get("BlackLevelDeltaV")
+    if dh is not None and np.size(dh) == w:
+        out = out + torch.as_tensor(np.asarray(dh, dtype=np.float32)).reshape(1, 1, w)
+    if dv is not None and np.size(dv) == h:
+        out = out + torch.as_tensor(np.asarray(dv, dtype=np.float32)).reshape(1, h, 1)
+    return out
+
+
+def read_bayer_array(array: np.ndarray | torch.Tensor, *, cfa: str, black: float | np.ndarray = 0.0,
+                     white: float = 65535.0, wb: np.ndarray | None = None,
+                     xyz_to_camera: np.ndarray | None = None, metadata: CameraMetadata | None = None,
+                     path: str | Path | None = None) -> RawImage:
+    """Wrap a headerless Bayer array (e.g. ``np.fromfile(f, '<u2').reshape(512, 768)``) as a RawImage.
+
+    Args:
+        array: ``(H, W)`` raw counts.
+        cfa: Bayer name. black: scalar or ``(2, 2)`` pattern (row-major CFA positions). white: level.
+        wb: as-shot R, G, B multipliers (normalised to G = 1).
+        xyz_to_camera: optional ``(3, 3)`` XYZ→camera matrix (a D65 ColorMatrix).
+    """
+    from rawfield.isp.camera_colour import ColourCalibration
+
+    a = torch.as_tensor(np.asarray(array, dtype=np.float32))
+    if a.ndim != 2:
+        raise InvalidInputError(f"read_bayer_array: expected (H, W), got {tuple(a.shape)}", path=path)
+    name = check_cfa(cfa)
+    b = torch.as_tensor(np.asarray(black, dtype=np.float32))
+    bmap = tile_pattern(b.reshape(2, 2), *a.shape)[None] if b.ndim == 2 else b.reshape(1, 1, 1)
+    md = metadata or CameraMetadata()
+    if wb is not None:
+        g = np.asarray(wb, dtype=np.float64)[:3]
+        md.as_shot_wb = g / g[1]
+    if xyz_to_camera is not None:
+        md.calibration = ColourCalibration((np.asarray(xyz_to_camera, dtype=np.float64),), (6504.0,), source="user")
+    return RawImage(data=a[None], black=bmap, white=torch.full((1, 1, 1), float(white)), cfa=name,
+                    metadata=md, path=Path(path) if path is not None else None)

@@ -1,0 +1,217 @@
+"""The ISP as one configurable pipeline, and :func:`develop`, the library call behind ``rawfield develop``.
+
+Order of stages: levels → defective pixels (optional) → white balance → highlight clip (optional)
+→ demosaic (Bayer only) → camera → working-space matrix → exposure (EV, plus the DNG
+BaselineExposure) → tonemap → display encoding → quantise. Everything before quantise is torch
+and differentiable with respect to the image and to the (tensor) gains/matrix/EV of
+:meth:`Pipeline.render`; white-balance *estimation* (grey-world, white-patch percentiles) and
+quantisation are not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from rawfield.errors import ConfigError, unknown_method
+from rawfield.isp.colour import CAT_METHODS, WORKING_SPACES, apply_matrix, camera_to_working_matrix
+from rawfield.isp.defects import repair_defects
+from rawfield.isp.demosaic import DEMOSAIC_METHODS, demosaic
+from rawfield.isp.encode import ENCODINGS, encode, quantise
+from rawfield.isp.exposure import exposure
+from rawfield.isp.tonemap import TONEMAPS, tonemap
+from rawfield.isp.white_balance import WB_METHODS, apply_white_balance, estimate_white_balance
+
+
+@dataclass
+class PipelineConfig:
+    """Settings of a develop; the names are the CLI's option names."""
+
+    demosaic: str = "menon2007"
+    """Demosaic method (``bilinear``, ``malvar2004``, ``menon2007``)."""
+    wb: str = "as-shot"
+    """White balance: ``as-shot``, ``grey-world``, ``white-patch``, ``manual`` (``wb_gains``), or a
+    colour temperature in kelvin such as ``"5500"``."""
+    wb_gains: tuple[float, float, float] | None = None
+    """R, G, B multipliers for ``wb = "manual"``."""
+    defects: bool = False
+    """Detect and repair defective pixels on the mosaic."""
+    clip_highlights: bool = True
+    """Clip white-balanced data at 1 so that saturated highlights render white, not magenta."""
+    space: str = "srgb"
+    """Working/output colour space (``srgb``, ``rec709``, ``rec2020``, ``display-p3``, ``acescg``, ``xyz-d50``)."""
+    cat: str = "bradford"
+    """Chromatic adaptation transform (``bradford``, ``cat16``, ``cat02``, ``von-kries``)."""
+    ev: float = 0.0
+    """Exposure change in stops."""
+    baseline_exposure: bool = True
+    """Add the DNG BaselineExposure to ``ev``."""
+    tonemap: str = "none"
+    """Tone curve (``none``, ``reinhard2002``, ``hable``, ``aces_narkowicz2015``, ``agx``)."""
+    encoding: str = "srgb"
+    """Display encoding (``srgb``, ``rec709``, ``linear``)."""
+    bits: int = 8
+    """Output: 8 or 16 (integers) or 32 (float32, for linear EXR)."""
+    orient: bool = True
+    """Apply the file's EXIF orientation."""
+
+    def __post_init__(self) -> None:
+        checks = [("demosaic method", self.demosaic, DEMOSAIC_METHODS), ("working space", self.space, WORKING_SPACES),
+                  ("chromatic adaptation", self.cat, CAT_METHODS), ("tonemap", self.tonemap, TONEMAPS),
+                  ("encoding", self.encoding, ENCODINGS)]
+        for kind, name, reg in checks:
+            if name not in reg:
+                raise unknown_method(kind, name, list(reg))
+        if self.wb not in WB_METHODS and not _is_kelvin(self.wb):
+            raise unknown_method("white balance", self.wb, [*WB_METHODS, "<kelvin, e.g. 5500>"])
+        if self.bits not in (8, 16, 32):
+            raise ConfigError(f"bits must be 8, 16 or 32, got {self.bits}")
+
+    def replace(self, **settings: Any) -> PipelineConfig:
+        """A copy with ``settings`` changed (unknown names raise :class:`ConfigError`)."""
+        valid = {f.name for f in dataclasses.fields(self)}
+        bad = sorted(set(settings) - valid)
+        if bad:
+            raise ConfigError(f"unknown setting(s) {', '.join(bad)}", hint=f"valid: {', '.join(sorted(valid))}")
+        if "wb_gains" in settings and settings["wb_gains"] is not None:
+            settings["wb_gains"] = tuple(float(v) for v in settings["wb_gains"])
+        return dataclasses.replace(self, **settings)
+
+    @classmethod
+    def from_toml(cls, path: str | Path, preset: str = "default") -> PipelineConfig:
+        """Load settings from a TOML file (top-level keys, or an ``[isp]`` table) over a preset."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ConfigError(f"cannot read config: {exc}", path=path) from None
+        data = data.get("isp", data)
+        try:
+            return get_preset(preset).replace(**data)
+        except ConfigError as exc:
+            raise ConfigError(exc.message, path=path, hint=exc.hint) from None
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _is_kelvin(wb: str) -> bool:
+    try:
+        return 1000.0 <= float(wb) <= 50000.0
+    except (TypeError, ValueError):
+        return False
+
+
+PRESETS: dict[str, PipelineConfig] = {
+    "default": PipelineConfig(),
+    "linear": PipelineConfig(encoding="linear", bits=32, clip_highlights=False),
+    "preview": PipelineConfig(demosaic="bilinear", tonemap="reinhard2002"),
+}
+
+
+def get_preset(name: str) -> PipelineConfig:
+    """A copy of a preset of :data:`PRESETS` (unknown names raise, listing the valid ones)."""
+    if name not in PRESETS:
+        raise unknown_method("preset", name, list(PRESETS))
+    return dataclasses.replace(PRESETS[name])
+
+
+@dataclass
+class DevelopParams:
+    """Per-image parameters a :class:`Pipeline` resolved from the metadata (for sidecars/reproduction)."""
+
+    wb_gains: np.ndarray
+    matrix: np.ndarray
+    ev: float
+    colour_managed: bool
+    notes: list[str] = field(default_factory=list)
+
+
+def _orient(x: torch.Tensor, orientation: int) -> torch.Tensor:
+    """Apply EXIF orientation (1–8) to ``(..., C, H, W)``."""
+    ops = {2: lambda t: t.flip(-1), 3: lambda t: t.flip(-1, -2), 4: lambda t: t.flip(-2),
+           5: lambda t: t.transpose(-1, -2), 6: lambda t: torch.rot90(t, -1, (-2, -1)),
+           7: lambda t: torch.rot90(t, 1, (-2, -1)).flip(-2), 8: lambda t: torch.rot90(t, 1, (-2, -1))}
+    return ops.get(int(orientation), lambda t: t)(x)
+
+
+class Pipeline(nn.Module):
+    """The configured ISP. ``forward(raw)`` → display-encoded float ``(3, H, W)`` (differentiable)."""
+
+    def __init__(self, config: PipelineConfig | None = None, **settings: Any) -> None:
+        super().__init__()
+        self.config = (config or get_preset("default")).replace(**settings)
+
+    def resolve(self, raw, x: torch.Tensor | None = None) -> DevelopParams:
+        """White-balance gains, camera→working matrix and EV for ``raw`` (a :class:`RawImage`)."""
+        cfg, md = self.config, raw.metadata
+        notes: list[str] = []
+        if x is None:
+            x = raw.normalised()
+        valid = ~raw.saturated
+        if _is_kelvin(cfg.wb):
+            gains = estimate_white_balance("kelvin", calibration=md.calibration, kelvin=float(cfg.wb))
+        else:
+            as_shot = md.as_shot_wb
+            if cfg.wb == "as-shot" and as_shot is None:
+                notes.append("no as-shot white balance in the file: used grey-world")
+                gains = estimate_white_balance("grey-world", x, raw.cfa, valid=valid)
+            else:
+                gains = estimate_white_balance(cfg.wb, x, raw.cfa, as_shot=as_shot, gains=cfg.wb_gains, valid=valid)
+        if md.calibration is not None:
+            matrix = camera_to_working_matrix(md.calibration.camera_to_xyz_d50(1.0 / gains), cfg.space, cfg.cat)
+            managed = True
+        else:
+            matrix = np.eye(3)
+            managed = False
+            notes.append("no colour matrix for this camera: output is in camera RGB")
+        ev = cfg.ev + ((md.baseline_exposure or 0.0) if cfg.baseline_exposure else 0.0)
+        return DevelopParams(np.asarray(gains, dtype=np.float64), matrix, float(ev), managed, notes)
+
+    def render(self, x: torch.Tensor, cfa: str | None, gains, matrix, ev) -> torch.Tensor:
+        """The tensor path on normalised data ``x`` (``(..., 1, H, W)`` Bayer or ``(..., 3, H, W)``);
+        ``gains (3,)|(B, 3)``, ``matrix (3, 3)|(B, 3, 3)`` and ``ev`` scalar or ``(B,)`` may be tensors
+        with gradients. Returns encoded float ``(..., 3, H, W)``, unquantised."""
+        cfg = self.config
+        if cfg.defects and cfa is not None:
+            x = repair_defects(x)
+        x = apply_white_balance(x, gains, cfa)
+        if cfg.clip_highlights:
+            x = x.clamp(max=1.0)
+        if cfa is not None:
+            x = demosaic(x, cfa, cfg.demosaic)
+        x = apply_matrix(x, matrix)
+        x = exposure(x, ev)
+        x = tonemap(x, cfg.tonemap)
+        return encode(x, cfg.encoding)
+
+    def forward(self, raw) -> torch.Tensor:
+        x = raw.normalised()
+        p = self.resolve(raw, x)
+        out = self.render(x, raw.cfa, p.wb_gains, p.matrix, p.ev)
+        return _orient(out, raw.metadata.orientation) if self.config.orient else out
+
+
+def develop(raw, config: PipelineConfig | None = None, **settings: Any) -> np.ndarray:
+    """Develop a :class:`~rawfield.capture.RawImage` to an image array.
+
+    Args:
+        raw: the decoded raw frame.
+        config: base settings (default preset when None); ``settings`` override single fields
+            (``demosaic=``, ``wb=``, ``ev=``, ``tonemap=``, ``encoding=``, ``bits=`` ...).
+    Returns:
+        ``(H, W, 3)`` numpy array: uint8 / uint16 for ``bits`` 8 / 16, float32 (unclipped) for 32.
+    """
+    pipe = Pipeline(config, **settings)
+    with torch.no_grad():
+        out = pipe(raw)
+    if pipe.config.bits == 32:
+        return np.ascontiguousarray(out.to(torch.float32).permute(1, 2, 0).cpu().numpy())
+    return np.ascontiguousarray(quantise(out, pipe.config.bits).transpose(1, 2, 0))

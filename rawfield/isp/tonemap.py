@@ -1,0 +1,118 @@
+"""Tone mapping: scene-linear ``[0, inf)`` → display-linear ``[0, 1]`` (before the display encoding).
+
+Registry :data:`TONEMAPS`:
+
+- ``none``: identity (the encoder clips at 1).
+- ``reinhard2002``: Reinhard et al. 2002, "Photographic tone reproduction", eq. 4 (extended, white
+  point ``white``), applied to luminance (BT.709 weights) and scaled back to RGB.
+- ``hable``: Hable 2010 "Uncharted 2" filmic curve (A..F = .15, .5, .1, .2, .02, .3; W = 11.2).
+- ``aces_narkowicz2015``: Narkowicz 2015 fit of the ACES RRT+ODT (a=2.51, b=.03, c=2.43, d=.59, e=.14).
+- ``agx``: Sobotka's AgX base (Wrensch 2023 minimal fit: inset matrix, log2 in [-12.47, 4.03] EV,
+  6th-order contrast polynomial, outset, then display gamma 2.2 removed).
+
+All are per-pixel, differentiable, and guarded for zeros and huge HDR values (no NaN, finite grads).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from torch import nn
+
+from rawfield.errors import unknown_method
+from rawfield.isp._util import check_image, compute_dtype
+
+_LUMA = (0.2126, 0.7152, 0.0722)
+_HDR_MAX = 1e6  # inputs above this are treated as this (beyond any display white)
+
+
+def _prep(x: torch.Tensor, name: str) -> torch.Tensor:
+    check_image(x, f"tonemap {name}", channels=3)
+    return x.to(compute_dtype(x)).clamp(0.0, _HDR_MAX)
+
+
+def none(x: torch.Tensor) -> torch.Tensor:
+    """Identity on non-negative values."""
+    return _prep(x, "none")
+
+
+def reinhard2002(x: torch.Tensor, white: float = 4.0) -> torch.Tensor:
+    """Extended Reinhard on luminance: ``Ld = L (1 + L / white²) / (1 + L)``; ``L = white`` → 1."""
+    xf = _prep(x, "reinhard2002")
+    w = torch.tensor(_LUMA, dtype=xf.dtype, device=xf.device)[:, None, None]
+    lum = (xf * w).sum(-3, keepdim=True)
+    ld = lum * (1.0 + lum / (white * white)) / (1.0 + lum)
+    return xf * (ld / lum.clamp_min(1e-12))
+
+
+def _hable_curve(x: torch.Tensor) -> torch.Tensor:
+    a, b, c, d, e, f = 0.15, 0.50, 0.10, 0.20, 0.02, 0.30
+    return (x * (a * x + c * b) + d * e) / (x * (a * x + b) + d * f) - e / f
+
+
+def hable(x: torch.Tensor, exposure_bias: float = 2.0, white: float = 11.2) -> torch.Tensor:
+    """Hable filmic: ``f(bias · x) / f(white)``."""
+    xf = _prep(x, "hable")
+    return _hable_curve(exposure_bias * xf) / _hable_curve(torch.tensor(white, dtype=xf.dtype))
+
+
+def aces_narkowicz2015(x: torch.Tensor) -> torch.Tensor:
+    """Narkowicz 2015 ACES filmic fit, clipped to [0, 1]."""
+    xf = _prep(x, "aces_narkowicz2015")
+    return ((xf * (2.51 * xf + 0.03)) / (xf * (2.43 * xf + 0.59) + 0.14)).clamp(0.0, 1.0)
+
+
+_AGX_INSET = ((0.842479062253094, 0.0784335999999992, 0.0792237451477643),
+              (0.0423282422610123, 0.878468636469772, 0.0791661274605434),
+              (0.0423756549057051, 0.0784336, 0.879142973793104))
+_AGX_OUTSET = ((1.19687900512017, -0.0980208811401368, -0.0990297440797205),
+               (-0.0528968517574562, 1.15190312990417, -0.0989611768448433),
+               (-0.0529716355144438, -0.0980434501171241, 1.15107367264116))
+_AGX_MIN_EV, _AGX_MAX_EV = -12.47393, 4.026069
+
+
+def agx(x: torch.Tensor) -> torch.Tensor:
+    """AgX base look (see module doc) → display-linear [0, 1]."""
+    xf = _prep(x, "agx")
+    inset = torch.tensor(_AGX_INSET, dtype=xf.dtype, device=xf.device)
+    outset = torch.tensor(_AGX_OUTSET, dtype=xf.dtype, device=xf.device)
+    v = torch.einsum("ij,...jhw->...ihw", inset, xf)
+    v = torch.log2(v.clamp_min(2.0**_AGX_MIN_EV)).clamp(_AGX_MIN_EV, _AGX_MAX_EV)
+    v = (v - _AGX_MIN_EV) / (_AGX_MAX_EV - _AGX_MIN_EV)
+    v2 = v * v
+    v4 = v2 * v2
+    v = 15.5 * v4 * v2 - 40.14 * v4 * v + 31.96 * v4 - 6.868 * v2 * v + 0.4298 * v2 + 0.1191 * v - 0.00232
+    v = torch.einsum("ij,...jhw->...ihw", outset, v)
+    return v.clamp(1e-6, 1.0) ** 2.2
+
+
+TONEMAPS: dict[str, Callable[..., torch.Tensor]] = {
+    "none": none,
+    "reinhard2002": reinhard2002,
+    "hable": hable,
+    "aces_narkowicz2015": aces_narkowicz2015,
+    "agx": agx,
+}
+
+
+def tonemap(x: torch.Tensor, method: str = "none", **kwargs) -> torch.Tensor:
+    """Dispatch to :data:`TONEMAPS`. ``x`` linear RGB ``(..., 3, H, W)``; unknown names raise."""
+    try:
+        fn = TONEMAPS[method]
+    except KeyError:
+        raise unknown_method("tonemap", method, list(TONEMAPS)) from None
+    return fn(x, **kwargs)
+
+
+class Tonemap(nn.Module):
+    """Module twin of :func:`tonemap`."""
+
+    def __init__(self, method: str = "none", **kwargs) -> None:
+        super().__init__()
+        if method not in TONEMAPS:
+            raise unknown_method("tonemap", method, list(TONEMAPS))
+        self.method, self.kwargs = method, kwargs
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return tonemap(x, self.method, **self.kwargs)
