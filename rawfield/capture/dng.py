@@ -118,8 +118,15 @@ def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
     try:
         tifffile.imwrite(tmp, data, photometric=34892 if linear else 32803, planarconfig="contig",
                          extratags=tags, metadata=None, software="rawfield")
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

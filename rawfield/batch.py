@@ -1,0 +1,143 @@
+"""Batch development of raw files: inputs → ``OUTDIR/<stem>.<ext>`` + ``<stem>.json`` sidecars.
+
+Safe by construction: outputs are written atomically (temporary file, then rename), an existing
+output is skipped unless ``overwrite=True``, inputs are only read, and a bad file is reported
+without stopping the batch.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rawfield.errors import InvalidInputError, RawfieldError
+from rawfield.imageio import FORMATS, write_image
+from rawfield.isp.pipeline import PipelineConfig, develop
+
+RAW_EXTENSIONS = frozenset(
+    ".dng .cr2 .cr3 .crw .nef .nrw .arw .srf .sr2 .raf .orf .rw2 .pef .srw .kdc .dcr .mrw .3fr .erf "
+    ".mef .mos .raw .x3f .gpr .iiq .rwl".split())
+
+
+def collect_inputs(inputs: Iterable[str | Path], recursive: bool = False) -> list[Path]:
+    """Files as given plus raw files in given folders (extensions matched case-insensitively),
+    sorted and de-duplicated. Missing paths raise :class:`InvalidInputError`."""
+    out: list[Path] = []
+    for item in inputs:
+        p = Path(item)
+        if p.is_dir():
+            it = p.rglob("*") if recursive else p.iterdir()
+            out += sorted(f for f in it if f.is_file() and f.suffix.lower() in RAW_EXTENSIONS)
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise InvalidInputError("no such file or folder", path=p, hint="check the path")
+    seen: set[Path] = set()
+    unique = []
+    for f in out:
+        key = f.resolve()
+        if key not in seen:
+            seen.add(key)
+            unique.append(f)
+    return unique
+
+
+def config_for_format(config: PipelineConfig, fmt: str) -> PipelineConfig:
+    """Adapt the output depth/encoding to the file format: EXR is scene-linear float, TIFF 16-bit,
+    PNG keeps 8 or 16 bits, JPEG is 8-bit."""
+    if fmt not in FORMATS:
+        raise InvalidInputError(f"unknown format {fmt!r}", hint=f"use one of: {', '.join(FORMATS)}")
+    if fmt == "exr":
+        return config.replace(encoding="linear", bits=32, clip_highlights=False)
+    if fmt == "tiff":
+        return config.replace(bits=16)
+    if fmt == "jpg" or config.bits == 32:
+        return config.replace(bits=8)
+    return config
+
+
+def _chromaticities(space: str) -> list[float] | None:
+    from rawfield import _lazy
+    from rawfield.isp.colour import WORKING_SPACES
+
+    name = WORKING_SPACES.get(space)
+    if name is None:
+        return None
+    cs = _lazy.colour().RGB_COLOURSPACES[name]
+    return [float(v) for v in np.concatenate([np.ravel(cs.primaries), np.ravel(cs.whitepoint)])]
+
+
+@dataclass
+class FileResult:
+    """Outcome of one input: ``status`` is ``done``, ``skipped`` or ``failed``."""
+
+    path: Path
+    status: str
+    output: Path | None = None
+    seconds: float = 0.0
+    error: str | None = None
+
+
+def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "png", *,
+                 overwrite: bool = False, quality: int = 95) -> FileResult:
+    """Develop one raw file to ``outdir/<stem>.<ext>`` plus a JSON sidecar (see module doc)."""
+    from rawfield import __version__
+    from rawfield.capture import read_raw
+    from rawfield.isp.pipeline import Pipeline
+
+    cfg = config_for_format(config, fmt)
+    out = outdir / f"{path.stem}{FORMATS[fmt]}"
+    sidecar = out.with_suffix(".json")
+    if out.exists() and not overwrite:
+        return FileResult(path, "skipped", out)
+    t0 = time.perf_counter()
+    try:
+        raw = read_raw(path)
+        params = Pipeline(cfg).resolve(raw)
+        pixels = develop(raw, cfg)
+        md = raw.metadata
+        attrs: dict[str, Any] = {
+            "Make": md.make, "Model": md.model, "Exif:ExposureTime": md.exposure_time,
+            "Exif:FNumber": md.f_number, "Exif:PhotographicSensitivity": int(md.iso) if md.iso else None,
+            "Exif:FocalLength": md.focal_length, "Software": f"rawfield {__version__}",
+            "rawfield:wb_gains": [float(v) for v in params.wb_gains],
+        }
+        if fmt == "exr":
+            attrs["chromaticities"] = _chromaticities(cfg.space)
+        else:
+            attrs["oiio:ColorSpace"] = {"srgb": "srgb_rec709_display"}.get(cfg.space) if cfg.encoding == "srgb" else None
+        write_image(out, pixels, attributes=attrs, quality=quality)
+        record = {
+            "rawfield_version": __version__, "input": str(path), "output": out.name, "format": fmt,
+            "settings": cfg.to_dict(), "resolved": {"wb_gains": params.wb_gains.tolist(),
+                                                    "camera_to_working": params.matrix.tolist(), "ev": params.ev,
+                                                    "colour_managed": params.colour_managed, "notes": params.notes},
+            "metadata": md.to_dict(),
+        }
+        tmp = sidecar.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(record, indent=2, default=str))
+        tmp.replace(sidecar)
+    except RawfieldError as exc:
+        return FileResult(path, "failed", None, time.perf_counter() - t0, str(exc))
+    return FileResult(path, "done", out, time.perf_counter() - t0)
+
+
+def develop_batch(files: list[Path], outdir: Path, config: PipelineConfig, fmt: str = "png", *,
+                  overwrite: bool = False, quality: int = 95,
+                  progress: Callable[[FileResult], None] | None = None) -> list[FileResult]:
+    """Develop ``files`` in order; ``progress`` is called after each file. Never raises for a bad file."""
+    config_for_format(config, fmt)  # validate once, before any work
+    outdir.mkdir(parents=True, exist_ok=True)
+    results = []
+    for f in files:
+        r = develop_file(f, outdir, config, fmt, overwrite=overwrite, quality=quality)
+        results.append(r)
+        if progress is not None:
+            progress(r)
+    return results

@@ -1,0 +1,25 @@
+"""The ``rawfield`` command line: one module per command, each a thin layer over the library."""
+
+from __future__ import annotations
+
+import typer
+
+from rawfield.cli import demo as _demo
+from rawfield.cli import develop as _develop
+from rawfield.cli import inspect as _inspect
+
+app = typer.Typer(
+    name="rawfield",
+    help="Camera ISP and RawNeRF toolkit: inspect and develop raw files, simulate captures, train radiance fields.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("inspect")(_inspect.inspect_cli)
+app.command("develop")(_develop.develop_cli)
+app.command("demo")(_demo.demo_cli)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()

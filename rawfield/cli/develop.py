@@ -1,0 +1,71 @@
+"""``rawfield develop INPUT... -o OUTDIR``: colour-managed batch development of raw files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rawfield.cli._common import console, err_console, report_errors
+
+
+@report_errors
+def develop_cli(
+    inputs: Annotated[list[Path], typer.Argument(help="Raw files or folders of raw files.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Output folder.")],
+    recursive: Annotated[bool, typer.Option("--recursive", "-r", help="Descend into sub-folders.")] = False,
+    preset: Annotated[str, typer.Option(help="Preset: default, linear, preview.")] = "default",
+    config: Annotated[Path | None, typer.Option(help="TOML file of settings (over the preset).")] = None,
+    fmt: Annotated[str, typer.Option("--format", help="exr (linear float), tiff (16-bit), png, jpg.")] = "png",
+    demosaic: Annotated[str | None, typer.Option(help="bilinear, malvar2004, menon2007.")] = None,
+    wb: Annotated[str | None, typer.Option(help="as-shot, grey-world, white-patch, or kelvin (e.g. 5500).")] = None,
+    ev: Annotated[float | None, typer.Option(help="Exposure change in stops.")] = None,
+    tonemap: Annotated[str | None, typer.Option(help="none, reinhard2002, hable, aces_narkowicz2015, agx.")] = None,
+    space: Annotated[str | None, typer.Option(help="srgb, rec2020, display-p3, acescg, ...")] = None,
+    quality: Annotated[int, typer.Option(help="JPEG quality.")] = 95,
+    overwrite: Annotated[bool, typer.Option(help="Replace existing outputs.")] = False,
+) -> None:
+    """Develop raw files to images, with a JSON sidecar of every setting used.
+
+    A file that fails is reported and the batch goes on; the exit code is 1 if any failed.
+    Existing outputs are skipped unless --overwrite, so re-running resumes a batch.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from rawfield.batch import collect_inputs, develop_batch
+    from rawfield.isp.pipeline import PipelineConfig, get_preset
+
+    cfg = PipelineConfig.from_toml(config, preset) if config else get_preset(preset)
+    overrides = {k: v for k, v in dict(demosaic=demosaic, wb=wb, ev=ev, tonemap=tonemap, space=space).items()
+                 if v is not None}
+    cfg = cfg.replace(**overrides)
+    files = collect_inputs(inputs, recursive)
+    if not files:
+        err_console.print("no raw files found in the inputs")
+        raise typer.Exit(1)
+    columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[rate]}"), TimeRemainingColumn()]
+    with Progress(*columns, console=err_console, transient=False) as bar:
+        task = bar.add_task("developing", total=len(files), rate="")
+        done = [0.0]
+
+        def tick(r) -> None:
+            done[0] += r.seconds
+            bar.update(task, advance=1, rate=f"{bar.tasks[task].completed + 1} files")
+
+        results = develop_batch(files, output, cfg, fmt, overwrite=overwrite, quality=quality, progress=tick)
+    from rich.table import Table
+
+    table = Table(title=f"developed into {output}")
+    for col in ("file", "status", "seconds", "detail"):
+        table.add_column(col)
+    for r in results:
+        style = {"done": "green", "skipped": "yellow", "failed": "red"}[r.status]
+        detail = r.error if r.error else (r.output.name if r.output else "")
+        table.add_row(r.path.name, f"[{style}]{r.status}[/]", f"{r.seconds:.2f}", detail)
+    console.print(table)
+    failed = sum(r.status == "failed" for r in results)
+    if failed:
+        err_console.print(f"{failed} of {len(results)} file(s) failed")
+        raise typer.Exit(1)

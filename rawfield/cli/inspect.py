@@ -1,0 +1,89 @@
+"""``rawfield inspect FILE...``: what the toolkit reads from raw files (rich table or JSON)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from rawfield.cli._common import console, err_console, report_errors
+
+
+def describe(path: Path) -> dict[str, Any]:
+    """The JSON record of one file (see ``rawfield inspect --help``)."""
+    from rawfield.capture import read_raw
+
+    raw = read_raw(path)
+    md = raw.metadata.to_dict()
+    return {
+        "path": str(path),
+        "make": md["make"],
+        "model": md["model"],
+        "width": raw.width,
+        "height": raw.height,
+        "cfa": raw.cfa,
+        "black_level": raw.black_level_2x2(),
+        "white_level": raw.white_level_max(),
+        "as_shot_wb": md["as_shot_wb"],
+        "iso": md["iso"],
+        "exposure_time": md["exposure_time"],
+        "f_number": md["f_number"],
+        "focal_length": md["focal_length"],
+        "timestamp": md["timestamp"],
+        "orientation": md["orientation"],
+        "linear_raw": raw.is_linear,
+        "dng": md["is_dng"],
+        "colour_source": md["colour_source"],
+        "camera_to_xyz": md["camera_to_xyz"],
+        "noise_profile": md["noise_profile"],
+        "baseline_exposure": md["baseline_exposure"],
+    }
+
+
+@report_errors
+def inspect_cli(
+    files: Annotated[list[Path], typer.Argument(help="Raw files (DNG, CR2, NEF, ARW, KDC, ...).")],
+    json_out: Annotated[bool, typer.Option("--json", help="Print a JSON list instead of a table.")] = False,
+) -> None:
+    """Print the CFA, levels, white balance, exposure and colour calibration of raw files.
+
+    A file that cannot be read is reported (in JSON as {"path", "error"}) and the exit code is 1.
+    """
+    from rawfield.errors import RawfieldError
+
+    records: list[dict[str, Any]] = []
+    failed = 0
+    for f in files:
+        try:
+            records.append(describe(f))
+        except RawfieldError as exc:
+            failed += 1
+            records.append({"path": str(f), "error": exc.message, "error_type": type(exc).__name__, "fix": exc.hint})
+    if json_out:
+        typer.echo(json.dumps(records, indent=2))
+    else:
+        from rich.table import Table
+
+        table = Table(title="raw files", show_lines=False)
+        for col in ("file", "camera", "size", "CFA", "black", "white", "as-shot WB", "ISO", "shutter", "f/"):
+            table.add_column(col)
+        for r in records:
+            if "error" in r:
+                continue
+            wb = "—" if r["as_shot_wb"] is None else " ".join(f"{v:.3f}" for v in r["as_shot_wb"])
+            shutter = "—" if not r["exposure_time"] else (
+                f"1/{1 / r['exposure_time']:.0f}" if r["exposure_time"] < 1 else f"{r['exposure_time']:g}s")
+            table.add_row(Path(r["path"]).name, r["model"] or r["make"] or "—",
+                          f"{r['width']}×{r['height']}", r["cfa"] or "linear",
+                          " ".join(f"{v:g}" for v in r["black_level"]), f"{r['white_level']:g}", wb,
+                          f"{r['iso']:g}" if r["iso"] else "—", shutter,
+                          f"{r['f_number']:g}" if r["f_number"] else "—")
+        console.print(table)
+        for r in records:
+            if "error" in r:
+                err_console.print(f"[red]{r['path']}[/]: {r['error_type']}: {r['error']}", highlight=False)
+    if failed:
+        err_console.print(f"{failed} of {len(files)} file(s) could not be read")
+        raise typer.Exit(1)

@@ -1,0 +1,99 @@
+"""Image files through OpenImageIO: atomic writes of EXR/TIFF/PNG/JPEG, and reads.
+
+Arrays are ``(H, W, C)`` numpy: uint8, uint16 or float32 (EXR is stored as half or float).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rawfield import _lazy
+from rawfield.errors import InvalidInputError, RawfieldError
+
+FORMATS = {"exr": ".exr", "tiff": ".tif", "png": ".png", "jpg": ".jpg"}
+
+
+class ImageWriteError(RawfieldError):
+    """OpenImageIO could not write an image."""
+
+
+def write_image(path: str | Path, pixels: np.ndarray, *, attributes: dict[str, Any] | None = None,
+                half: bool = False, quality: int = 95) -> Path:
+    """Write ``pixels (H, W, C)`` atomically (temp file + rename) and return the path.
+
+    ``attributes`` become OIIO metadata (strings, ints, floats; lists of 16 floats as matrices are
+    not special-cased). ``half=True`` stores EXR as 16-bit float; JPEG uses ``quality``.
+    """
+    oiio = _lazy.oiio()
+    path = Path(path)
+    a = np.ascontiguousarray(pixels)
+    if a.ndim != 3:
+        raise InvalidInputError(f"write_image: expected (H, W, C), got {a.shape}", path=path)
+    fmt = {np.dtype(np.uint8): oiio.UINT8, np.dtype(np.uint16): oiio.UINT16,
+           np.dtype(np.float32): oiio.FLOAT}.get(a.dtype)
+    if fmt is None:
+        raise InvalidInputError(f"write_image: unsupported dtype {a.dtype}", path=path)
+    ext = path.suffix.lower()
+    out_fmt = oiio.HALF if (ext == ".exr" and half) else fmt
+    if ext in (".jpg", ".jpeg") and a.dtype != np.uint8:
+        raise InvalidInputError("JPEG needs 8-bit data", path=path, hint="use --format tiff or exr for 16/32 bit")
+    spec = oiio.ImageSpec(a.shape[1], a.shape[0], a.shape[2], out_fmt)
+    if ext in (".jpg", ".jpeg"):
+        spec.attribute("Compression", f"jpeg:{int(quality)}")
+    if ext == ".exr":
+        spec.attribute("compression", "zip")
+    for k, v in (attributes or {}).items():
+        if v is None:
+            continue
+        if isinstance(v, (list, tuple)) and all(isinstance(t, float | int) for t in v):
+            spec.attribute(k, oiio.TypeDesc(f"float[{len(v)}]"), tuple(float(t) for t in v))
+        elif isinstance(v, bool):
+            spec.attribute(k, int(v))
+        elif isinstance(v, int | float | str):
+            spec.attribute(k, v)
+        else:
+            spec.attribute(k, str(v))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{ext}", dir=path.parent)
+    os.close(fd)
+    try:
+        out = oiio.ImageOutput.create(tmp)
+        if out is None or not out.open(tmp, spec):
+            raise ImageWriteError(f"cannot open for writing: {oiio.geterror()}", path=path)
+        ok = out.write_image(a)
+        out.close()
+        if not ok:
+            raise ImageWriteError(f"write failed: {oiio.geterror()}", path=path)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def read_image(path: str | Path, float32: bool = False) -> tuple[np.ndarray, dict[str, Any]]:
+    """Read an image with OIIO → ``(pixels (H, W, C), attributes)``; native dtype unless ``float32``."""
+    oiio = _lazy.oiio()
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise RawfieldError(f"cannot read image: {oiio.geterror()}", path=path)
+    try:
+        spec = inp.spec()
+        pixels = inp.read_image(oiio.FLOAT if float32 else spec.format)
+        attrs = {a.name: a.value for a in spec.extra_attribs}
+        attrs["oiio:format"] = str(spec.format)
+    finally:
+        inp.close()
+    return np.asarray(pixels), attrs
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
