@@ -111,7 +111,8 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
         if fmt == "exr":
             attrs["chromaticities"] = _chromaticities(cfg.space)
         else:
-            attrs["oiio:ColorSpace"] = {"srgb": "srgb_rec709_display"}.get(cfg.space) if cfg.encoding == "srgb" else None
+            srgb = cfg.encoding == "srgb" and cfg.space == "srgb"
+            attrs["oiio:ColorSpace"] = "srgb_rec709_display" if srgb else None
         write_image(out, pixels, attributes=attrs, quality=quality)
         record = {
             "rawfield_version": __version__, "input": str(path), "output": out.name, "format": fmt,

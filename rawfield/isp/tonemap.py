@@ -5,7 +5,8 @@ Registry :data:`TONEMAPS`:
 - ``none``: identity (the encoder clips at 1).
 - ``reinhard2002``: Reinhard et al. 2002, "Photographic tone reproduction", eq. 4 (extended, white
   point ``white``), applied to luminance (BT.709 weights) and scaled back to RGB.
-- ``hable``: Hable 2010 "Uncharted 2" filmic curve (A..F = .15, .5, .1, .2, .02, .3; W = 11.2).
+- ``hable``: Hable 2010 "Uncharted 2" filmic curve (A..F = .15, .5, .1, .2, .02, .3; W = 11.2),
+  clipped at the white point.
 - ``aces_narkowicz2015``: Narkowicz 2015 fit of the ACES RRT+ODT (a=2.51, b=.03, c=2.43, d=.59, e=.14).
 - ``agx``: Sobotka's AgX base (Wrensch 2023 minimal fit: inset matrix, log2 in [-12.47, 4.03] EV,
   6th-order contrast polynomial, outset, then display gamma 2.2 removed).
@@ -54,7 +55,7 @@ def _hable_curve(x: torch.Tensor) -> torch.Tensor:
 def hable(x: torch.Tensor, exposure_bias: float = 2.0, white: float = 11.2) -> torch.Tensor:
     """Hable filmic: ``f(bias · x) / f(white)``."""
     xf = _prep(x, "hable")
-    return _hable_curve(exposure_bias * xf) / _hable_curve(torch.tensor(white, dtype=xf.dtype))
+    return (_hable_curve(exposure_bias * xf) / _hable_curve(torch.tensor(white, dtype=xf.dtype))).clamp(0.0, 1.0)
 
 
 def aces_narkowicz2015(x: torch.Tensor) -> torch.Tensor:
