@@ -1,0 +1,133 @@
+"""ISP benchmark: demosaic and develop speed (ms/MP) next to rawpy/LibRaw, and Kodak24 CPSNR.
+
+Run: ``python benchmarks/isp_bench.py [--quick] [--out benchmarks/results]``. Everything is
+measured in this one run, anchors included (absolute times drift between runs; ratios are what
+to compare). Writes ``isp_bench.json`` and ``isp_bench.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = (ROOT / ".." / "shared" / "data").resolve()
+
+
+def best_of(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def kodak(methods: dict, limit: int) -> dict[str, float]:
+    from rawfield.imageio import read_image
+    from rawfield.isp import mosaic
+
+    files = sorted((SHARED / "demosaic" / "kodak24").glob("kodim*.png"))[:limit]
+    scores: dict[str, list[float]] = {k: [] for k in methods}
+    for f in files:
+        truth = read_image(f)[0][..., :3].astype(np.float32) / 255
+        t = torch.from_numpy(truth).permute(2, 0, 1)
+        m = mosaic(t, "RGGB")
+        for name, fn in methods.items():
+            out = np.clip(fn(m[0].numpy()), 0, 1)
+            err = (out - truth)[10:-10, 10:-10]
+            scores[name].append(float(10 * np.log10(1 / np.mean(err**2))))
+    return {k: float(np.mean(v)) for k, v in scores.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="4 MP mosaic, 3 Kodak images")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    args = ap.parse_args()
+    import rawpy
+
+    from rawfield.capture import read_raw
+    from rawfield.capture.synthetic import test_chart, write_synthetic_dng
+    from rawfield.isp import DEMOSAIC_METHODS, demosaic, develop
+
+    h, w = (1632, 2448) if args.quick else (4000, 6000)
+    mp = h * w / 1e6
+    repeats = 1 if not args.quick else 2
+    results: dict = {"machine": {"platform": platform.platform(), "cpu_threads": torch.get_num_threads(),
+                                 "torch": torch.__version__, "rawpy": rawpy.__version__,
+                                 "libraw": ".".join(map(str, rawpy.libraw_version))},
+                     "date": time.strftime("%Y-%m-%d %H:%M"), "megapixels": mp}
+    torch.manual_seed(0)
+    with tempfile.TemporaryDirectory() as tmp:
+        dng = write_synthetic_dng(Path(tmp) / "bench.dng", test_chart(h, w))
+        raw = read_raw(dng)
+        x = raw.normalised()
+        speed = {}
+        for name in DEMOSAIC_METHODS:
+            with torch.no_grad():
+                speed[f"demosaic {name}"] = best_of(lambda n=name: demosaic(x, "RGGB", n), repeats) / mp * 1e3
+        for name in DEMOSAIC_METHODS:
+            speed[f"develop (read + {name} + 8-bit sRGB)"] = best_of(
+                lambda n=name: develop(read_raw(dng), demosaic=n), repeats) / mp * 1e3
+        wb = list(raw.metadata.as_shot_wb) + [raw.metadata.as_shot_wb[1]]
+
+        def libraw(alg):
+            with rawpy.imread(str(dng)) as r:
+                r.postprocess(demosaic_algorithm=alg, user_wb=wb, output_bps=8, no_auto_bright=True)
+
+        speed["anchor: rawpy postprocess AHD (8-bit sRGB)"] = best_of(
+            lambda: libraw(rawpy.DemosaicAlgorithm.AHD), repeats) / mp * 1e3
+        speed["anchor: rawpy postprocess LINEAR (8-bit sRGB)"] = best_of(
+            lambda: libraw(rawpy.DemosaicAlgorithm.LINEAR), repeats) / mp * 1e3
+    results["ms_per_mp"] = speed
+    ahd = speed["anchor: rawpy postprocess AHD (8-bit sRGB)"]
+    results["ratio_vs_rawpy_ahd"] = {k: ahd / v for k, v in speed.items() if k.startswith("develop")}
+
+    if (SHARED / "demosaic" / "kodak24").exists():
+        methods = {f"rawfield {n}": (lambda n: lambda m: demosaic(torch.from_numpy(m)[None], "RGGB", n)
+                                     .permute(1, 2, 0).numpy())(n) for n in DEMOSAIC_METHODS}
+        try:
+            import colour_demosaicing as cd
+
+            methods["colour-demosaicing bilinear"] = lambda m: cd.demosaicing_CFA_Bayer_bilinear(m, "RGGB")
+            methods["colour-demosaicing Malvar2004"] = lambda m: cd.demosaicing_CFA_Bayer_Malvar2004(m, "RGGB")
+            methods["colour-demosaicing Menon2007"] = lambda m: cd.demosaicing_CFA_Bayer_Menon2007(m, "RGGB")
+        except ImportError:
+            pass
+        try:
+            import cv2
+
+            methods["OpenCV bilinear"] = lambda m: cv2.cvtColor(
+                np.round(m * 65535).astype(np.uint16), cv2.COLOR_BayerBG2RGB).astype(np.float32) / 65535
+            methods["OpenCV VNG"] = lambda m: cv2.cvtColor(
+                np.round(m * 255).astype(np.uint8), cv2.COLOR_BayerBG2RGB_VNG).astype(np.float32) / 255
+        except ImportError:
+            pass
+        results["kodak24_cpsnr_db"] = kodak(methods, 3 if args.quick else 24)
+        results["kodak24_images"] = 3 if args.quick else 24
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "isp_bench.json").write_text(json.dumps(results, indent=2))
+    lines = [f"# ISP benchmark ({results['date']}, {mp:.1f} MP synthetic mosaic, "
+             f"{results['machine']['cpu_threads']} threads, torch {torch.__version__}, "
+             f"LibRaw {results['machine']['libraw']})", "", "| what | ms/MP | rawpy AHD / this |", "|---|---|---|"]
+    for k, v in speed.items():
+        lines.append(f"| {k} | {v:.1f} | {ahd / v:.2f} |")
+    if "kodak24_cpsnr_db" in results:
+        lines += ["", f"Kodak24 CPSNR (RGGB re-mosaic of the 8-bit sRGB truth, 10 px crop, "
+                  f"{results['kodak24_images']} images):", "", "| method | dB |", "|---|---|"]
+        lines += [f"| {k} | {v:.2f} |" for k, v in results["kodak24_cpsnr_db"].items()]
+    (args.out / "isp_bench.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
