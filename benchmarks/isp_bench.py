@@ -12,6 +12,7 @@ import json
 import platform
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -92,8 +93,10 @@ def main() -> None:
     results["ratio_vs_rawpy_ahd"] = {k: ahd / v for k, v in speed.items() if k.startswith("develop")}
 
     if (SHARED / "demosaic" / "kodak24").exists():
-        methods = {f"rawfield {n}": (lambda n: lambda m: demosaic(torch.from_numpy(m)[None], "RGGB", n)
-                                     .permute(1, 2, 0).numpy())(n) for n in DEMOSAIC_METHODS}
+        def ours(m: np.ndarray, method: str) -> np.ndarray:
+            return demosaic(torch.from_numpy(m)[None], "RGGB", method).permute(1, 2, 0).numpy()
+
+        methods = {f"rawfield {n}": partial(ours, method=n) for n in DEMOSAIC_METHODS}
         try:
             import colour_demosaicing as cd
 

@@ -23,7 +23,8 @@ def check_image(x: torch.Tensor, stage: str, channels: int | None = None) -> Non
     if not x.is_floating_point():
         raise InvalidInputError(f"{stage}: expected a float tensor, got {x.dtype}",
                                 hint="convert with x.float() (levels() takes raw counts as float)")
-    if not bool(torch.isfinite(x).all()):
+    # a sum propagates NaN/inf and costs one fast pass; only an overflowing sum needs the exact check
+    if not bool(torch.isfinite(x.sum())) and not bool(torch.isfinite(x).all()):
         raise InvalidInputError(f"{stage}: input holds NaN or inf",
                                 hint="check the previous stage or the raw data; linear values must be finite")
 

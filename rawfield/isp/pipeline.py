@@ -188,8 +188,10 @@ class Pipeline(nn.Module):
         if cfa is not None:
             x = demosaic(x, cfa, cfg.demosaic)
         x = apply_matrix(x, matrix)
-        x = exposure(x, ev)
-        x = tonemap(x, cfg.tonemap)
+        if isinstance(ev, torch.Tensor) or ev != 0.0:  # an effect that does nothing is not computed
+            x = exposure(x, ev)
+        if cfg.tonemap != "none":
+            x = tonemap(x, cfg.tonemap)
         return encode(x, cfg.encoding)
 
     def forward(self, raw) -> torch.Tensor:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
 import torch
@@ -209,3 +211,24 @@ def test_quantise():
     assert quantise(x, 16).dtype == np.uint16 and int(quantise(x, 16)[0, 0, 3]) == 65535
     with pytest.raises(InvalidInputError):
         quantise(x, 12)
+
+
+_GAIN = torch.rand(4, 2, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(3)) + 0.5
+GRAD_STAGES = {
+    "levels": (lambda x: levels(x, 0.1, 0.9), 1),
+    "shading": (lambda x: lens_shading(x, _GAIN), 1),
+    "white_balance": (lambda x: apply_white_balance(x, [2.0, 1.0, 1.5], "GBRG"), 1),
+    "defects": (repair_defects, 1),
+    "matrix": (lambda x: apply_matrix(x, torch.eye(3, dtype=torch.float64) * 1.2 + 0.1), 3),
+    "exposure": (lambda x: exposure(x, 0.7), 3),
+    **{f"tonemap_{t}": (partial(tonemap, method=t), 3) for t in TONEMAPS},
+    "encode_srgb": (partial(encode, encoding="srgb"), 3),
+    "encode_rec709": (partial(encode, encoding="rec709"), 3),
+}
+
+
+@pytest.mark.parametrize("stage", list(GRAD_STAGES))
+def test_gradcheck_float64(stage):
+    fn, c = GRAD_STAGES[stage]
+    x = (torch.rand(c, 6, 6, dtype=torch.float64) * 0.8 + 0.1).requires_grad_()
+    assert torch.autograd.gradcheck(fn, (x,), eps=1e-6, atol=1e-5)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import pytest
 import torch
@@ -31,11 +32,11 @@ STAGES = {
     "defects": (repair_defects, 1),
     "shading": (lambda x: lens_shading(x, torch.ones(4, 3, 3) * 1.5), 1),
     "white_balance": (lambda x: apply_white_balance(x, [2.0, 1.0, 1.5], "RGGB"), 1),
-    **{f"demosaic_{m}": ((lambda m: lambda x: demosaic(x, "RGGB", m))(m), 1) for m in DEMOSAIC_METHODS},
+    **{f"demosaic_{m}": (partial(demosaic, cfa="RGGB", method=m), 1) for m in DEMOSAIC_METHODS},
     "matrix": (lambda x: apply_matrix(x, torch.tensor([[1.6, -0.5, -0.1], [-0.2, 1.5, -0.3], [0.0, -0.4, 1.4]])), 3),
     "exposure": (lambda x: exposure(x, 3.0), 3),
-    **{f"tonemap_{t}": ((lambda t: lambda x: tonemap(x, t))(t), 3) for t in TONEMAPS},
-    **{f"encode_{e}": ((lambda e: lambda x: encode(x, e))(e), 3) for e in ENCODINGS},
+    **{f"tonemap_{t}": (partial(tonemap, method=t), 3) for t in TONEMAPS},
+    **{f"encode_{e}": (partial(encode, encoding=e), 3) for e in ENCODINGS},
     "pipeline": (lambda x: Pipeline(tonemap="agx").render(x, "GRBG", [2.0, 1.0, 1.5], torch.eye(3), 0.5), 1),
 }
 
