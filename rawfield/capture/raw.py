@@ -40,6 +40,8 @@ class RawImage:
     cfa: str | None
     metadata: CameraMetadata = field(default_factory=CameraMetadata)
     path: Path | None = None
+    black_periodic: bool = True
+    """True when ``black`` repeats with the 2x2 CFA tile (no DNG row/column deltas)."""
 
     @property
     def height(self) -> int:
@@ -65,7 +67,6 @@ class RawImage:
 
     def black_level_2x2(self) -> list[float]:
         """Black level of the 2x2 CFA positions in row-major order (per channel R, G, B, G for linear)."""
-        b = self.black.reshape(-1, *self.black.shape[-2:]) if self.black.ndim >= 2 else self.black
         if self.is_linear:
             v = self.black.flatten().tolist()
             return [v[0], v[1], v[2], v[1]]
@@ -73,6 +74,14 @@ class RawImage:
         if b.shape[-2] < 2 or b.shape[-1] < 2:
             return [float(b.flatten()[0])] * 4
         return [float(b[0, 0]), float(b[0, 1]), float(b[1, 0]), float(b[1, 1])]
+
+    def white_level_2x2(self) -> list[float]:
+        """White level of the 2x2 CFA positions (row-major), like :meth:`black_level_2x2`."""
+        w = self.white.reshape(-1)
+        if w.numel() == 1 or self.is_linear:
+            return [float(w.max())] * 4
+        return [float(self.white[0, 0, 0]), float(self.white[0, 0, 1]), float(self.white[0, 1, 0]),
+                float(self.white[0, 1, 1])]
 
     def white_level_max(self) -> float:
         return float(self.white.max())
@@ -146,12 +155,16 @@ def read_raw(path: str | Path) -> RawImage:
 
     if cfa is not None:
         data = torch.from_numpy(visible.astype(np.float32))[None]
-        black = torch.from_numpy(black_pc[colors])[None]
+        h, w = data.shape[-2:]
+        tile = torch.from_numpy(np.ascontiguousarray(colors[:2, :2]).astype(np.int64))  # colour index per 2x2 site
+        black = tile_pattern(torch.from_numpy(black_pc)[tile], h, w)[None]
         if white_pc is not None and any(white_pc):
-            white = torch.from_numpy(np.asarray(white_pc, dtype=np.float32)[colors])[None]
+            white = tile_pattern(torch.from_numpy(np.asarray(white_pc, dtype=np.float32))[tile], h, w)[None]
         else:
             white = torch.full((1, 1, 1), white_level)
-        black = black + _black_deltas(tags, data.shape[-2], data.shape[-1])
+        deltas = _black_deltas(tags, h, w)
+        if deltas is not None:
+            black = black + deltas
     else:
         rgb = visible[..., :3] if visible.ndim == 3 else np.repeat(visible[..., None], 3, -1)
         data = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)).astype(np.float32))
@@ -159,13 +172,17 @@ def read_raw(path: str | Path) -> RawImage:
         if float(data.max()) > white_level:  # LibRaw rescaled 8-bit data to 16 bits
             white_level = 65535.0
         white = torch.full((3, 1, 1), white_level)
-    return RawImage(data=data, black=black, white=white, cfa=cfa, metadata=metadata, path=path)
+    periodic = cfa is None or _black_deltas(tags, *data.shape[-2:]) is None
+    return RawImage(data=data, black=black, white=white, cfa=cfa, metadata=metadata, path=path,
+                    black_periodic=periodic)
 
 
-def _black_deltas(tags: dict, h: int, w: int) -> torch.Tensor:
-    """DNG BlackLevelDeltaH (per column) + BlackLevelDeltaV (per row), or 0."""
-    out = torch.zeros(1, h, w)
+def _black_deltas(tags: dict, h: int, w: int) -> torch.Tensor | None:
+    """DNG BlackLevelDeltaH (per column) + BlackLevelDeltaV (per row), or None when absent."""
     dh, dv = tags.get("BlackLevelDeltaH"), tags.get("BlackLevelDeltaV")
+    if dh is None and dv is None:
+        return None
+    out = torch.zeros(1, h, w)
     if dh is not None and np.size(dh) == w:
         out = out + torch.as_tensor(np.asarray(dh, dtype=np.float32)).reshape(1, 1, w)
     if dv is not None and np.size(dv) == h:

@@ -153,9 +153,11 @@ class Pipeline(nn.Module):
         """White-balance gains, camera→working matrix and EV for ``raw`` (a :class:`RawImage`)."""
         cfg, md = self.config, raw.metadata
         notes: list[str] = []
-        if x is None:
-            x = raw.normalised()
-        valid = ~raw.saturated
+        if cfg.wb in ("grey-world", "white-patch") or (cfg.wb == "as-shot" and md.as_shot_wb is None):
+            x = raw.normalised() if x is None else x
+            valid = ~raw.saturated
+        else:
+            valid = None  # not needed: no full-image pass
         if _is_kelvin(cfg.wb):
             gains = estimate_white_balance("kelvin", calibration=md.calibration, kelvin=float(cfg.wb))
         else:
@@ -201,19 +203,38 @@ class Pipeline(nn.Module):
         return _orient(out, raw.metadata.orientation) if self.config.orient else out
 
 
-def develop(raw, config: PipelineConfig | None = None, **settings: Any) -> np.ndarray:
+def _orient_np(a: np.ndarray, orientation: int) -> np.ndarray:
+    """EXIF orientation on ``(H, W, C)`` numpy (same as :func:`_orient`)."""
+    ops = {2: lambda t: t[:, ::-1], 3: lambda t: t[::-1, ::-1], 4: lambda t: t[::-1], 5: lambda t: t.transpose(1, 0, 2),
+           6: lambda t: np.rot90(t, -1), 7: lambda t: np.rot90(t, 1)[::-1], 8: lambda t: np.rot90(t, 1)}
+    return np.ascontiguousarray(ops.get(int(orientation), lambda t: t)(a))
+
+
+def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, **settings: Any) -> np.ndarray:
     """Develop a :class:`~rawfield.capture.RawImage` to an image array.
 
     Args:
         raw: the decoded raw frame.
         config: base settings (default preset when None); ``settings`` override single fields
             (``demosaic=``, ``wb=``, ``ev=``, ``tonemap=``, ``encoding=``, ``bits=`` ...).
+        fast: use the fused numba kernel (:mod:`rawfield.isp.fast`) when the settings allow it;
+            its output equals the staged pipeline's within one 8-bit code value.
     Returns:
         ``(H, W, 3)`` numpy array: uint8 / uint16 for ``bits`` 8 / 16, float32 (unclipped) for 32.
     """
+    from rawfield.isp import fast as _fast
+
     pipe = Pipeline(config, **settings)
+    cfg = pipe.config
+    if fast and raw.cfa is not None and raw.black_periodic and _fast.can_fuse(cfg):
+        p = pipe.resolve(raw)
+        out = _fast.fused_bilinear(raw.data[0].numpy(), raw.cfa, np.reshape(raw.black_level_2x2(), (2, 2)),
+                                   np.reshape(raw.white_level_2x2(), (2, 2)), p.wb_gains, p.matrix, p.ev,
+                                   cfg.clip_highlights, tonemap_name=cfg.tonemap, encoding=cfg.encoding,
+                                   bits=cfg.bits)
+        return _orient_np(out, raw.metadata.orientation) if cfg.orient else out
     with torch.no_grad():
         out = pipe(raw)
-    if pipe.config.bits == 32:
+    if cfg.bits == 32:
         return np.ascontiguousarray(out.to(torch.float32).permute(1, 2, 0).cpu().numpy())
-    return np.ascontiguousarray(quantise(out, pipe.config.bits).transpose(1, 2, 0))
+    return np.ascontiguousarray(quantise(out, cfg.bits).transpose(1, 2, 0))
