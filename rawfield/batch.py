@@ -54,7 +54,7 @@ def config_for_format(config: PipelineConfig, fmt: str) -> PipelineConfig:
     if fmt not in FORMATS:
         raise InvalidInputError(f"unknown format {fmt!r}", hint=f"use one of: {', '.join(FORMATS)}")
     if fmt == "exr":
-        return config.replace(encoding="linear", bits=32, clip_highlights=False)
+        return config.replace(encoding="linear", bits=32, clip_highlights=False, view=None, tonemap="none")
     if fmt == "tiff":
         return config.replace(bits=16)
     if fmt == "jpg" or config.bits == 32:
@@ -85,7 +85,7 @@ class FileResult:
 
 
 def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "png", *,
-                 overwrite: bool = False, quality: int = 95) -> FileResult:
+                 overwrite: bool = False, quality: int = 95, half: bool = False) -> FileResult:
     """Develop one raw file to ``outdir/<stem>.<ext>`` plus a JSON sidecar (see module doc)."""
     from rawfield import __version__
     from rawfield.capture import read_raw
@@ -113,9 +113,10 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
         else:
             srgb = cfg.encoding == "srgb" and cfg.space == "srgb"
             attrs["oiio:ColorSpace"] = "srgb_rec709_display" if srgb else None
-        write_image(out, pixels, attributes=attrs, quality=quality)
+        write_image(out, pixels, attributes=attrs, quality=quality, half=half)
         record = {
             "rawfield_version": __version__, "input": str(path), "output": out.name, "format": fmt,
+            "half": half if fmt == "exr" else None,
             "settings": cfg.to_dict(), "resolved": {"wb_gains": params.wb_gains.tolist(),
                                                     "camera_to_working": params.matrix.tolist(), "ev": params.ev,
                                                     "colour_managed": params.colour_managed, "notes": params.notes},
@@ -130,15 +131,79 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
 
 
 def develop_batch(files: list[Path], outdir: Path, config: PipelineConfig, fmt: str = "png", *,
-                  overwrite: bool = False, quality: int = 95,
+                  overwrite: bool = False, quality: int = 95, half: bool = False, jobs: int = 1,
+                  scheduler: str | None = None,
                   progress: Callable[[FileResult], None] | None = None) -> list[FileResult]:
-    """Develop ``files`` in order; ``progress`` is called after each file. Never raises for a bad file."""
+    """Develop ``files``; never raises for a bad file. Results come back in input order.
+
+    ``jobs`` > 1 runs files in threads (rawpy decoding, torch and the numba kernels release the GIL;
+    each job then computes single-threaded, so ``jobs`` = cores keeps them all busy).
+    ``scheduler`` (``tcp://host:port``) sends the same work to an existing Dask distributed cluster.
+    ``progress`` is called once per finished file (in completion order).
+    """
     config_for_format(config, fmt)  # validate once, before any work
     outdir.mkdir(parents=True, exist_ok=True)
-    results = []
-    for f in files:
-        r = develop_file(f, outdir, config, fmt, overwrite=overwrite, quality=quality)
-        results.append(r)
-        if progress is not None:
-            progress(r)
-    return results
+    kw = dict(overwrite=overwrite, quality=quality, half=half)
+    if scheduler:
+        return _develop_dask(files, outdir, config, fmt, scheduler, progress, kw)
+    if jobs <= 1:
+        results = []
+        for f in files:
+            results.append(develop_file(f, outdir, config, fmt, **kw))
+            if progress is not None:
+                progress(results[-1])
+        return results
+    from concurrent.futures import ThreadPoolExecutor, as_completed
+
+    with single_threaded_kernels():
+        with ThreadPoolExecutor(jobs, initializer=_one_numba_thread) as ex:
+            futures = {ex.submit(develop_file, f, outdir, config, fmt, **kw): i for i, f in enumerate(files)}
+            results: list[FileResult | None] = [None] * len(files)
+            for fut in as_completed(futures):
+                results[futures[fut]] = fut.result()
+                if progress is not None:
+                    progress(fut.result())
+    return [r for r in results if r is not None]
+
+
+def _one_numba_thread() -> None:
+    import numba
+
+    numba.set_num_threads(1)  # thread-local in numba: set in each worker
+
+
+class single_threaded_kernels:
+    """Context: torch computes single-threaded while files run in parallel threads."""
+
+    def __enter__(self) -> None:
+        import torch
+
+        self._torch = torch.get_num_threads()
+        torch.set_num_threads(1)
+
+    def __exit__(self, *exc) -> None:
+        import torch
+
+        torch.set_num_threads(self._torch)
+
+
+def _develop_dask(files, outdir, config, fmt, scheduler, progress, kw) -> list[FileResult]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise InvalidInputError("--scheduler needs Dask distributed",
+                                hint="pip install 'rawfield[cluster]'") from None
+    try:
+        client = Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise InvalidInputError(f"cannot reach the Dask scheduler {scheduler}: {exc}",
+                                hint="check the address (tcp://HOST:PORT) and that the cluster is up") from None
+    with client:
+        futures = client.map(develop_file, files, outdir=outdir, config=config, fmt=fmt, pure=False, **kw)
+        index = {f.key: i for i, f in enumerate(futures)}
+        results: list[FileResult | None] = [None] * len(files)
+        for fut in as_completed(futures):
+            results[index[fut.key]] = fut.result()
+            if progress is not None:
+                progress(fut.result())
+    return [r for r in results if r is not None]

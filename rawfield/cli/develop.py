@@ -23,7 +23,12 @@ def develop_cli(
     ev: Annotated[float | None, typer.Option(help="Exposure change in stops.")] = None,
     tonemap: Annotated[str | None, typer.Option(help="none, reinhard2002, hable, aces_narkowicz2015, agx.")] = None,
     space: Annotated[str | None, typer.Option(help="srgb, rec2020, display-p3, acescg, ...")] = None,
+    view: Annotated[str | None, typer.Option(help='OCIO view, e.g. "ACES 2.0 - SDR 100 nits (Rec.709)".')] = None,
+    display: Annotated[str, typer.Option(help="OCIO display for --view.")] = "sRGB - Display",
     quality: Annotated[int, typer.Option(help="JPEG quality.")] = 95,
+    half: Annotated[bool, typer.Option(help="Store EXR as 16-bit half float.")] = False,
+    jobs: Annotated[int, typer.Option(help="Parallel files (default: CPU cores).")] = 0,
+    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler tcp://HOST:PORT.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace existing outputs.")] = False,
 ) -> None:
     """Develop raw files to images, with a JSON sidecar of every setting used.
@@ -37,24 +42,31 @@ def develop_cli(
     from rawfield.isp.pipeline import PipelineConfig, get_preset
 
     cfg = PipelineConfig.from_toml(config, preset) if config else get_preset(preset)
-    overrides = {k: v for k, v in dict(demosaic=demosaic, wb=wb, ev=ev, tonemap=tonemap, space=space).items()
-                 if v is not None}
+    overrides = {k: v for k, v in dict(demosaic=demosaic, wb=wb, ev=ev, tonemap=tonemap, space=space,
+                                       view=view).items() if v is not None}
+    if view is not None:
+        overrides["display"] = display
     cfg = cfg.replace(**overrides)
     files = collect_inputs(inputs, recursive)
     if not files:
         err_console.print("no raw files found in the inputs")
         raise typer.Exit(1)
+    import os
+    import time
+
+    jobs = jobs if jobs > 0 else (os.cpu_count() or 1)
     columns = [TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[rate]}"), TimeRemainingColumn()]
+    start = time.perf_counter()
     with Progress(*columns, console=err_console, transient=False) as bar:
         task = bar.add_task("developing", total=len(files), rate="")
-        done = [0.0]
 
         def tick(r) -> None:
-            done[0] += r.seconds
-            bar.update(task, advance=1, rate=f"{bar.tasks[task].completed + 1} files")
+            n = bar.tasks[task].completed + 1
+            bar.update(task, advance=1, rate=f"{n / max(time.perf_counter() - start, 1e-9):.2f} files/s")
 
-        results = develop_batch(files, output, cfg, fmt, overwrite=overwrite, quality=quality, progress=tick)
+        results = develop_batch(files, output, cfg, fmt, overwrite=overwrite, quality=quality, half=half,
+                                jobs=min(jobs, len(files)), scheduler=scheduler, progress=tick)
     from rich.table import Table
 
     table = Table(title=f"developed into {output}")

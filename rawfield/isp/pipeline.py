@@ -61,6 +61,13 @@ class PipelineConfig:
     """Output: 8 or 16 (integers) or 32 (float32, for linear EXR)."""
     orient: bool = True
     """Apply the file's EXIF orientation."""
+    view: str | None = None
+    """OpenColorIO view of the built-in studio config (e.g. ``"ACES 2.0 - SDR 100 nits (Rec.709)"``);
+    replaces ``tonemap`` and ``encoding``."""
+    display: str = "sRGB - Display"
+    """OpenColorIO display for ``view``."""
+    view_exact: bool = False
+    """Run OCIO's own processor instead of the baked 3D LUT (slower, see :mod:`rawfield.isp.display`)."""
 
     def __post_init__(self) -> None:
         checks = [("demosaic method", self.demosaic, DEMOSAIC_METHODS), ("working space", self.space, WORKING_SPACES),
@@ -73,6 +80,15 @@ class PipelineConfig:
             raise unknown_method("white balance", self.wb, [*WB_METHODS, "<kelvin, e.g. 5500>"])
         if self.bits not in (8, 16, 32):
             raise ConfigError(f"bits must be 8, 16 or 32, got {self.bits}")
+        if self.view is not None:
+            from rawfield.isp.display import OCIO_SPACES, list_views
+
+            if self.view not in list_views(self.display):
+                raise unknown_method("OCIO view", self.view, list_views(self.display))
+            if self.tonemap != "none":
+                raise ConfigError("an OCIO view replaces the tone curve", hint="drop --tonemap or --view")
+            if self.space not in OCIO_SPACES:
+                raise unknown_method("working space for an OCIO view", self.space, list(OCIO_SPACES))
 
     def replace(self, **settings: Any) -> PipelineConfig:
         """A copy with ``settings`` changed (unknown names raise :class:`ConfigError`)."""
@@ -226,7 +242,12 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, **s
 
     pipe = Pipeline(config, **settings)
     cfg = pipe.config
-    if fast and raw.cfa is not None and raw.black_periodic and _fast.can_fuse(cfg):
+    if cfg.view is not None:  # scene-linear develop, then the OCIO display view
+        from rawfield.isp.display import apply_view
+
+        lin = develop(raw, cfg.replace(view=None, encoding="linear", bits=32), fast=fast)
+        return apply_view(lin, cfg.view, cfg.display, cfg.space, bits=cfg.bits, exact=cfg.view_exact)
+    if fast and raw.cfa is not None and raw.black_periodic and min(raw.height, raw.width) >= 2 and _fast.can_fuse(cfg):
         p = pipe.resolve(raw)
         out = _fast.fused_bilinear(raw.data[0].numpy(), raw.cfa, np.reshape(raw.black_level_2x2(), (2, 2)),
                                    np.reshape(raw.white_level_2x2(), (2, 2)), p.wb_gains, p.matrix, p.ev,
