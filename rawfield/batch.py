@@ -103,8 +103,8 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
         pixels = develop(raw, cfg)
         md = raw.metadata
         attrs: dict[str, Any] = {
-            "Make": md.make, "Model": md.model, "Exif:ExposureTime": md.exposure_time,
-            "Exif:FNumber": md.f_number, "Exif:PhotographicSensitivity": int(md.iso) if md.iso else None,
+            "Make": md.make, "Model": md.model, "ExposureTime": md.exposure_time,
+            "FNumber": md.f_number, "Exif:PhotographicSensitivity": int(md.iso) if md.iso else None,
             "Exif:FocalLength": md.focal_length, "Software": f"rawfield {__version__}",
             "rawfield:wb_gains": [float(v) for v in params.wb_gains],
         }

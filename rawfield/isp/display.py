@@ -6,9 +6,10 @@ working-space RGB ``(H, W, 3)`` to display-encoded values in [0, 1]. OCIO's CPU 
 
 - ``exact``: OCIO's CPU processor, run over row tiles in threads (OCIO releases the GIL);
 - baked (default): the view sampled once on a 65³ lattice over a log2 shaper
-  (``2^-12 … 2^8`` scene-linear) and applied by a trilinear 3D-LUT numba kernel. Negative
-  (out-of-gamut) components are floored at ``2^-12`` by the shaper. Error and speed against the
-  exact path are measured by ``benchmarks/develop_bench.py`` and checked by the tests.
+  (``2^-12 … 2^8`` scene-linear) and applied by a trilinear 3D-LUT numba kernel. Pixels with a
+  negative (out-of-gamut) component, which a log shaper cannot represent, go through the exact
+  processor instead (usually a small fraction). Error and speed against the exact path are
+  measured by ``benchmarks/develop_bench.py`` and checked by the tests.
 """
 
 from __future__ import annotations
@@ -94,6 +95,10 @@ def apply_view(img: np.ndarray, view: str, display: str = DEFAULT_DISPLAY, space
         return np.round(np.clip(out, 0, 1) * (2**bits - 1)).astype(np.uint8 if bits == 8 else np.uint16)
     lut = baked_view(view, display, space)
     top = 0.0 if bits == 32 else float(2**bits - 1)
+    img = np.ascontiguousarray(img, dtype=np.float32)
     out = np.empty(img.shape, {8: np.uint8, 16: np.uint16, 32: np.float32}[bits])
-    apply_lut3d(np.ascontiguousarray(img, dtype=np.float32), lut, SHAPER_LO, SHAPER_HI, top, out)
+    apply_lut3d(img, lut, SHAPER_LO, SHAPER_HI, top, out)
+    negative = (img < 0).any(axis=-1)
+    if negative.any():  # out of gamut: OCIO itself
+        out[negative] = apply_view(img[negative][None], view, display, space, bits=bits, exact=True)[0]
     return out

@@ -1,0 +1,78 @@
+"""The fused numba fast path equals the staged pipeline; the OCIO display views."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rawfield.capture import read_bayer_array, read_raw
+from rawfield.errors import ConfigError, UnknownMethodError
+from rawfield.isp import develop, get_preset
+from rawfield.isp import fast as fast_mod
+from rawfield.isp.display import apply_view, list_views
+
+ACES = "ACES 2.0 - SDR 100 nits (Rec.709)"
+
+
+@pytest.mark.parametrize("cfa", ["RGGB", "BGGR", "GRBG", "GBRG"])
+@pytest.mark.parametrize("settings,tol", [({}, 1), ({"tonemap": "hable", "ev": 1.0}, 1),
+                                          ({"tonemap": "aces_narkowicz2015"}, 1), ({"bits": 16}, 8),
+                                          ({"encoding": "linear", "bits": 32, "clip_highlights": False}, 1e-5)])
+def test_fused_equals_staged(synthetic_dng, cfa, settings, tol):
+    raw = read_raw(synthetic_dng(cfa, read_noise=1e-4, shot_noise=1e-4, ev=0.8))  # noisy, with clipped highlights
+    assert bool(raw.saturated.any())
+    staged = develop(raw, demosaic="bilinear", fast=False, **settings)
+    fused = develop(raw, demosaic="bilinear", **settings)
+    assert fused.dtype == staged.dtype and fused.shape == staged.shape
+    assert np.abs(fused.astype(np.float64) - staged.astype(np.float64)).max() <= tol
+
+
+@pytest.mark.parametrize("shape", [(2, 2), (3, 5), (7, 2), (33, 70)])
+def test_fused_odd_and_tiny_sizes(shape, rng):
+    raw = read_bayer_array(rng.integers(0, 4000, shape), cfa="GBRG", black=100, white=4095, wb=[2, 1, 1.5])
+    a = develop(raw, demosaic="bilinear", encoding="linear", bits=32, fast=False)
+    b = develop(raw, demosaic="bilinear", encoding="linear", bits=32)
+    np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_fast_path_only_where_it_is_exact(synthetic_dng, monkeypatch):
+    calls = []
+    monkeypatch.setattr(fast_mod, "fused_bilinear", lambda *a, **k: calls.append(1) or (_ for _ in ()).throw(
+        AssertionError("fused path must not run")))
+    raw = read_raw(synthetic_dng())
+    develop(raw, demosaic="menon2007")
+    develop(raw, demosaic="bilinear", tonemap="agx")  # not per-channel: staged
+    develop(raw, demosaic="bilinear", defects=True)
+    assert calls == []
+    with pytest.raises(AssertionError, match="must not run"):
+        develop(raw, demosaic="bilinear")
+
+
+def test_baked_view_matches_ocio(chart, rng):
+    """The 65³ log-shaper LUT against OCIO's own processor, 8-bit codes: mean < 0.2, 99.9% ≤ 3."""
+    hdr = np.exp2(rng.uniform(-10, 6, (200, 300, 3))).astype(np.float32)
+    scene = np.concatenate([hdr.reshape(-1, 3), chart.permute(1, 2, 0).numpy().reshape(-1, 3)]).reshape(-1, 100, 3)
+    for view in (ACES, "Un-tone-mapped"):
+        baked = apply_view(scene, view).astype(int)
+        exact = apply_view(scene, view, exact=True).astype(int)
+        d = np.abs(baked - exact)
+        assert d.mean() < 0.2 and np.percentile(d, 99.9) <= 3, (view, d.mean(), d.max())
+
+
+def test_develop_with_view(synthetic_dng):
+    raw = read_raw(synthetic_dng())
+    out = develop(raw, view=ACES)
+    assert out.dtype == np.uint8 and out.shape == (120, 180, 3)
+    exact = develop(raw, view=ACES, view_exact=True)
+    assert np.abs(out.astype(int) - exact.astype(int)).mean() < 0.5
+    # the view's greys stay grey
+    g = out[100:110, 5:60].reshape(-1, 3).astype(int)
+    assert np.abs(g[:, 0] - g[:, 1]).max() <= 2 and np.abs(g[:, 2] - g[:, 1]).max() <= 2
+
+
+def test_view_errors():
+    assert ACES in list_views()
+    with pytest.raises(UnknownMethodError, match="Un-tone-mapped"):
+        get_preset("default").replace(view="Filmic")
+    with pytest.raises(ConfigError, match="tone curve"):
+        get_preset("default").replace(view=ACES, tonemap="agx")
