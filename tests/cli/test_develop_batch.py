@@ -91,5 +91,6 @@ def test_real_files_as_a_subprocess(shared, tmp_path):
         assert img.shape == (h, w, 3) and img.dtype == np.uint16, stem
         assert attrs.get("Software", "").startswith("rawfield")
     _, attrs = read_image(out / "lg_g4_linear_lossy.tif")
-    assert attrs["Make"] == "LG Mobile" and attrs["FNumber"] == pytest.approx(1.8) and attrs["ExposureTime"] == pytest.approx(0.0005)
+    assert attrs["Make"] == "LG Mobile" and attrs["FNumber"] == pytest.approx(1.8)
+    assert attrs["ExposureTime"] == pytest.approx(0.0005)
     assert not (out / "gopro_hero6.tif").exists()
