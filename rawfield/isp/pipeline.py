@@ -247,9 +247,10 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, **s
 
         lin = develop(raw, cfg.replace(view=None, encoding="linear", bits=32), fast=fast)
         return apply_view(lin, cfg.view, cfg.display, cfg.space, bits=cfg.bits, exact=cfg.view_exact)
-    if fast and raw.cfa is not None and raw.black_periodic and min(raw.height, raw.width) >= 2 and _fast.can_fuse(cfg):
+    if fast and raw.cfa is not None and raw.black_periodic and min(raw.height, raw.width) >= 4 and _fast.can_fuse(cfg):
         p = pipe.resolve(raw)
-        out = _fast.fused_bilinear(raw.data[0].numpy(), raw.cfa, np.reshape(raw.black_level_2x2(), (2, 2)),
+        kernel = _fast.fused_menon if cfg.demosaic == "menon2007" else _fast.fused_bilinear
+        out = kernel(raw.data[0].numpy(), raw.cfa, np.reshape(raw.black_level_2x2(), (2, 2)),
                                    np.reshape(raw.white_level_2x2(), (2, 2)), p.wb_gains, p.matrix, p.ev,
                                    cfg.clip_highlights, tonemap_name=cfg.tonemap, encoding=cfg.encoding,
                                    bits=cfg.bits)

@@ -14,25 +14,47 @@ from rawfield.isp.display import apply_view, list_views
 ACES = "ACES 2.0 - SDR 100 nits (Rec.709)"
 
 
+@pytest.mark.parametrize("demosaic", ["bilinear", "menon2007"])
 @pytest.mark.parametrize("cfa", ["RGGB", "BGGR", "GRBG", "GBRG"])
 @pytest.mark.parametrize("settings,tol", [({}, 1), ({"tonemap": "hable", "ev": 1.0}, 1),
                                           ({"tonemap": "aces_narkowicz2015"}, 1), ({"bits": 16}, 8),
                                           ({"encoding": "linear", "bits": 32, "clip_highlights": False}, 1e-5)])
-def test_fused_equals_staged(synthetic_dng, cfa, settings, tol):
+def test_fused_equals_staged(synthetic_dng, demosaic, cfa, settings, tol):
     raw = read_raw(synthetic_dng(cfa, read_noise=1e-4, shot_noise=1e-4, ev=0.8))  # noisy, with clipped highlights
     assert bool(raw.saturated.any())
-    staged = develop(raw, demosaic="bilinear", fast=False, **settings)
-    fused = develop(raw, demosaic="bilinear", **settings)
+    staged = develop(raw, demosaic=demosaic, fast=False, **settings)
+    fused = develop(raw, demosaic=demosaic, **settings)
     assert fused.dtype == staged.dtype and fused.shape == staged.shape
-    assert np.abs(fused.astype(np.float64) - staged.astype(np.float64)).max() <= tol
+    diff = np.abs(fused.astype(np.float64) - staged.astype(np.float64))
+    if demosaic == "menon2007" and fused.dtype == np.float32:
+        # float32 sums in another order can flip a tied H/V decision: rare, and bounded
+        assert (diff > tol).mean() < 1e-3 and diff.max() < 0.05
+    else:
+        assert diff.max() <= tol
 
 
-@pytest.mark.parametrize("shape", [(2, 2), (3, 5), (7, 2), (33, 70)])
-def test_fused_odd_and_tiny_sizes(shape, rng):
+@pytest.mark.parametrize("demosaic", ["bilinear", "menon2007"])
+@pytest.mark.parametrize("shape", [(2, 2), (3, 5), (7, 2), (4, 4), (5, 9), (33, 70)])
+def test_fused_odd_and_tiny_sizes(shape, demosaic, rng):
     raw = read_bayer_array(rng.integers(0, 4000, shape), cfa="GBRG", black=100, white=4095, wb=[2, 1, 1.5])
-    a = develop(raw, demosaic="bilinear", encoding="linear", bits=32, fast=False)
-    b = develop(raw, demosaic="bilinear", encoding="linear", bits=32)
+    a = develop(raw, demosaic=demosaic, encoding="linear", bits=32, fast=False)
+    b = develop(raw, demosaic=demosaic, encoding="linear", bits=32)
     np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+@pytest.mark.parametrize("cfa", ["RGGB", "GRBG"])
+@pytest.mark.parametrize("refining", [True, False])
+def test_numba_menon_matches_torch_menon(shared, cfa, refining):
+    """On the Lighthouse CFA (real detail): the numba passes equal the torch implementation."""
+    import torch
+
+    from rawfield.imageio import read_image
+    from rawfield.isp.demosaic import menon2007
+
+    cfa_img = read_image(shared("demosaic", "lighthouse", f"Lighthouse_CFA_{cfa}.exr"), float32=True)[0][..., 0]
+    ref = menon2007(torch.from_numpy(np.ascontiguousarray(cfa_img))[None], cfa, refining=refining).numpy()
+    ours = np.stack(fast_mod.menon_planes(cfa_img, cfa, refining))
+    assert np.abs(ours - ref).max() < 1e-4
 
 
 def test_fast_path_only_where_it_is_exact(synthetic_dng, monkeypatch):
@@ -40,7 +62,7 @@ def test_fast_path_only_where_it_is_exact(synthetic_dng, monkeypatch):
     monkeypatch.setattr(fast_mod, "fused_bilinear", lambda *a, **k: calls.append(1) or (_ for _ in ()).throw(
         AssertionError("fused path must not run")))
     raw = read_raw(synthetic_dng())
-    develop(raw, demosaic="menon2007")
+    develop(raw, demosaic="malvar2004")
     develop(raw, demosaic="bilinear", tonemap="agx")  # not per-channel: staged
     develop(raw, demosaic="bilinear", defects=True)
     assert calls == []
