@@ -107,6 +107,8 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
             "FNumber": md.f_number, "Exif:PhotographicSensitivity": int(md.iso) if md.iso else None,
             "Exif:FocalLength": md.focal_length, "Software": f"rawfield {__version__}",
             "rawfield:wb_gains": [float(v) for v in params.wb_gains],
+            "rawfield:colorspace": (f"{cfg.space} linear" if cfg.encoding == "linear" and cfg.view is None
+                                    else f"{cfg.space} {cfg.view or cfg.encoding}"),
         }
         if fmt == "exr":
             attrs["chromaticities"] = _chromaticities(cfg.space)

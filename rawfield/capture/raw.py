@@ -27,7 +27,8 @@ class RawImage:
     Attributes:
         data: float32 ``(1, H, W)`` Bayer mosaic of the visible area, or ``(3, H, W)`` linear RGB.
         black: float32 black level broadcastable to ``data``: a per-pixel ``(1, H, W)`` map for
-            Bayer data, ``(3, 1, 1)`` per channel for linear data.
+            Bayer data whose CFA sites differ, ``(1, 1, 1)`` when they agree, ``(3, 1, 1)`` per
+            channel for linear data.
         white: float32 white (saturation) level, same broadcasting as ``black``.
         cfa: canonical Bayer name, or None for linear (no-CFA) data.
         metadata: :class:`CameraMetadata`.
@@ -157,14 +158,14 @@ def read_raw(path: str | Path) -> RawImage:
         data = torch.from_numpy(visible.astype(np.float32))[None]
         h, w = data.shape[-2:]
         tile = torch.from_numpy(np.ascontiguousarray(colors[:2, :2]).astype(np.int64))  # colour index per 2x2 site
-        black = tile_pattern(torch.from_numpy(black_pc)[tile], h, w)[None]
+        black = _site_map(torch.from_numpy(black_pc)[tile], h, w)
         if white_pc is not None and any(white_pc):
-            white = tile_pattern(torch.from_numpy(np.asarray(white_pc, dtype=np.float32))[tile], h, w)[None]
+            white = _site_map(torch.from_numpy(np.asarray(white_pc, dtype=np.float32))[tile], h, w)
         else:
             white = torch.full((1, 1, 1), white_level)
         deltas = _black_deltas(tags, h, w)
         if deltas is not None:
-            black = black + deltas
+            black = black.expand(1, h, w) + deltas
     else:
         rgb = visible[..., :3] if visible.ndim == 3 else np.repeat(visible[..., None], 3, -1)
         data = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)).astype(np.float32))
@@ -175,6 +176,13 @@ def read_raw(path: str | Path) -> RawImage:
     periodic = cfa is None or _black_deltas(tags, *data.shape[-2:]) is None
     return RawImage(data=data, black=black, white=white, cfa=cfa, metadata=metadata, path=path,
                     black_periodic=periodic)
+
+
+def _site_map(values: torch.Tensor, h: int, w: int) -> torch.Tensor:
+    """A 2x2 per-site level as ``(1, 1, 1)`` when all four agree (no per-pixel map), else ``(1, H, W)``."""
+    if bool((values == values.flatten()[0]).all()):
+        return values.flatten()[:1].reshape(1, 1, 1).clone()
+    return tile_pattern(values, h, w)[None]
 
 
 def _black_deltas(tags: dict, h: int, w: int) -> torch.Tensor | None:

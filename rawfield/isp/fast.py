@@ -38,11 +38,12 @@ def _refl(i: int, n: int) -> int:
     return np.int64(min(max(i, 0), n - 1))
 
 
-@njit(inline="always")
+@njit(inline="always", fastmath=True)
 def _fill_row(raw, y, w, black, scale, clip_hi, buf):
     """Normalised, white-balanced, clipped row ``y`` into ``buf[1 : w + 1]`` with mirrored ends."""
     p = y & 1
     b0, b1, s0, s1 = black[p, 0], black[p, 1], scale[p, 0], scale[p, 1]
+    clip_hi = np.float32(clip_hi)
     for x in range(0, w - 1, 2):
         buf[x + 1] = min((raw[y, x] - b0) * s0, clip_hi)
         buf[x + 2] = min((raw[y, x + 1] - b1) * s1, clip_hi)
@@ -52,47 +53,61 @@ def _fill_row(raw, y, w, black, scale, clip_hi, buf):
     buf[w + 1] = buf[w - 1] if w > 1 else buf[w]
 
 
+@njit(inline="always", fastmath=True)
+def _bilinear_row(up, mid, down, w, gp, a, g, c):
+    """Bilinear demosaic of one row from three normalised row buffers into three planes:
+    ``a`` = this row's non-green colour, ``g`` = green, ``c`` = the other rows' non-green colour.
+    ``gp`` is the parity of the green sites in this row. Branch-free loops over each site kind."""
+    for x in range(gp, w, 2):  # green sites: a from left/right, c from above/below
+        a[x] = 0.5 * (mid[x] + mid[x + 2])
+        g[x] = mid[x + 1]
+        c[x] = 0.5 * (up[x + 1] + down[x + 1])
+    for x in range(1 - gp, w, 2):  # a sites: green from 4 neighbours, c from the diagonals
+        a[x] = mid[x + 1]
+        g[x] = 0.25 * (mid[x] + mid[x + 2] + up[x + 1] + down[x + 1])
+        c[x] = 0.25 * (up[x] + up[x + 2] + down[x] + down[x + 2])
+
+
 @njit(inline="always")
-def _bilinear_row(up, mid, down, y, w, cidx, rgb_row):
-    """Bilinear demosaic of one row from three normalised row buffers → ``rgb_row (w, 3)``."""
-    for x in range(w):
-        c0 = cidx[y & 1, x & 1]
-        centre = mid[x + 1]
-        horiz = 0.5 * (mid[x] + mid[x + 2])
-        vert = 0.5 * (up[x + 1] + down[x + 1])
-        if c0 == 1:  # green site: the colour left/right and the one above/below
-            rgb_row[x, 1] = centre
-            rgb_row[x, cidx[y & 1, (x + 1) & 1]] = horiz
-            rgb_row[x, cidx[(y + 1) & 1, x & 1]] = vert
-        else:  # red or blue site: green from the 4 neighbours, the other colour from the diagonals
-            rgb_row[x, c0] = centre
-            rgb_row[x, 1] = 0.5 * (horiz + vert)
-            rgb_row[x, 2 - c0] = 0.25 * (up[x] + up[x + 2] + down[x] + down[x + 2])
+def _row_layout(cidx, y):
+    """(green parity, matrix column order) of row ``y``: planes (a, g, c) → camera (R, G, B)."""
+    p = y & 1
+    gp = 0 if cidx[p, 0] == 1 else 1
+    ca = cidx[p, 1 - gp]
+    cc = cidx[1 - p, gp]
+    return gp, ca, cc
 
 
 _BLOCK = 32  # rows per parallel work item: each raw row is normalised once per block, not thrice
 
 
-@njit(parallel=True, nogil=True, cache=True)
+@njit(parallel=True, nogil=True, cache=True, fastmath=True, error_model="numpy")
 def _fused_display(raw, cidx, black, scale, clip_hi, m, lut, lut_scale, out):
     h, w = raw.shape
     n = lut.shape[0] - 1
     for blk in prange((h + _BLOCK - 1) // _BLOCK):
         bufs = np.empty((3, w + 2), np.float32)
-        rgb = np.empty((w, 3), np.float32)
+        pa, pg, pc = np.empty(w, np.float32), np.empty(w, np.float32), np.empty(w, np.float32)
         y0 = blk * _BLOCK
         _fill_row(raw, _refl(y0 - 1, h), w, black, scale, clip_hi, bufs[0])
         _fill_row(raw, y0, w, black, scale, clip_hi, bufs[1])
         for y in range(y0, min(y0 + _BLOCK, h)):
             k = y - y0
             _fill_row(raw, _refl(y + 1, h), w, black, scale, clip_hi, bufs[(k + 2) % 3])
-            _bilinear_row(bufs[k % 3], bufs[(k + 1) % 3], bufs[(k + 2) % 3], y, w, cidx, rgb)
+            gp, ca, cc = _row_layout(cidx, y)
+            _bilinear_row(bufs[k % 3], bufs[(k + 1) % 3], bufs[(k + 2) % 3], w, gp, pa, pg, pc)
+            m0a, m0g, m0c = m[0, ca] * lut_scale, m[0, 1] * lut_scale, m[0, cc] * lut_scale
+            m1a, m1g, m1c = m[1, ca] * lut_scale, m[1, 1] * lut_scale, m[1, cc] * lut_scale
+            m2a, m2g, m2c = m[2, ca] * lut_scale, m[2, 1] * lut_scale, m[2, cc] * lut_scale
+            half, zero, top = np.float32(0.5), np.float32(0.0), np.float32(n)
             for x in range(w):
-                r, g, b = rgb[x, 0], rgb[x, 1], rgb[x, 2]
-                for c in range(3):
-                    t = (m[c, 0] * r + m[c, 1] * g + m[c, 2] * b) * lut_scale + np.float32(0.5)
-                    i = 0 if t < 0 else (n if t >= n else np.int64(t))
-                    out[y, x, c] = lut[i]
+                va, vg, vc = pa[x], pg[x], pc[x]
+                t0 = min(max(m0a * va + m0g * vg + m0c * vc + half, zero), top)
+                t1 = min(max(m1a * va + m1g * vg + m1c * vc + half, zero), top)
+                t2 = min(max(m2a * va + m2g * vg + m2c * vc + half, zero), top)
+                out[y, x, 0] = lut[np.int64(t0)]
+                out[y, x, 1] = lut[np.int64(t1)]
+                out[y, x, 2] = lut[np.int64(t2)]
 
 
 @njit(parallel=True, nogil=True, cache=True)
@@ -100,18 +115,19 @@ def _fused_linear(raw, cidx, black, scale, clip_hi, m, out):
     h, w = raw.shape
     for blk in prange((h + _BLOCK - 1) // _BLOCK):
         bufs = np.empty((3, w + 2), np.float32)
-        rgb = np.empty((w, 3), np.float32)
+        pa, pg, pc = np.empty(w, np.float32), np.empty(w, np.float32), np.empty(w, np.float32)
         y0 = blk * _BLOCK
         _fill_row(raw, _refl(y0 - 1, h), w, black, scale, clip_hi, bufs[0])
         _fill_row(raw, y0, w, black, scale, clip_hi, bufs[1])
         for y in range(y0, min(y0 + _BLOCK, h)):
             k = y - y0
             _fill_row(raw, _refl(y + 1, h), w, black, scale, clip_hi, bufs[(k + 2) % 3])
-            _bilinear_row(bufs[k % 3], bufs[(k + 1) % 3], bufs[(k + 2) % 3], y, w, cidx, rgb)
-            for x in range(w):
-                r, g, b = rgb[x, 0], rgb[x, 1], rgb[x, 2]
-                for c in range(3):
-                    out[y, x, c] = m[c, 0] * r + m[c, 1] * g + m[c, 2] * b
+            gp, ca, cc = _row_layout(cidx, y)
+            _bilinear_row(bufs[k % 3], bufs[(k + 1) % 3], bufs[(k + 2) % 3], w, gp, pa, pg, pc)
+            for c in range(3):
+                ma, mg, mc = m[c, ca], m[c, 1], m[c, cc]
+                for x in range(w):
+                    out[y, x, c] = ma * pa[x] + mg * pg[x] + mc * pc[x]
 
 
 @njit(parallel=True, nogil=True, cache=True)
