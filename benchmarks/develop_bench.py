@@ -55,7 +55,7 @@ def speed_table(path: Path, repeats: int) -> dict[str, float]:
     for alg in ("AHD", "LINEAR"):
         algo = getattr(rawpy.DemosaicAlgorithm, alg)
         with rawpy.imread(str(path)) as r:
-            r.raw_image_visible  # decode before timing
+            _ = r.raw_image_visible  # decode before timing
             t[f"rawpy postprocess {alg}"] = best(lambda r=r, a=algo: r.postprocess(
                 demosaic_algorithm=a, user_wb=wb, output_bps=8, no_auto_bright=True), repeats)
 
@@ -198,7 +198,8 @@ def main() -> None:
     for section in ("kodak24_cpsnr_db", "jobs", "peak_memory", "ocio_aces2"):
         if section in res:
             lines += [f"## {section}", "", "| | |", "|---|---|"]
-            lines += [f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |" for k, v in res[section].items()]
+            lines += [f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |"
+                      for k, v in res[section].items()]
             lines.append("")
     (args.out / "develop_bench.md").write_text("\n".join(lines))
     print("\n".join(lines))

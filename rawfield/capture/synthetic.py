@@ -15,19 +15,7 @@ import torch
 
 from rawfield import _lazy
 from rawfield.capture.dng import write_dng
-from rawfield.isp.unprocess import unprocess
-
-# A plausible sensor: the rose14bit capture's D65 ColorMatrix2 (see ../shared/data/README.md).
-DEFAULT_XYZ_TO_CAMERA = np.array([[0.9020, -0.2890, -0.0715], [-0.4535, 1.2436, 0.2348], [-0.0934, 0.1919, 0.7086]])
-
-
-def normalised_colour_matrix(xyz_to_camera: np.ndarray) -> np.ndarray:
-    """Scale an XYZ→camera matrix so that the D65 white (Y = 1) gives a neutral whose largest
-    component is 1 (the DNG convention: white at the white level)."""
-    from rawfield.isp.camera_colour import D65_XY, xy_to_xyz
-
-    m = np.asarray(xyz_to_camera, dtype=np.float64)
-    return m / (m @ xy_to_xyz(D65_XY)).max()
+from rawfield.isp.simulate import DEFAULT_XYZ_TO_CAMERA
 
 
 def colorchecker_linear_srgb() -> np.ndarray:
@@ -59,27 +47,32 @@ def test_chart(height: int = 400, width: int = 600) -> torch.Tensor:
     return img
 
 
+def write_capture(path: str | Path, capture, camera, **dng_kw) -> Path:
+    """Write a :class:`rawfield.isp.simulate.Capture` as a DNG with the tags a reader needs:
+    CFA, black/white level, AsShotNeutral, D65 ColorMatrix, NoiseProfile (the noise at this ISO),
+    exposure time, ISO and f-number."""
+    st = capture.settings
+    return write_dng(path, capture.counts, cfa=camera.cfa, black_level=camera.black_level,
+                     white_level=camera.white_level, as_shot_neutral=capture.neutral,
+                     color_matrix=camera.xyz_to_camera, calibration_illuminant=21,
+                     noise_profile=list(zip(capture.noise.shot, capture.noise.read, strict=True)),
+                     exposure_time=st.shutter, iso=st.iso, f_number=st.f_number,
+                     focal_length=camera.focal_length_mm, make=camera.make, model=camera.model, **dng_kw)
+
+
 def write_synthetic_dng(path: str | Path, scene: torch.Tensor | None = None, *, cfa: str = "RGGB",
                         xyz_to_camera: np.ndarray = DEFAULT_XYZ_TO_CAMERA, ev: float = -0.5,
                         black_level: int = 512, white_level: int = 16383, read_noise: float = 2e-5,
-                        shot_noise: float = 5e-5, seed: int = 0, exposure_time: float = 1 / 100,
-                        iso: float = 100, **dng_kw) -> Path:
-    """Unprocess ``scene`` (linear sRGB ``(3, H, W)``, default :func:`test_chart`) into a 14-bit DNG.
+                        shot_noise: float = 5e-5, seed: int = 0, iso: float = 100, **dng_kw) -> Path:
+    """Simulate a capture of ``scene`` (linear sRGB ``(3, H, W)``, default :func:`test_chart`) ``ev``
+    stops under the reference exposure, with Poisson-Gaussian noise (variance ``shot·x + read``,
+    Foi 2008), and write it as a 14-bit DNG whose as-shot develop reproduces the scene."""
+    from rawfield.isp.noise import NoiseModel
+    from rawfield.isp.simulate import Camera, CaptureSettings, Scene, simulate_capture
 
-    Adds Poisson-Gaussian noise (variance ``shot·x + read`` in normalised units, Foi 2008), writes
-    the matching NoiseProfile, AsShotNeutral and D65 ColorMatrix, so that developing the file with
-    as-shot white balance reproduces the scene.
-    """
     scene = test_chart() if scene is None else scene
-    xyz_to_camera = normalised_colour_matrix(xyz_to_camera)
-    raw, neutral = unprocess(scene, xyz_to_camera=xyz_to_camera, cfa=cfa, ev=ev)
-    rng = torch.Generator().manual_seed(seed)
-    x = raw.clamp_min(0.0)
-    noisy = x + torch.randn(x.shape, generator=rng) * torch.sqrt(shot_noise * x + read_noise)
-    counts = black_level + noisy * (white_level - black_level)
-    data = counts.round().clamp(0, white_level).to(torch.int32).numpy().astype(np.uint16)
-    data = data[0] if cfa is not None else np.ascontiguousarray(data.transpose(1, 2, 0))
-    return write_dng(path, data, cfa=cfa, black_level=black_level, white_level=white_level,
-                     as_shot_neutral=neutral, color_matrix=xyz_to_camera, calibration_illuminant=21,
-                     noise_profile=[(shot_noise, read_noise)] * 3, exposure_time=exposure_time, iso=iso,
-                     **dng_kw)
+    camera = Camera(xyz_to_camera=xyz_to_camera, cfa=cfa, black_level=black_level, white_level=white_level,
+                    noise=NoiseModel(shot=[shot_noise] * 3, read=[read_noise] * 3), base_iso=iso,
+                    make=dng_kw.pop("make", "rawfield"), model=dng_kw.pop("model", "Synthetic"))
+    settings = CaptureSettings(shutter=2.0**ev / 100, iso=iso, reference_shutter=1 / 100, seed=seed)
+    return write_capture(path, simulate_capture(Scene(scene), camera, settings), camera, **dng_kw)

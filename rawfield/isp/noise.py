@@ -175,35 +175,54 @@ class NoiseModel:
 
     def sample(self, x: torch.Tensor, cfa: str | None = None, *, generator: torch.Generator | None = None,
                exact_poisson: bool = True) -> torch.Tensor:
-        """A noisy capture of the clean normalised signal ``x`` (``(..., C, H, W)``); only the
-        non-zero terms are computed. Seeded by ``generator``."""
+        """A noisy capture of the clean normalised signal ``x`` (``(..., C, H, W)``): the functions of
+        :data:`NOISE_TERMS` for the non-zero terms only, in :meth:`terms` order. Seeded by ``generator``."""
         check_image(x, "noise sample")
         y = x.clamp_min(0)
-        terms = self.terms()
-        if "prnu" in terms or "dsnu" in terms:
-            gain, offset = self.fixed_pattern(tuple(x.shape[-3:]), x.dtype)
-        if "prnu" in terms:
-            y = y * gain
-        a, b = self._maps(x, cfa)
-        if "shot" in terms:
-            if exact_poisson:
-                safe = a.clamp_min(1e-12)
-                y = torch.where(a > 0, torch.poisson(y / safe, generator=generator) * safe, y)
-            else:
-                y = y + torch.sqrt(a * y) * torch.randn(y.shape, generator=generator, dtype=y.dtype)
-        if "read" in terms:
-            y = y + torch.sqrt(b) * torch.randn(y.shape, generator=generator, dtype=y.dtype)
-        if "dsnu" in terms:
-            y = y + offset
-        if "row" in terms:
-            rows = torch.randn((*y.shape[:-1], 1), generator=generator, dtype=y.dtype)
-            y = y + math.sqrt(self.row) * rows
-        if "clip" in terms:
-            y = y.clamp(max=1.0)
-        if "quantise" in terms:
-            q = 2**self.bits - 1
-            y = torch.round(y * q) / q
+        for name in self.terms():
+            y = NOISE_TERMS[name](y, self, cfa, generator, exact_poisson)
         return y
+
+
+def _prnu(y, model: NoiseModel, cfa, generator, exact):
+    gain, _ = model.fixed_pattern(tuple(y.shape[-3:]), y.dtype)
+    return y * gain
+
+
+def _shot(y, model: NoiseModel, cfa, generator, exact):
+    a, _ = model._maps(y, cfa)
+    if exact:
+        safe = a.clamp_min(1e-12)
+        return torch.where(a > 0, torch.poisson(y.clamp_min(0) / safe, generator=generator) * safe, y)
+    return y + torch.sqrt(a * y.clamp_min(0)) * torch.randn(y.shape, generator=generator, dtype=y.dtype)
+
+
+def _read(y, model: NoiseModel, cfa, generator, exact):
+    _, b = model._maps(y, cfa)
+    return y + torch.sqrt(b) * torch.randn(y.shape, generator=generator, dtype=y.dtype)
+
+
+def _dsnu(y, model: NoiseModel, cfa, generator, exact):
+    _, offset = model.fixed_pattern(tuple(y.shape[-3:]), y.dtype)
+    return y + offset
+
+
+def _row(y, model: NoiseModel, cfa, generator, exact):
+    rows = torch.randn((*y.shape[:-1], 1), generator=generator, dtype=y.dtype)
+    return y + math.sqrt(model.row) * rows
+
+
+def _clip(y, model: NoiseModel, cfa, generator, exact):
+    return y.clamp(max=1.0)
+
+
+def _quantise(y, model: NoiseModel, cfa, generator, exact):
+    q = 2**model.bits - 1
+    return torch.round(y * q) / q
+
+
+NOISE_TERMS = {"prnu": _prnu, "shot": _shot, "read": _read, "dsnu": _dsnu, "row": _row, "clip": _clip,
+               "quantise": _quantise}
 
 
 # -- generalised Anscombe transform --------------------------------------------------------------

@@ -1,0 +1,124 @@
+"""Noise calibration: photon transfer (Janesick 2007, *Photon Transfer*; Foi et al. 2008).
+
+Two ways to measure ``var = shot·x + read`` per CFA channel, in normalised units (0 = black,
+1 = white):
+
+- :func:`fit_burst`: a burst of N frames of a static scene. Per pixel, the temporal mean and the
+  unbiased temporal variance; pixels binned by mean (per channel); a weighted least-squares line
+  through the bins (weights ∝ pixels per bin / variance², the variance of a sample variance).
+- :func:`fit_flat_pairs`: pairs of flat fields at several levels plus dark pairs: the variance
+  of half the difference of a pair removes fixed-pattern noise.
+
+Saturated bins (mean above ``max_level``) and empty bins are excluded; too little data raises
+:class:`CalibrationError` instead of returning NaN.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rawfield.errors import CalibrationError
+
+CHANNELS = ("R", "G", "B")
+
+
+@dataclass
+class NoiseFit:
+    """Per-channel fit: ``shot`` (variance per unit signal) and ``read`` (variance), with the bins used."""
+
+    shot: dict[str, float]
+    read: dict[str, float]
+    iso: float | None = None
+    frames: int = 0
+    bins: dict[str, list[tuple[float, float, int]]] = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        return {"iso": self.iso, "frames": self.frames,
+                "noise": {c: {"shot": self.shot[c], "read": self.read[c]} for c in CHANNELS}}
+
+    def model(self):
+        from rawfield.isp.noise import NoiseModel
+
+        return NoiseModel(shot=[max(self.shot[c], 0.0) for c in CHANNELS],
+                          read=[max(self.read[c], 0.0) for c in CHANNELS])
+
+
+def _channel_index(cfa: str | None, h: int, w: int) -> np.ndarray:
+    if cfa is None:
+        raise CalibrationError("noise calibration needs Bayer frames (one colour per pixel)")
+    from rawfield.isp.cfa import channel_index
+
+    tile = channel_index(cfa).numpy()
+    return np.tile(tile, (h // 2 + 1, w // 2 + 1))[:h, :w]
+
+
+def _wls_line(means: np.ndarray, variances: np.ndarray, counts: np.ndarray) -> tuple[float, float]:
+    """Weighted least squares ``v = a·m + b`` with weights ``n / v²`` (iterated once on the fit)."""
+    w = counts / np.maximum(variances, 1e-20) ** 2
+    for _ in range(3):
+        A = np.stack([means, np.ones_like(means)], 1) * np.sqrt(w)[:, None]
+        a, b = np.linalg.lstsq(A, variances * np.sqrt(w), rcond=None)[0]
+        model = np.maximum(a * means + b, 1e-20)
+        w = counts / model**2
+    return float(a), float(b)
+
+
+def _fit_binned(mean: np.ndarray, var: np.ndarray, chan: np.ndarray, n_bins: int, max_level: float,
+                min_pixels: int) -> tuple[dict, dict, dict]:
+    shot, read, bins = {}, {}, {}
+    for ci, name in enumerate(CHANNELS):
+        sel = (chan == ci) & (mean < max_level) & np.isfinite(var)
+        m, v = mean[sel], var[sel]
+        if m.size < min_pixels:
+            raise CalibrationError(f"channel {name}: only {m.size} usable pixels",
+                                   hint="use more or larger frames, and avoid saturated scenes")
+        edges = np.unique(np.quantile(m, np.linspace(0, 1, n_bins + 1)))
+        idx = np.clip(np.searchsorted(edges, m, side="right") - 1, 0, len(edges) - 2)
+        cnt = np.bincount(idx, minlength=len(edges) - 1)
+        ok = cnt >= max(min_pixels // n_bins, 8)
+        bm = np.bincount(idx, m, len(edges) - 1)[ok] / cnt[ok]
+        bv = np.bincount(idx, v, len(edges) - 1)[ok] / cnt[ok]
+        if ok.sum() < 3 or np.ptp(bm) <= 0:
+            raise CalibrationError(f"channel {name}: the signal does not span enough levels to fit a line",
+                                   hint="use a scene with dark and bright areas, or flat fields at several levels")
+        a, b = _wls_line(bm, bv, cnt[ok].astype(float))
+        shot[name], read[name] = a, b
+        bins[name] = [(float(x), float(y), int(c)) for x, y, c in zip(bm, bv, cnt[ok], strict=True)]
+    return shot, read, bins
+
+
+def fit_burst(frames: np.ndarray, cfa: str, *, n_bins: int = 64, max_level: float = 0.95, iso: float | None = None,
+              min_pixels: int = 2000) -> NoiseFit:
+    """Fit shot/read noise from a burst ``(N, H, W)`` of normalised Bayer frames of a static scene."""
+    f = np.asarray(frames, dtype=np.float64)
+    if f.ndim != 3 or f.shape[0] < 2:
+        raise CalibrationError(f"need a burst of at least 2 frames (N, H, W), got shape {f.shape}",
+                               hint="8 or more frames give a tight fit")
+    if not np.all(np.isfinite(f)):
+        raise CalibrationError("frames hold NaN or inf")
+    mean = f.mean(0)
+    var = f.var(0, ddof=1)
+    chan = _channel_index(cfa, *mean.shape)
+    shot, read, bins = _fit_binned(mean.ravel(), var.ravel(), chan.ravel(), n_bins, max_level, min_pixels)
+    return NoiseFit(shot, read, iso, f.shape[0], bins)
+
+
+def fit_flat_pairs(pairs: list[tuple[np.ndarray, np.ndarray]], cfa: str, *, n_bins: int = 64,
+                   max_level: float = 0.95, iso: float | None = None, min_pixels: int = 2000) -> NoiseFit:
+    """Fit from pairs of normalised frames ``(A, B)`` of the same flat (or dark) field at several
+    levels: per pixel mean ``(A + B) / 2`` and variance ``(A − B)² / 2`` (fixed pattern cancels)."""
+    if len(pairs) < 2:
+        raise CalibrationError("need flat-field pairs at two or more levels (a dark pair counts)")
+    means, vars_, chans = [], [], []
+    for a, b in pairs:
+        a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+        if a.shape != b.shape:
+            raise CalibrationError(f"a pair has frames of different sizes {a.shape} and {b.shape}")
+        means.append(((a + b) / 2).ravel())
+        vars_.append(((a - b) ** 2 / 2).ravel())
+        chans.append(_channel_index(cfa, *a.shape).ravel())
+    shot, read, bins = _fit_binned(np.concatenate(means), np.concatenate(vars_), np.concatenate(chans), n_bins,
+                                   max_level, min_pixels)
+    return NoiseFit(shot, read, iso, 2 * len(pairs), bins)
