@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -234,12 +235,6 @@ def anscombe(z: torch.Tensor, gain: float = 1.0, sigma: float = 0.0) -> torch.Te
     return (2.0 / gain) * torch.sqrt(arg.clamp_min(0.0))
 
 
-@dataclass
-class _InverseTable:
-    d: np.ndarray
-    x: np.ndarray
-
-
 def _expected_gat(x: np.ndarray, gain: float, sigma: float) -> np.ndarray:
     """E[anscombe(z)] for z = gain·Poisson(x/gain) + N(0, sigma²), by summing the Poisson pmf and
     Gauss–Hermite quadrature over the Gaussian (the 'exact' forward map of Mäkitalo & Foi 2013)."""
@@ -256,13 +251,18 @@ def _expected_gat(x: np.ndarray, gain: float, sigma: float) -> np.ndarray:
     return np.einsum("nk,nkq,q->n", pmf, f, weights)
 
 
+@lru_cache(maxsize=32)
+def _inverse_table(gain: float, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    xs = np.concatenate([[0.0], np.geomspace(1e-4, 400.0, 600)]) * max(gain, 1e-12)
+    return xs, np.maximum.accumulate(_expected_gat(xs, gain, sigma))  # monotone for interpolation
+
+
 def inverse_anscombe(d: torch.Tensor, gain: float = 1.0, sigma: float = 0.0) -> torch.Tensor:
     """Exact unbiased inverse of :func:`anscombe` (Mäkitalo & Foi 2013): the ``x`` whose expected
-    transformed value is ``d``, tabulated numerically and interpolated (monotone), with the
-    asymptotic algebraic inverse beyond the table. ``d`` is in transformed units."""
-    xs = np.concatenate([[0.0], np.geomspace(1e-4, 400.0, 600)]) * max(gain, 1e-12) + 0.0
-    ed = _expected_gat(xs, gain, sigma)
-    ed = np.maximum.accumulate(ed)  # monotone for interpolation
+    transformed value is ``d``, i.e. ``inverse(E[anscombe(z) | x]) = x`` — apply it to a denoised
+    (expected) value, not to single noisy samples. Tabulated numerically and interpolated
+    (monotone), with the algebraic inverse beyond the table (where the two agree)."""
+    xs, ed = _inverse_table(float(gain), float(sigma))
     dn = d.detach().cpu().numpy().astype(np.float64)
     x = np.interp(dn, ed, xs)
     algebraic = ((dn * gain / 2.0) ** 2 - 0.375 * gain**2 - sigma**2) / gain

@@ -9,7 +9,7 @@ effect          runs when                                               model
 ==============  ======================================================  ============================
 exposure        shutter × ISO gain differs from the reference           linear scaling
 defocus         a finite f-number, a depth map, and a circle of         thin lens, layered disc
-                confusion ≥ 0.25 px somewhere                           blur (normalised gather)
+                confusion ≥ 0.25 px somewhere                           blur, composited far→near
 motion_blur     camera motion during the exposure ≥ 0.25 px             linear motion kernel
 vignetting      the camera has a non-zero falloff profile               1 + k1 r² + k2 r⁴
 camera_colour   always (scene RGB → camera RGB, inverse white balance)  :func:`unprocess`
@@ -194,21 +194,27 @@ def _blur(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
 
 
 def _defocus(x: torch.Tensor, ctx: dict[str, Any]) -> torch.Tensor:
-    """Layered thin-lens defocus: pixels grouped by blur diameter (0.5 px steps), each layer
-    blurred by its disc, and layers recombined by normalised gathering (no dark halos)."""
-    coc = circle_of_confusion_px(ctx["scene"].depth.to(x), ctx["camera"], ctx["settings"])
+    """Layered thin-lens defocus (e.g. Lee et al. 2009, "Depth-of-field rendering with multiview
+    synthesis"): pixels grouped by depth into layers of equal blur (0.5 px steps), each layer
+    blurred by its disc (colour normalised by its blurred coverage), then composited far to near
+    with the blurred coverage as alpha, so a sharp foreground is never washed over by the
+    background's blur."""
+    depth = ctx["scene"].depth.to(x)
+    coc = circle_of_confusion_px(depth, ctx["camera"], ctx["settings"])
     levels = torch.round(coc * 2) / 2
-    num = torch.zeros_like(x)
-    den = torch.zeros_like(x[:1])
-    for d in torch.unique(levels).tolist():
+    out = torch.zeros_like(x)
+    keys = sorted({(float(levels[m].mean()), float(depth[m].mean()))
+                   for m in [(levels == d) for d in torch.unique(levels)]}, key=lambda t: -t[1])
+    for d, _ in keys:
         mask = (levels == d).to(x)[None]
         if d < _MIN_EFFECT_PX:
-            num, den = num + x * mask, den + mask
+            out = x * mask + out * (1 - mask)
             continue
         k = _disc(d)
-        num = num + _blur(x * mask, k)
-        den = den + _blur(mask, k)
-    return num / den.clamp_min(1e-6)
+        alpha = _blur(mask, k).clamp(0, 1)
+        colour = _blur(x * mask, k) / alpha.clamp_min(1e-6)
+        out = alpha * colour + (1 - alpha) * out
+    return out
 
 
 def _motion_blur(x: torch.Tensor, ctx: dict[str, Any]) -> torch.Tensor:
