@@ -96,11 +96,11 @@ def kodak_cpsnr(limit: int) -> dict[str, float]:
 
 def jobs_scaling(tmp: Path, n_files: int, size: tuple[int, int]) -> dict[str, float]:
     from rawfield.batch import develop_batch
-    from rawfield.capture.synthetic import test_chart, write_synthetic_dng
+    from rawfield.capture.synthetic import reference_chart, write_synthetic_dng
     from rawfield.isp import get_preset
 
     folder = tmp / "folder"
-    scene = test_chart(*size)
+    scene = reference_chart(*size)
     files = [write_synthetic_dng(folder / f"f{i:02d}.dng", scene, seed=i) for i in range(n_files)]
     develop_batch(files[:1], tmp / "warm", get_preset("default"), "png")
     out = {}
@@ -165,7 +165,7 @@ def main() -> None:
     import rawpy
     import torch
 
-    from rawfield.capture.synthetic import test_chart, write_synthetic_dng
+    from rawfield.capture.synthetic import reference_chart, write_synthetic_dng
 
     size = (1000, 1500) if args.quick else (4000, 6000)
     res: dict = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": platform.platform(),
@@ -173,7 +173,7 @@ def main() -> None:
                  "mosaic": f"{size[0] * size[1] / 1e6:.1f} MP synthetic DNG (14-bit, RGGB)"}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        big = write_synthetic_dng(tmp / "big.dng", test_chart(*size))
+        big = write_synthetic_dng(tmp / "big.dng", reference_chart(*size))
         res["speed_ms_per_mp"] = {"synthetic": speed_table(big, 2 if args.quick else 3)}
         for name in ("canon550d_colorchecker.dng", "kodak_dc50.kdc"):
             if (SHARED / "raw" / name).exists():

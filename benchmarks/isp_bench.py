@@ -56,7 +56,7 @@ def main() -> None:
     import rawpy
 
     from rawfield.capture import read_raw
-    from rawfield.capture.synthetic import test_chart, write_synthetic_dng
+    from rawfield.capture.synthetic import reference_chart, write_synthetic_dng
     from rawfield.isp import DEMOSAIC_METHODS, demosaic, develop
 
     h, w = (1632, 2448) if args.quick else (4000, 6000)
@@ -68,7 +68,7 @@ def main() -> None:
                      "date": time.strftime("%Y-%m-%d %H:%M"), "megapixels": mp}
     torch.manual_seed(0)
     with tempfile.TemporaryDirectory() as tmp:
-        dng = write_synthetic_dng(Path(tmp) / "bench.dng", test_chart(h, w))
+        dng = write_synthetic_dng(Path(tmp) / "bench.dng", reference_chart(h, w))
         raw = read_raw(dng)
         x = raw.normalised()
         speed = {}

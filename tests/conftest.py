@@ -30,9 +30,9 @@ def shared():
 
 @pytest.fixture(scope="session")
 def chart():
-    from rawfield.capture.synthetic import test_chart
+    from rawfield.capture.synthetic import reference_chart
 
-    return test_chart(120, 180)
+    return reference_chart(120, 180)
 
 
 @pytest.fixture

@@ -66,7 +66,9 @@ def _wls_line(means: np.ndarray, variances: np.ndarray, counts: np.ndarray) -> t
 
 
 def _fit_binned(mean: np.ndarray, var: np.ndarray, chan: np.ndarray, n_bins: int, max_level: float,
-                min_pixels: int) -> tuple[dict, dict, dict]:
+                min_pixels: int, min_span: float = 0.05) -> tuple[dict, dict, dict]:
+    """Per channel: quantile bins of the mean, mean variance per bin, WLS line. The bins must span
+    at least ``min_span`` of the signal range (a photon-transfer line needs several levels)."""
     shot, read, bins = {}, {}, {}
     for ci, name in enumerate(CHANNELS):
         sel = (chan == ci) & (mean < max_level) & np.isfinite(var)
@@ -80,7 +82,7 @@ def _fit_binned(mean: np.ndarray, var: np.ndarray, chan: np.ndarray, n_bins: int
         ok = cnt >= max(min_pixels // n_bins, 8)
         bm = np.bincount(idx, m, len(edges) - 1)[ok] / cnt[ok]
         bv = np.bincount(idx, v, len(edges) - 1)[ok] / cnt[ok]
-        if ok.sum() < 3 or np.ptp(bm) <= 0:
+        if ok.sum() < 3 or np.ptp(bm) < min_span:
             raise CalibrationError(f"channel {name}: the signal does not span enough levels to fit a line",
                                    hint="use a scene with dark and bright areas, or flat fields at several levels")
         a, b = _wls_line(bm, bv, cnt[ok].astype(float))
@@ -122,3 +124,33 @@ def fit_flat_pairs(pairs: list[tuple[np.ndarray, np.ndarray]], cfa: str, *, n_bi
     shot, read, bins = _fit_binned(np.concatenate(means), np.concatenate(vars_), np.concatenate(chans), n_bins,
                                    max_level, min_pixels)
     return NoiseFit(shot, read, iso, 2 * len(pairs), bins)
+
+
+def calibrate_files(paths) -> dict:
+    """Read raw frames, group them by ISO, and fit each group (:func:`fit_burst`) into a profile
+    dict (see :mod:`rawfield.calibration.profile`). Frames of one ISO must share size and CFA."""
+    from collections import defaultdict
+
+    from rawfield.capture import read_raw
+
+    paths = list(paths)
+    if not paths:
+        raise CalibrationError("no frames given", hint="pass raw files or folders of raw files")
+    groups: dict[float | None, list] = defaultdict(list)
+    camera = None
+    for p in paths:
+        raw = read_raw(p)
+        camera = camera or " ".join(filter(None, [raw.metadata.make, raw.metadata.model])) or "unknown"
+        groups[raw.metadata.iso].append(raw)
+    profiles = []
+    for iso, raws in sorted(groups.items(), key=lambda kv: kv[0] or 0):
+        first = raws[0]
+        for r in raws[1:]:
+            if r.data.shape != first.data.shape or r.cfa != first.cfa:
+                raise CalibrationError(f"frames differ in size or CFA ({tuple(r.data.shape)} {r.cfa} vs "
+                                       f"{tuple(first.data.shape)} {first.cfa})", path=r.path,
+                                       hint="calibrate one camera mode at a time")
+        frames = np.stack([r.normalised()[0].numpy() for r in raws])
+        fit = fit_burst(frames, first.cfa, iso=iso)
+        profiles.append(fit.to_json())
+    return {"camera": camera, "profiles": profiles}

@@ -27,7 +27,7 @@ def colorchecker_linear_srgb() -> np.ndarray:
                                         apply_cctf_encoding=False))
 
 
-def test_chart(height: int = 400, width: int = 600) -> torch.Tensor:
+def reference_chart(height: int = 400, width: int = 600) -> torch.Tensor:
     """Linear sRGB chart ``(3, H, W)`` in [0, ~1]: patches (top 2/3), ramp and zone plate (bottom)."""
     img = torch.full((3, height, width), 0.03)
     patches = torch.as_tensor(colorchecker_linear_srgb(), dtype=torch.float32)
@@ -64,15 +64,34 @@ def write_synthetic_dng(path: str | Path, scene: torch.Tensor | None = None, *, 
                         xyz_to_camera: np.ndarray = DEFAULT_XYZ_TO_CAMERA, ev: float = -0.5,
                         black_level: int = 512, white_level: int = 16383, read_noise: float = 2e-5,
                         shot_noise: float = 5e-5, seed: int = 0, iso: float = 100, **dng_kw) -> Path:
-    """Simulate a capture of ``scene`` (linear sRGB ``(3, H, W)``, default :func:`test_chart`) ``ev``
+    """Simulate a capture of ``scene`` (linear sRGB ``(3, H, W)``, default :func:`reference_chart`) ``ev``
     stops under the reference exposure, with Poisson-Gaussian noise (variance ``shot·x + read``,
     Foi 2008), and write it as a 14-bit DNG whose as-shot develop reproduces the scene."""
     from rawfield.isp.noise import NoiseModel
     from rawfield.isp.simulate import Camera, CaptureSettings, Scene, simulate_capture
 
-    scene = test_chart() if scene is None else scene
+    scene = reference_chart() if scene is None else scene
     camera = Camera(xyz_to_camera=xyz_to_camera, cfa=cfa, black_level=black_level, white_level=white_level,
                     noise=NoiseModel(shot=[shot_noise] * 3, read=[read_noise] * 3), base_iso=iso,
                     make=dng_kw.pop("make", "rawfield"), model=dng_kw.pop("model", "Synthetic"))
     settings = CaptureSettings(shutter=2.0**ev / 100, iso=iso, reference_shutter=1 / 100, seed=seed)
     return write_capture(path, simulate_capture(Scene(scene), camera, settings), camera, **dng_kw)
+
+
+def simulate_burst(views, outdir: str | Path, camera, settings, *, frames: int = 1) -> list[Path]:
+    """Write DNGs of scene ``views`` (:class:`rawfield.capture.scenes.SceneView`): one frame per view
+    of a multi-view set, or ``frames`` frames (new noise each, seeds ``settings.seed + i``) of a
+    single view. Files are ``outdir/<view>_<i>.dng`` in capture order."""
+    import dataclasses
+
+    from rawfield.isp.simulate import Scene, simulate_capture
+
+    outdir = Path(outdir)
+    jobs = [(v, i) for v in views for i in range(frames if len(views) == 1 else 1)]
+    paths = []
+    for n, (view, i) in enumerate(jobs):
+        st = dataclasses.replace(settings, seed=settings.seed + n)
+        cap = simulate_capture(Scene(view.radiance), camera, st)
+        name = f"{view.name}_{i:03d}.dng" if len(views) == 1 else f"{n:03d}_{view.name}.dng"
+        paths.append(write_capture(outdir / name, cap, camera))
+    return paths

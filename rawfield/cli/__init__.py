@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import typer
 
+from rawfield.cli import calibrate as _calibrate
 from rawfield.cli import demo as _demo
 from rawfield.cli import develop as _develop
 from rawfield.cli import inspect as _inspect
+from rawfield.cli import simulate as _simulate
 
 app = typer.Typer(
     name="rawfield",
@@ -17,6 +19,8 @@ app = typer.Typer(
 )
 app.command("inspect")(_inspect.inspect_cli)
 app.command("develop")(_develop.develop_cli)
+app.command("simulate")(_simulate.simulate_cli)
+app.add_typer(_calibrate.app, name="calibrate")
 app.command("demo")(_demo.demo_cli)
 
 

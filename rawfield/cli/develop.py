@@ -25,6 +25,7 @@ def develop_cli(
     space: Annotated[str | None, typer.Option(help="srgb, rec2020, display-p3, acescg, ...")] = None,
     view: Annotated[str | None, typer.Option(help='OCIO view, e.g. "ACES 2.0 - SDR 100 nits (Rec.709)".')] = None,
     display: Annotated[str, typer.Option(help="OCIO display for --view.")] = "sRGB - Display",
+    profile: Annotated[Path | None, typer.Option(help="Camera profile with a calibrated CCM.")] = None,
     quality: Annotated[int, typer.Option(help="JPEG quality.")] = 95,
     half: Annotated[bool, typer.Option(help="Store EXR as 16-bit half float.")] = False,
     jobs: Annotated[int, typer.Option(help="Parallel files (default: CPU cores).")] = 0,
@@ -46,6 +47,15 @@ def develop_cli(
                                        view=view).items() if v is not None}
     if view is not None:
         overrides["display"] = display
+    if profile is not None:
+        from rawfield.calibration.profile import load_profile
+        from rawfield.errors import ConfigError
+
+        ccm = load_profile(profile).get("ccm")
+        if ccm is None or ccm.get("method") != "cheung2004":
+            raise ConfigError("the profile has no 3x3 (cheung2004) ccm", path=profile,
+                              hint="rawfield calibrate color RAW --method cheung2004 -o PROFILE")
+        overrides["ccm"] = ccm["matrix"]
     cfg = cfg.replace(**overrides)
     files = collect_inputs(inputs, recursive)
     if not files:

@@ -68,6 +68,9 @@ class PipelineConfig:
     """OpenColorIO display for ``view``."""
     view_exact: bool = False
     """Run OCIO's own processor instead of the baked 3D LUT (slower, see :mod:`rawfield.isp.display`)."""
+    ccm: tuple[tuple[float, float, float], ...] | None = None
+    """A calibrated 3x3 white-balanced camera RGB → XYZ (D50) matrix (``rawfield calibrate color``)
+    that replaces the file's colour matrices."""
 
     def __post_init__(self) -> None:
         checks = [("demosaic method", self.demosaic, DEMOSAIC_METHODS), ("working space", self.space, WORKING_SPACES),
@@ -98,6 +101,11 @@ class PipelineConfig:
             raise ConfigError(f"unknown setting(s) {', '.join(bad)}", hint=f"valid: {', '.join(sorted(valid))}")
         if "wb_gains" in settings and settings["wb_gains"] is not None:
             settings["wb_gains"] = tuple(float(v) for v in settings["wb_gains"])
+        if settings.get("ccm") is not None:
+            m = np.asarray(settings["ccm"], dtype=np.float64)
+            if m.shape != (3, 3) or not np.all(np.isfinite(m)):
+                raise ConfigError("ccm must be a finite 3x3 matrix", hint="use a cheung2004 (3x3) fit")
+            settings["ccm"] = tuple(tuple(float(v) for v in row) for row in m)
         return dataclasses.replace(self, **settings)
 
     @classmethod
@@ -183,7 +191,10 @@ class Pipeline(nn.Module):
                 gains = estimate_white_balance("grey-world", x, raw.cfa, valid=valid)
             else:
                 gains = estimate_white_balance(cfg.wb, x, raw.cfa, as_shot=as_shot, gains=cfg.wb_gains, valid=valid)
-        if md.calibration is not None:
+        if cfg.ccm is not None:
+            matrix = camera_to_working_matrix(np.asarray(cfg.ccm, dtype=np.float64), cfg.space, cfg.cat)
+            managed = True
+        elif md.calibration is not None:
             matrix = camera_to_working_matrix(md.calibration.camera_to_xyz_d50(1.0 / gains), cfg.space, cfg.cat)
             managed = True
         else:

@@ -10,7 +10,7 @@ from rawfield.capture import read_raw
 from rawfield.errors import ConfigError, UnknownMethodError
 from rawfield.isp import Pipeline, PipelineConfig, develop, get_preset
 
-# patch centres of the synthetic chart (120 x 180): 4 rows x 6 columns, see test_chart()
+# patch centres of the synthetic chart (120 x 180): 4 rows x 6 columns, see reference_chart()
 PATCH_ROWS, PATCH_COLS = 4, 6
 
 

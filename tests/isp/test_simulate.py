@@ -8,7 +8,7 @@ import rawpy
 import torch
 
 from rawfield.capture import read_raw
-from rawfield.capture.synthetic import test_chart, write_capture
+from rawfield.capture.synthetic import reference_chart, write_capture
 from rawfield.isp import simulate as sim
 from rawfield.isp.noise import NoiseModel
 from rawfield.isp.simulate import Camera, CaptureSettings, Scene, plan, simulate_capture
@@ -18,7 +18,7 @@ QUIET = NoiseModel(shot=[0.0] * 3, read=[0.0] * 3)
 
 @pytest.fixture
 def chart_scene():
-    return Scene(test_chart(60, 90) * 0.8)
+    return Scene(reference_chart(60, 90) * 0.8)
 
 
 def test_flat_pinhole_still_scene_plans_the_minimum(chart_scene):

@@ -1,0 +1,84 @@
+"""rawfield simulate → calibrate noise round trip, calibrate color, develop --profile."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import rawpy
+from typer.testing import CliRunner
+
+from rawfield.cli import app
+from rawfield.imageio import write_image
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def image(tmp_path):
+    from rawfield.capture.synthetic import reference_chart
+    from rawfield.isp import encode, quantise
+
+    path = tmp_path / "chart.png"
+    write_image(path, quantise(encode(reference_chart(160, 240), "srgb"), 8).transpose(1, 2, 0))
+    return path
+
+
+def test_simulate_then_calibrate_noise_agree(image, tmp_path):
+    out = tmp_path / "burst"
+    res = runner.invoke(app, ["simulate", str(image), "-o", str(out), "--frames", "12", "--iso", "400",
+                              "--shutter", "0.01", "--json"])
+    assert res.exit_code == 0, res.output
+    sim = json.loads(res.stdout)
+    assert len(sim["files"]) == 12 and sim["profiles"][0]["iso"] == 400
+    with rawpy.imread(sim["files"][0]) as r:
+        assert r.other.shutter_speed == pytest.approx(0.01, rel=1e-4) and r.raw_pattern.tolist() == [[0, 1], [3, 2]]
+    res = runner.invoke(app, ["calibrate", "noise", str(out), "--json", "-o", str(tmp_path / "prof.toml")])
+    assert res.exit_code == 0, res.output
+    fit = json.loads(res.stdout)
+    truth, got = sim["profiles"][0]["noise"], fit["profiles"][0]["noise"]
+    assert fit["profiles"][0]["iso"] == 400 and fit["profiles"][0]["frames"] == 12
+    for c in "RGB":  # same form and units, and the fit recovers what was simulated
+        assert got[c]["shot"] == pytest.approx(truth[c]["shot"], rel=0.05)
+        assert got[c]["read"] == pytest.approx(truth[c]["read"], rel=0.05)
+    # the written profile drives the simulator
+    res = runner.invoke(app, ["simulate", str(image), "-o", str(tmp_path / "again"), "--frames", "1", "--iso", "400",
+                              "--profile", str(tmp_path / "prof.toml"), "--json"])
+    again = json.loads(res.stdout)["profiles"][0]["noise"]
+    assert again["G"]["shot"] == pytest.approx(got["G"]["shot"], rel=1e-6)
+
+
+def test_simulate_multiview_scene(shared, tmp_path):
+    res = runner.invoke(app, ["simulate", str(shared("multiview", "lego")), "-o", str(tmp_path / "lego"),
+                              "--frames", "3", "--max-size", "100", "--iso", "1600", "--json"])
+    assert res.exit_code == 0, res.output
+    files = json.loads(res.stdout)["files"]
+    assert len(files) == 3
+    with rawpy.imread(files[0]) as r:
+        assert r.raw_image_visible.shape == (100, 100)
+
+
+def test_calibrate_noise_errors(tmp_path, image):
+    res = runner.invoke(app, ["simulate", str(image), "-o", str(tmp_path / "one"), "--frames", "1"])
+    assert res.exit_code == 0
+    res = runner.invoke(app, ["calibrate", "noise", str(tmp_path / "one")])
+    assert res.exit_code == 1 and "at least 2" in res.output and "Traceback" not in res.output
+
+
+def test_calibrate_color_and_develop_with_profile(shared, tmp_path):
+    raw = shared("raw", "canon550d_colorchecker.dng")
+    prof = tmp_path / "canon.json"
+    res = runner.invoke(app, ["calibrate", "color", str(raw), "--grid", "715,630;1252,630;702,928;1262,928",
+                              "--json", "-o", str(prof)])
+    assert res.exit_code == 0, res.output
+    rep = json.loads(res.stdout)
+    assert len(rep["delta_e2000"]) == 24 and rep["loo_mean_delta_e2000"] >= rep["mean_delta_e2000"]
+    assert np.asarray(json.loads(prof.read_text())["ccm"]["matrix"]).shape == (3, 3)
+    res = runner.invoke(app, ["develop", str(raw), "-o", str(tmp_path / "dev"), "--profile", str(prof), "--wb",
+                              "grey-world"])
+    assert res.exit_code == 0, res.output
+    side = json.loads((tmp_path / "dev" / "canon550d_colorchecker.json").read_text())
+    assert side["settings"]["ccm"] is not None
+    res = runner.invoke(app, ["calibrate", "color", str(raw)])
+    assert res.exit_code == 1 and "--grid" in res.output
