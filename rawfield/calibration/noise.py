@@ -77,6 +77,9 @@ def _fit_binned(mean: np.ndarray, var: np.ndarray, chan: np.ndarray, n_bins: int
             raise CalibrationError(f"channel {name}: only {m.size} usable pixels",
                                    hint="use more or larger frames, and avoid saturated scenes")
         edges = np.unique(np.quantile(m, np.linspace(0, 1, n_bins + 1)))
+        if len(edges) < 4:
+            raise CalibrationError(f"channel {name}: the signal does not span enough levels to fit a line",
+                                   hint="use a scene with dark and bright areas, or flat fields at several levels")
         idx = np.clip(np.searchsorted(edges, m, side="right") - 1, 0, len(edges) - 2)
         cnt = np.bincount(idx, minlength=len(edges) - 1)
         ok = cnt >= max(min_pixels // n_bins, 8)
