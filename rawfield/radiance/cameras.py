@@ -1,0 +1,109 @@
+"""Cameras and rays (OpenCV convention: x right, y down, z forward; camera-to-world ``c2w (3, 4)``).
+
+Pinhole intrinsics ``fx, fy, cx, cy`` (pixels; pixel centres at integer + 0.5), optional
+radial-tangential distortion ``(k1, k2, p1, p2)`` (Brown–Conrady, as OpenCV), and the thin lens
+for refocus: rays start on a disc of ``aperture_radius`` (scene units) on the lens plane and pass
+through the point the pinhole ray reaches at ``focus_distance`` along the optical axis
+(Pharr et al., *PBRT* §6.2.3). Each ray carries its pixel's Bayer channel mask ``(3,)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from rawfield.isp.cfa import cfa_masks
+
+OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+@dataclass
+class Camera:
+    """One view. ``c2w (3, 4)`` OpenCV camera-to-world; ``cfa`` None for LinearRaw (all channels)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    c2w: np.ndarray
+    distortion: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    cfa: str | None = None
+    exposure: float = 1.0
+    meta: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_blender(cls, transform_matrix, width: int, height: int, camera_angle_x: float, **kw) -> Camera:
+        """From a NeRF-synthetic / instant-ngp frame (OpenGL axes) and horizontal field of view."""
+        c2w = np.asarray(transform_matrix, dtype=np.float64) @ OPENGL_TO_OPENCV
+        f = 0.5 * width / np.tan(0.5 * camera_angle_x)
+        return cls(width, height, f, f, width / 2, height / 2, c2w[:3], **kw)
+
+    def scaled(self, s: float) -> Camera:
+        return Camera(max(1, round(self.width * s)), max(1, round(self.height * s)), self.fx * s, self.fy * s,
+                      self.cx * s, self.cy * s, self.c2w, self.distortion, self.cfa, self.exposure, dict(self.meta))
+
+
+def _undistort(xd: torch.Tensor, yd: torch.Tensor, dist, iterations: int = 10) -> tuple[torch.Tensor, torch.Tensor]:
+    k1, k2, p1, p2 = dist
+    x, y = xd.clone(), yd.clone()
+    for _ in range(iterations):  # fixed-point inverse of the Brown–Conrady model
+        r2 = x * x + y * y
+        radial = 1 + k1 * r2 + k2 * r2 * r2
+        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        x, y = (xd - dx) / radial, (yd - dy) / radial
+    return x, y
+
+
+def pixel_rays(cam: Camera, ys: torch.Tensor, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """World-space origins and unit directions ``(R, 3)`` through pixel centres ``(ys, xs)``."""
+    u = (xs.to(torch.float64) + 0.5 - cam.cx) / cam.fx
+    v = (ys.to(torch.float64) + 0.5 - cam.cy) / cam.fy
+    if any(cam.distortion):
+        u, v = _undistort(u, v, cam.distortion)
+    d_cam = torch.stack([u, v, torch.ones_like(u)], -1)
+    rot = torch.as_tensor(cam.c2w[:, :3], dtype=torch.float64)
+    d = d_cam @ rot.T
+    o = torch.as_tensor(cam.c2w[:, 3], dtype=torch.float64).expand_as(d)
+    return o.float(), (d / d.norm(dim=-1, keepdim=True)).float()
+
+
+def thin_lens(cam: Camera, origins: torch.Tensor, dirs: torch.Tensor, aperture_radius: float,
+              focus_distance: float, lens_uv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Thin-lens rays for points ``lens_uv (R, 2)`` on the unit disc; aperture 0 returns the input."""
+    if aperture_radius == 0.0:
+        return origins, dirs
+    rot = torch.as_tensor(cam.c2w[:, :3], dtype=dirs.dtype)
+    forward = rot[:, 2]
+    t_focus = focus_distance / (dirs @ forward).clamp_min(1e-6)
+    focus_pts = origins + dirs * t_focus[:, None]
+    offset = aperture_radius * (lens_uv[:, :1] * rot[:, 0] + lens_uv[:, 1:2] * rot[:, 1])
+    o = origins + offset
+    d = focus_pts - o
+    return o, d / d.norm(dim=-1, keepdim=True)
+
+
+def concentric_disc(n: int, generator: torch.Generator | None = None, randomized: bool = True) -> torch.Tensor:
+    """``n`` points on the unit disc (Shirley–Chiu concentric mapping of stratified samples)."""
+    side = int(np.ceil(np.sqrt(n)))
+    g = torch.stack(torch.meshgrid(torch.arange(side), torch.arange(side), indexing="ij"), -1).reshape(-1, 2).float()
+    j = torch.rand(g.shape, generator=generator) if randomized else torch.full(g.shape, 0.5)
+    s = ((g + j) / side * 2 - 1)[:n]
+    a, b = s[:, 0], s[:, 1]
+    use_a = a.abs() > b.abs()
+    r = torch.where(use_a, a, b)
+    phi = torch.where(use_a, (np.pi / 4) * b / torch.where(a == 0, 1.0, a),
+                      np.pi / 2 - (np.pi / 4) * a / torch.where(b == 0, 1.0, b))
+    return torch.stack([r * torch.cos(phi), r * torch.sin(phi)], -1)
+
+
+def bayer_mask(cam: Camera, ys: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:
+    """``(R, 3)`` 0/1 mask of the measured channel at each pixel (all ones without a CFA)."""
+    if cam.cfa is None:
+        return torch.ones(ys.shape[0], 3)
+    m = cfa_masks(cam.cfa, 2, 2)
+    return m[:, ys % 2, xs % 2].T

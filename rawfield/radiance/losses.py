@@ -1,0 +1,48 @@
+"""Training losses on linear raw (RawNeRF, Mildenhall et al. 2022 §3.1) and baselines.
+
+``pred``/``target`` are ``(R, 3)`` linear colours, ``mask`` ``(R, 3)`` selects the measured Bayer
+channel of each ray (all ones for LinearRaw data).
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def _masked_mean(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    if mask is None:
+        return x.mean()
+    m = mask.to(x.dtype)
+    return (x * m).sum() / m.sum().clamp_min(1.0)
+
+
+def rawnerf_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None,
+                 eps: float = 1e-3) -> torch.Tensor:
+    """RawNeRF's weighted L2 (eq. 7): ``((min(ŷ, 1) − y) / (sg(min(ŷ, 1)) + eps))²``, the
+    gradient-equivalent of an L2 loss on a log tone curve; the render is clipped at 1 (the white
+    level) because saturated target pixels carry no information above it."""
+    clipped = pred.clamp(max=1.0)
+    w = 1.0 / (clipped.detach().clamp_min(0.0) + eps)
+    return _masked_mean(((clipped - target) * w) ** 2, mask)
+
+
+def noise_nll_loss(pred: torch.Tensor, target: torch.Tensor, noise, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Negative log-likelihood of the noisy raw target under the sensor noise model
+    (:class:`rawfield.isp.noise.NoiseModel`, per channel ``var = a·x + b`` at the render), our
+    addition to RawNeRF; the render is clipped at 1 as in :func:`rawnerf_loss`."""
+    clipped = pred.clamp(max=1.0)
+    a = torch.tensor(noise.shot, dtype=pred.dtype, device=pred.device)
+    b = torch.tensor(noise.read, dtype=pred.dtype, device=pred.device)
+    var = (a * clipped.clamp_min(0.0) + b).clamp_min(1e-10)
+    nll = 0.5 * ((clipped - target) ** 2 / var + torch.log(var))
+    return _masked_mean(nll, mask)
+
+
+def ldr_l2_loss(pred_ldr: torch.Tensor, target_ldr: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Plain L2 on tonemapped 8-bit-style images in [0, 1] (the "LDR NeRF" baseline)."""
+    return _masked_mean((pred_ldr - target_ldr) ** 2, mask)
+
+
+def psnr(pred: torch.Tensor, target: torch.Tensor, peak: float = 1.0) -> float:
+    mse = float(((pred - target) ** 2).mean())
+    return float("inf") if mse == 0 else 10.0 * torch.log10(torch.tensor(peak**2 / mse)).item()

@@ -1,0 +1,67 @@
+"""Rendering trained models: novel views (linear HDR + depth), re-exposure, thin-lens refocus.
+
+Re-exposure is exact in linear light and needs no re-render: ``img · 2^EV``. Refocus traces N
+lens samples per pixel (concentric-disc stratified) through a thin lens of ``aperture_radius``
+focused at ``focus_distance`` (metres/scene units along the optical axis) and averages them;
+aperture 0 takes the pinhole path and costs nothing extra.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from rawfield.radiance.cameras import Camera, concentric_disc, pixel_rays, thin_lens
+
+
+@torch.no_grad()
+def render_view(model, cam: Camera, *, aperture_radius: float = 0.0, focus_distance: float | None = None,
+                lens_samples: int = 8, chunk: int = 8192, seed: int = 0) -> dict[str, torch.Tensor]:
+    """``rgb (H, W, 3)`` linear HDR, ``depth (H, W)`` (along the ray), ``acc (H, W)``."""
+    model.eval()
+    ys, xs = torch.meshgrid(torch.arange(cam.height), torch.arange(cam.width), indexing="ij")
+    ys, xs = ys.reshape(-1), xs.reshape(-1)
+    o, d = pixel_rays(cam, ys, xs)
+    dev = next(model.parameters()).device
+    if aperture_radius > 0 and focus_distance is None:
+        raise ValueError("refocus needs a focus distance (or use autofocus())")
+    passes = 1 if aperture_radius == 0 else lens_samples
+    lens = concentric_disc(passes, torch.Generator().manual_seed(seed)) if passes > 1 else torch.zeros(1, 2)
+    acc_rgb = torch.zeros(o.shape[0], 3)
+    depth = torch.zeros(o.shape[0])
+    acc = torch.zeros(o.shape[0])
+    for k in range(passes):
+        ok, dk = thin_lens(cam, o, d, aperture_radius, focus_distance or 1.0, lens[k].expand(o.shape[0], 2))
+        for s in range(0, o.shape[0], chunk):
+            out = model.render_rays(ok[s : s + chunk].to(dev), dk[s : s + chunk].to(dev))
+            acc_rgb[s : s + chunk] += out["rgb"].cpu() / passes
+            depth[s : s + chunk] += out["depth"].cpu() / passes
+            acc[s : s + chunk] += out["acc"].cpu() / passes
+    h, w = cam.height, cam.width
+    return {"rgb": acc_rgb.reshape(h, w, 3), "depth": depth.reshape(h, w), "acc": acc.reshape(h, w)}
+
+
+def reexpose(rgb: torch.Tensor, ev: float) -> torch.Tensor:
+    """Linear re-exposure by ``ev`` stops: ``rgb · 2^ev`` (+1 EV doubles every value)."""
+    return rgb * (2.0**ev)
+
+
+def autofocus(depth: torch.Tensor, cam: Camera, pixel: tuple[int, int], window: int = 2) -> float:
+    """Focus distance along the optical axis at pixel ``(x, y)``: median rendered depth in a small
+    window, converted from ray length to z."""
+    x, y = pixel
+    patch = depth[max(y - window, 0) : y + window + 1, max(x - window, 0) : x + window + 1]
+    o, d = pixel_rays(cam, torch.tensor([y]), torch.tensor([x]))
+    fwd = torch.as_tensor(cam.c2w[:, 2], dtype=d.dtype)
+    return float(patch.median()) * float(d[0] @ fwd)
+
+
+def write_exr(path, rgb: torch.Tensor, depth: torch.Tensor | None = None):
+    """Linear float EXR (RGB, plus a Z channel when ``depth`` is given), atomic."""
+    import numpy as np
+
+    from rawfield.imageio import write_image
+
+    img = rgb.numpy().astype(np.float32)
+    if depth is not None:
+        img = np.concatenate([img, depth.numpy()[..., None].astype(np.float32)], -1)
+    return write_image(path, img, attributes={"chromaticities": [0.64, 0.33, 0.3, 0.6, 0.15, 0.06, 0.3127, 0.329]})

@@ -1,0 +1,167 @@
+"""Training: rays from posed (Bayer) frames → RawNeRF loss → Adam with a log-linear learning-rate
+schedule and warm-up, gradient clipping, seeding, rich progress, checkpoints and exact resume.
+
+A frame contributes every pixel's ray with its measured channel mask (Bayer) and its exposure
+(shutter × ISO gain relative to the reference frame); the render is scaled by that exposure and
+by the learned per-exposure gain before the loss (Mildenhall 2022 §3.4).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+
+from rawfield.errors import ConfigError, InvalidInputError
+from rawfield.radiance.cameras import Camera, bayer_mask, pixel_rays
+from rawfield.radiance.losses import ldr_l2_loss, noise_nll_loss, psnr, rawnerf_loss
+from rawfield.radiance.model import RadianceConfig, RadianceModel
+
+
+@dataclass
+class RayBatchSource:
+    """All training rays: origins/dirs ``(R, 3)``, targets ``(R, 3)`` (measured channel only is
+    meaningful), masks ``(R, 3)``, exposure factor ``(R,)`` and exposure group ``(R,)``."""
+
+    origins: torch.Tensor
+    dirs: torch.Tensor
+    targets: torch.Tensor
+    masks: torch.Tensor
+    exposure: torch.Tensor
+    group: torch.Tensor
+
+    @classmethod
+    def from_frames(cls, cameras: list[Camera], images: list[torch.Tensor]) -> RayBatchSource:
+        """``images[i]`` is ``(H, W, 3)`` linear (a Bayer frame: the measured channel at each pixel,
+        others ignored via the mask) or ``(H, W)`` mosaic values (spread to the masked channel)."""
+        if len(cameras) != len(images) or not cameras:
+            raise InvalidInputError("need one image per camera, at least one")
+        exposures = sorted({c.exposure for c in cameras}, reverse=True)
+        parts = []
+        for cam, img in zip(cameras, images, strict=True):
+            ys, xs = torch.meshgrid(torch.arange(cam.height), torch.arange(cam.width), indexing="ij")
+            ys, xs = ys.reshape(-1), xs.reshape(-1)
+            o, d = pixel_rays(cam, ys, xs)
+            m = bayer_mask(cam, ys, xs)
+            tgt = img.reshape(-1, 3) if img.ndim == 3 else img.reshape(-1, 1) * m
+            n = o.shape[0]
+            parts.append((o, d, tgt.float(), m, torch.full((n,), float(cam.exposure)),
+                          torch.full((n,), exposures.index(cam.exposure), dtype=torch.long)))
+        return cls(*(torch.cat([p[i] for p in parts]) for i in range(6)))
+
+    def __len__(self) -> int:
+        return self.origins.shape[0]
+
+
+def lr_at(step: int, cfg: RadianceConfig) -> float:
+    """Log-linear decay from ``lr`` to ``lr_final`` with a linear warm-up (multinerf's schedule)."""
+    t = min(step / max(cfg.steps, 1), 1.0)
+    lr = math.exp(math.log(cfg.lr) * (1 - t) + math.log(cfg.lr_final) * t)
+    return lr * min(1.0, (step + 1) / max(cfg.warmup, 1))
+
+
+class Trainer:
+    """Owns model, optimiser, RNG and step; :meth:`train` runs to ``cfg.steps`` (or ``until``),
+    :meth:`save`/:meth:`load` give exact resume (model, optimiser, RNG states, step)."""
+
+    def __init__(self, cfg: RadianceConfig, rays: RayBatchSource, aabb: torch.Tensor, *, noise=None,
+                 device: str | None = None) -> None:
+        if cfg.loss not in ("rawnerf", "nll", "l2"):
+            raise ConfigError(f"unknown loss {cfg.loss!r}", hint="use rawnerf, nll or l2")
+        if cfg.loss == "nll" and noise is None:
+            raise ConfigError("the nll loss needs the sensor noise model", hint="pass noise=NoiseModel(...)")
+        self.cfg, self.rays, self.noise = cfg, rays, noise
+        self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+        torch.manual_seed(cfg.seed)
+        n_groups = int(rays.group.max()) + 1
+        self.model = RadianceModel(cfg, aabb, n_groups).to(self.device)
+        self.opt = torch.optim.Adam([p for p in self.model.parameters() if p.requires_grad], lr=cfg.lr, eps=1e-15)
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.step = 0
+        self.history: list[dict] = []
+
+    def _loss(self, pred, target, mask):
+        if self.cfg.loss == "rawnerf":
+            return rawnerf_loss(pred, target, mask)
+        if self.cfg.loss == "nll":
+            return noise_nll_loss(pred, target, self.noise, mask)
+        return ldr_l2_loss(pred.clamp(0, 1), target, mask)
+
+    def train_step(self) -> dict:
+        cfg, r = self.cfg, self.rays
+        if self.model.grid is not None and self.step % cfg.occupancy_every == 0:
+            self.model.grid.update(self.model.field, generator=self.gen)
+        idx = torch.randint(0, len(r), (cfg.batch_rays,), generator=self.gen)
+        o, d = r.origins[idx].to(self.device), r.dirs[idx].to(self.device)
+        out = self.model.render_rays(o, d, randomized=True, generator=self.gen)
+        scale = (r.exposure[idx].to(self.device)[:, None]) * self.model.gains(r.group[idx].to(self.device))
+        pred = out["rgb"] * scale
+        tgt, m = r.targets[idx].to(self.device), r.masks[idx].to(self.device)
+        loss = self._loss(pred, tgt, m)
+        if "coarse_rgb" in out:
+            loss = loss + self._loss(out["coarse_rgb"] * scale, tgt, m)
+        for g in self.opt.param_groups:
+            g["lr"] = lr_at(self.step, cfg)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+        self.opt.step()
+        self.step += 1
+        with torch.no_grad():
+            p = psnr((pred.clamp(0, 1) * m), (tgt.clamp(0, 1) * m))
+        return {"step": self.step, "loss": float(loss.detach()), "psnr": p}
+
+    def train(self, until: int | None = None, *, checkpoint: Path | None = None, progress: bool = True) -> list[dict]:
+        """Train to step ``until`` (default ``cfg.steps``), with a rich progress bar."""
+        end = min(until or self.cfg.steps, self.cfg.steps)
+        t0, start = time.perf_counter(), self.step
+        bar = None
+        if progress:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            bar = Progress(TextColumn("step {task.completed}/{task.total}"), BarColumn(),
+                           TextColumn("loss {task.fields[loss]:.4g}  PSNR {task.fields[psnr]:.2f}  "
+                                      "{task.fields[rate]:.0f} rays/s"), TimeRemainingColumn(), transient=True)
+            bar.start()
+            task = bar.add_task("train", total=end, completed=self.step, loss=0.0, psnr=0.0, rate=0.0)
+        try:
+            while self.step < end:
+                rec = self.train_step()
+                self.history.append(rec)
+                if bar is not None and (self.step % 10 == 0 or self.step == end):
+                    rate = (self.step - start) * self.cfg.batch_rays / max(time.perf_counter() - t0, 1e-9)
+                    bar.update(task, completed=self.step, loss=rec["loss"], psnr=rec["psnr"], rate=rate)
+                if checkpoint is not None and self.step % self.cfg.checkpoint_every == 0:
+                    self.save(checkpoint)
+        finally:
+            if bar is not None:
+                bar.stop()
+        if checkpoint is not None:
+            self.save(checkpoint)
+        return self.history
+
+    def save(self, path: Path) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        state = {"step": self.step, "model": self.model.state_dict(), "opt": self.opt.state_dict(),
+                 "rng": self.gen.get_state(), "torch_rng": torch.get_rng_state(), "config": asdict(self.cfg),
+                 "grid": None if self.model.grid is None else (self.model.grid.density, self.model.grid.occupied),
+                 "history": self.history}
+        tmp = path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        tmp.replace(path)
+        return path
+
+    def load(self, path: Path) -> None:
+        state = torch.load(Path(path), weights_only=False)
+        self.model.load_state_dict(state["model"])
+        self.opt.load_state_dict(state["opt"])
+        self.gen.set_state(state["rng"])
+        torch.set_rng_state(state["torch_rng"])
+        self.step = state["step"]
+        self.history = state["history"]
+        if state["grid"] is not None and self.model.grid is not None:
+            self.model.grid.density, self.model.grid.occupied = state["grid"]

@@ -1,0 +1,130 @@
+"""Volume rendering, samplers, losses, encodings and cameras — reference values and properties."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from rawfield.radiance import rawnerf_loss, volume_render
+from rawfield.radiance.cameras import Camera, bayer_mask, concentric_disc, pixel_rays, thin_lens
+from rawfield.radiance.encodings import FourierFeatures, HashGrid, PlaneLineGrid, PositionalEncoding
+from rawfield.radiance.fields import FastField, NeRFMLP
+from rawfield.radiance.samplers import OccupancyGrid, query, query_skipping, sample_pdf, stratified
+
+
+def test_volume_render_against_hand_computation():
+    sigma = torch.tensor([[0.0, 1.0, 2.0]])
+    t = torch.tensor([[0.0, 1.0, 1.5, 3.5]])
+    rgb = torch.tensor([[[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]])
+    out = volume_render(sigma, rgb, t)
+    a1, a2 = 1 - math.exp(-0.5), 1 - math.exp(-4.0)
+    w = [0.0, a1, math.exp(-0.5) * a2]
+    np.testing.assert_allclose(out["weights"][0].numpy(), w, rtol=1e-6)
+    np.testing.assert_allclose(out["trans"][0].numpy(), [1.0, 1.0, math.exp(-0.5)], rtol=1e-6)
+    np.testing.assert_allclose(out["rgb"][0].numpy(), [0.0, w[1], w[2]], rtol=1e-6)
+    assert float(out["acc"][0]) == pytest.approx(sum(w))
+    depth = w[1] * 1.25 + w[2] * 2.5 + (1 - sum(w)) * 3.5
+    assert float(out["depth"][0]) == pytest.approx(depth, rel=1e-6)
+
+
+def test_weights_sum_at_most_one(rng):
+    sigma = torch.from_numpy(rng.exponential(5.0, (64, 40))).float()
+    t = torch.sort(torch.from_numpy(rng.random((64, 41))).float() * 4, -1).values
+    out = volume_render(sigma, torch.rand(64, 40, 3), t, background=1.0)
+    assert float(out["acc"].max()) <= 1.0 + 1e-6 and float(out["weights"].min()) >= 0
+
+
+def test_inverse_cdf_resampling_properties():
+    t = torch.linspace(0, 1, 11).expand(4, 11).contiguous()
+    w = torch.zeros(4, 10)
+    w[:, 3] = 1.0  # all mass in [0.3, 0.4]
+    s = sample_pdf(t, w, 64, randomized=False)
+    assert s.shape == (4, 65) and bool((s[:, 1:] >= s[:, :-1]).all())
+    inside = ((s >= 0.3) & (s <= 0.4)).float().mean()
+    assert float(inside) > 0.9
+    flat = sample_pdf(t, torch.zeros(4, 10), 100, randomized=False)  # zero weights: uniform
+    np.testing.assert_allclose(flat[0].numpy(), np.linspace(0, 1, 101), atol=2e-3)
+    r = sample_pdf(t, torch.rand(4, 10), 32, generator=torch.Generator().manual_seed(0))
+    assert float(r.min()) >= 0 and float(r.max()) <= 1
+
+
+def test_stratified_and_field_as_callable():
+    near, far = torch.full((5,), 1.0), torch.full((5,), 3.0)
+    t = stratified(near, far, 16, generator=torch.Generator().manual_seed(0))
+    assert t.shape == (5, 17) and bool((t[:, 1:] >= t[:, :-1]).all()) and float(t.min()) >= 1 and float(t.max()) <= 3
+    calls = []
+
+    def field(p, d):  # any callable works
+        calls.append(p.shape)
+        return (p[:, 0] < 0).float() * 10, torch.ones_like(p)  # dense half-space, on grid-cell boundaries
+
+    o = torch.tensor([[-2.0, 0.1, 0.1]]).expand(5, 3)
+    d = torch.tensor([[1.0, 0, 0]]).expand(5, 3)
+    sigma, rgb = query(field, o, d, t)
+    assert sigma.shape == (5, 16) and calls == [(80, 3)]
+    grid = OccupancyGrid(torch.tensor([[-3.0] * 3, [3.0] * 3]), 16)
+    grid.update(field)
+    s2, _ = query_skipping(field, grid, o, d, t)
+    torch.testing.assert_close(s2, sigma)  # skipping empty cells changes nothing
+    assert calls[-1][0] < 80  # and queries fewer points
+
+
+def test_rawnerf_loss_reference_and_mask():
+    pred = torch.tensor([[0.5, 2.0, 0.1]])
+    tgt = torch.tensor([[0.4, 1.0, 0.0]])
+    mask = torch.tensor([[1.0, 1.0, 0.0]])
+    expect = (((0.5 - 0.4) / (0.5 + 1e-3)) ** 2 + ((1.0 - 1.0) / (1.0 + 1e-3)) ** 2) / 2  # clipped at 1
+    assert float(rawnerf_loss(pred, tgt, mask)) == pytest.approx(expect, rel=1e-6)
+    p = pred.clone().requires_grad_()
+    rawnerf_loss(p, tgt, mask).backward()
+    assert float(p.grad[0, 2]) == 0.0 and float(p.grad[0, 1]) == 0.0  # masked, and above white
+
+
+def test_encodings_and_fields_shapes(rng):
+    x = torch.from_numpy(rng.uniform(-1, 1, (50, 3))).float()
+    assert PositionalEncoding(3, 4)(x).shape == (50, 27)
+    assert FourierFeatures(3, 16, sigma=5.0)(x).shape == (50, 32)
+    assert HashGrid(levels=4, features=2, log2_size=10, base=4, finest=32)(x).shape == (50, 8)
+    assert PlaneLineGrid(16, 4)(x).shape == (50, 12)
+    aabb = torch.tensor([[-1.0] * 3, [1.0] * 3])
+    for f in (FastField(aabb, resolution=16), FastField(aabb, "hash", resolution=16), NeRFMLP(aabb, depth=4, width=32)):
+        with torch.no_grad():
+            s, c = f(x, torch.nn.functional.normalize(x, dim=-1))
+        assert s.shape == (50,) and c.shape == (50, 3) and float(s.min()) >= 0 and float(c.min()) > 0
+
+
+def _cam(**kw):
+    c2w = np.concatenate([np.eye(3), [[0.0], [0.0], [-2.0]]], 1)
+    return Camera(8, 6, 10.0, 10.0, 4.0, 3.0, c2w, **kw)
+
+
+def test_pixel_rays_thin_lens_and_bayer_masks():
+    cam = _cam(cfa="GRBG")
+    ys, xs = torch.tensor([3, 0]), torch.tensor([4, 0])
+    o, d = pixel_rays(cam, ys, xs)
+    np.testing.assert_allclose(d[0].numpy(), [0.05 / math.sqrt(1.005), 0.05 / math.sqrt(1.005), 1 / math.sqrt(1.005)],
+                               rtol=1e-5)
+    o2, d2 = thin_lens(cam, o, d, 0.0, 2.0, torch.zeros(2, 2))
+    assert o2 is o and d2 is d  # aperture 0 is the pinhole path
+    o3, d3 = thin_lens(cam, o, d, 0.1, 2.0, torch.tensor([[1.0, 0.0], [0.0, -1.0]]))
+    p_pin = o + d * (2.0 / d[:, 2:3])
+    p_lens = o3 + d3 * (2.0 / d3[:, 2:3])
+    torch.testing.assert_close(p_lens, p_pin, atol=1e-5, rtol=0)  # every lens ray meets the focus plane point
+    np.testing.assert_allclose(bayer_mask(cam, ys, xs).numpy(), [[0, 0, 1], [0, 1, 0]])  # GRBG: (3,4) is B
+    np.testing.assert_allclose(bayer_mask(cam, torch.tensor([0]), torch.tensor([1])).numpy(), [[1, 0, 0]])
+    disc = concentric_disc(64)
+    assert float(disc.norm(dim=-1).max()) <= 1.0 + 1e-6 and abs(float(disc.mean(0).norm())) < 0.1
+
+
+def test_distortion_round_trip():
+    cam = _cam(distortion=(0.1, -0.02, 0.001, 0.002))
+    _, d = pixel_rays(cam, torch.tensor([0, 5]), torch.tensor([0, 7]))
+    x, y = d[:, 0] / d[:, 2], d[:, 1] / d[:, 2]
+    r2 = x * x + y * y
+    k1, k2, p1, p2 = cam.distortion
+    xd = x * (1 + k1 * r2 + k2 * r2 * r2) + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    u = xd * cam.fx + cam.cx - 0.5
+    np.testing.assert_allclose(u.numpy(), [0.0, 7.0], atol=1e-3)
