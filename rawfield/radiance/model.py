@@ -40,6 +40,8 @@ class RadianceConfig:
     batch_rays: int = 1024
     lr: float = 1e-2
     lr_final: float = 5e-4
+    mlp_lr_scale: float = 0.1
+    """Learning rate of the MLPs relative to the grid features (TensoRF: 1e-3 vs 2e-2)."""
     warmup: int = 50
     grad_clip: float = 1.0
     loss: str = "rawnerf"

@@ -51,7 +51,8 @@ def sample_pdf(t: torch.Tensor, w: torch.Tensor, n: int, *, randomized: bool = T
     return torch.sort(t0 + frac * (t1 - t0), dim=-1).values.detach()
 
 
-def query(field: Field, origins: torch.Tensor, dirs: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def query(field: Field, origins: torch.Tensor, dirs: torch.Tensor,
+          t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Evaluate ``field`` at the interval midpoints of ``t`` → ``(sigma (R, N), rgb (R, N, 3))``."""
     mid = 0.5 * (t[..., 1:] + t[..., :-1])
     pts = origins[..., None, :] + dirs[..., None, :] * mid[..., None]

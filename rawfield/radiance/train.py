@@ -78,7 +78,13 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         n_groups = int(rays.group.max()) + 1
         self.model = RadianceModel(cfg, aabb, n_groups).to(self.device)
-        self.opt = torch.optim.Adam([p for p in self.model.parameters() if p.requires_grad], lr=cfg.lr, eps=1e-15)
+        grid = [p for n, p in self.model.named_parameters() if p.requires_grad and (".enc." in n or n.startswith("enc"))]
+        ids = {id(p) for p in grid}
+        rest = [p for p in self.model.parameters() if p.requires_grad and id(p) not in ids]
+        groups = [{"params": rest, "lr_scale": cfg.mlp_lr_scale if grid else 1.0}]
+        if grid:
+            groups.append({"params": grid, "lr_scale": 1.0})
+        self.opt = torch.optim.Adam(groups, lr=cfg.lr, eps=1e-15)
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.step = 0
         self.history: list[dict] = []
@@ -104,7 +110,7 @@ class Trainer:
         if "coarse_rgb" in out:
             loss = loss + self._loss(out["coarse_rgb"] * scale, tgt, m)
         for g in self.opt.param_groups:
-            g["lr"] = lr_at(self.step, cfg)
+            g["lr"] = lr_at(self.step, cfg) * g["lr_scale"]
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)

@@ -1,0 +1,107 @@
+"""Training on an analytic spheres scene, exact resume, refocus and re-exposure."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+from torch import nn
+
+from rawfield.isp.noise import NoiseModel
+from rawfield.radiance import RayBatchSource, Trainer, get_preset, reexpose, render_view
+from rawfield.radiance.losses import psnr
+from rawfield.radiance.render import autofocus
+from rawfield.radiance.synthetic import Spheres, orbit_cameras, render_truth
+
+SCENE = Spheres()
+
+
+def noisy_frames(n: int, size: int, cfa: str | None = "RGGB", seed: int = 0):
+    cams = orbit_cameras(n, size=size, cfa=cfa)
+    noise = NoiseModel(shot=[1e-4] * 3, read=[1e-6] * 3)
+    g = torch.Generator().manual_seed(seed)
+    imgs = [noise.sample(render_truth(SCENE, c)[0].permute(2, 0, 1).contiguous(), generator=g).permute(1, 2, 0)
+            for c in cams]
+    return cams, imgs
+
+
+CFG = dict(steps=400, batch_rays=512, coarse_samples=48, fine_samples=0, grid_resolution=48, lr=2e-2,
+           lr_final=2e-3, background=0.05, occupancy=False)
+
+
+def test_training_lowers_the_loss_and_reaches_a_stated_psnr():
+    """12 noisy RGGB frames of 32x32, RawNeRF loss, 400 steps (~25 s on 2 cores): the loss falls
+    10x and a held-out view (full RGB) scores >= 19 dB against the exact render (measured ~21)."""
+    cams, imgs = noisy_frames(13, 32)
+    trainer = Trainer(get_preset("fast").replace(**CFG), RayBatchSource.from_frames(cams[:12], imgs[:12]), SCENE.aabb)
+    hist = trainer.train(progress=False)
+    first, last = sum(h["loss"] for h in hist[:20]) / 20, sum(h["loss"] for h in hist[-20:]) / 20
+    assert last < first / 10
+    test = dataclasses.replace(cams[12], cfa=None)
+    out = render_view(trainer.model, test)
+    assert psnr(out["rgb"].clamp(0, 1), render_truth(SCENE, test)[0]) >= 19.0
+
+
+def test_resume_reproduces_the_uninterrupted_run(tmp_path):
+    cams, imgs = noisy_frames(4, 12)
+    rays = RayBatchSource.from_frames(cams, imgs)
+    cfg = get_preset("fast").replace(steps=12, batch_rays=64, coarse_samples=8, fine_samples=8, grid_resolution=16,
+                                     occupancy_every=4)
+    full = Trainer(cfg, rays, SCENE.aabb)
+    full.train(progress=False)
+    part = Trainer(cfg, rays, SCENE.aabb)
+    part.train(6, progress=False, checkpoint=tmp_path / "ck.pt")
+    resumed = Trainer(cfg, rays, SCENE.aabb)
+    resumed.load(tmp_path / "ck.pt")
+    assert resumed.step == 6
+    resumed.train(progress=False)
+    for (n, a), (_, b) in zip(full.model.state_dict().items(), resumed.model.state_dict().items(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=n)
+
+
+class AnalyticModel(nn.Module):
+    """The exact scene behind the ``render_rays`` interface (an oracle for the lens code)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.dummy = nn.Parameter(torch.zeros(1))
+
+    def render_rays(self, o, d, **kw):
+        c, t = SCENE.trace(o, d)
+        return {"rgb": c, "depth": torch.where(torch.isfinite(t), t, torch.full_like(t, 10.0)),
+                "acc": torch.isfinite(t).float()}
+
+
+def _edge_energy(img: torch.Tensor, region: tuple[slice, slice]) -> float:
+    """Sum of squared horizontal differences: blur spreads an edge, which lowers this."""
+    g = img[..., 1]
+    gx = (g[:, 1:] - g[:, :-1])[region[0], region[1]]
+    return float((gx**2).sum())
+
+
+def test_refocus_keeps_the_focus_plane_sharp_and_blurs_the_rest():
+    cam = orbit_cameras(1, size=64, cfa=None)[0]
+    model = AnalyticModel()
+    pinhole = render_view(model, cam)
+    zero = render_view(model, cam, aperture_radius=0.0, focus_distance=2.5)
+    assert torch.equal(zero["rgb"], pinhole["rgb"])  # aperture 0 is exactly the pinhole render
+    f = autofocus(pinhole["depth"], cam, (32, 32))  # the big sphere at the centre
+    assert f == pytest.approx(2.5, abs=0.1)
+    near = render_view(model, cam, aperture_radius=0.3, focus_distance=f, lens_samples=32)
+    far = render_view(model, cam, aperture_radius=0.3, focus_distance=6.0, lens_samples=32)  # ~5 px blur
+    centre = (slice(20, 44), slice(20, 43))
+    sharp_ref = _edge_energy(pinhole["rgb"], centre)
+    assert _edge_energy(far["rgb"], centre) < 0.5 * sharp_ref  # focused behind the sphere: blurred
+    assert _edge_energy(near["rgb"], centre) > 1.5 * _edge_energy(far["rgb"], centre)
+    # on the sphere's face near the focus point, the refocused render matches the sharp one
+    face = (slice(28, 36), slice(28, 36))
+    err_near = float((near["rgb"] - pinhole["rgb"])[face].abs().mean())
+    err_far = float((far["rgb"] - pinhole["rgb"])[face].abs().mean())
+    assert err_near < err_far / 3
+
+
+def test_reexposure_is_linear():
+    x = torch.rand(4, 4, 3)
+    torch.testing.assert_close(reexpose(x, 1.0), 2 * x)
+    torch.testing.assert_close(reexpose(reexpose(x, 1.5), -1.5), x)

@@ -1,0 +1,64 @@
+"""Hard cases for the radiance backend: huge densities, zero-length intervals, black and saturated
+pixels, exp overflow, zero targets, half-precision autocast — no NaN or inf in values or gradients."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from rawfield.radiance import noise_nll_loss, rawnerf_loss, volume_render
+from rawfield.radiance.fields import FastField, hdr_activation
+from rawfield.radiance.samplers import sample_pdf
+
+
+@pytest.mark.parametrize("sigma_value", [0.0, 1e-8, 1.0, 1e4, 1e10])
+def test_volume_render_extreme_densities(sigma_value):
+    sigma = torch.full((4, 16), sigma_value, requires_grad=True)
+    t = torch.linspace(0, 2, 17).expand(4, 17).contiguous()
+    rgb = torch.rand(4, 16, 3, requires_grad=True)
+    out = volume_render(sigma, rgb, t, background=1.0)
+    assert all(bool(torch.isfinite(v).all()) for v in out.values())
+    (out["rgb"].sum() + out["depth"].sum()).backward()
+    assert bool(torch.isfinite(sigma.grad).all()) and bool(torch.isfinite(rgb.grad).all())
+    assert float(out["acc"].max()) <= 1.0 + 1e-6
+
+
+def test_zero_length_and_degenerate_intervals():
+    t = torch.tensor([[1.0, 1.0, 1.0, 2.0], [0.5, 0.5, 0.5, 0.5]])
+    sigma = torch.full((2, 3), 1e6, requires_grad=True)
+    out = volume_render(sigma, torch.ones(2, 3, 3), t)
+    out["rgb"].sum().backward()
+    assert bool(torch.isfinite(out["depth"]).all()) and bool(torch.isfinite(sigma.grad).all())
+    s = sample_pdf(t, torch.zeros(2, 3), 8)
+    assert bool(torch.isfinite(s).all())
+
+
+def test_hdr_activation_does_not_overflow():
+    x = torch.tensor([-1e4, 0.0, 50.0, 1e4], requires_grad=True)
+    y = hdr_activation(x)
+    y.sum().backward()
+    assert bool(torch.isfinite(y).all()) and bool(torch.isfinite(x.grad).all())
+
+
+@pytest.mark.parametrize("target", [torch.zeros(8, 3), torch.ones(8, 3), torch.full((8, 3), 50.0)])
+def test_losses_on_black_saturated_and_zero_targets(target):
+    from rawfield.isp.noise import NoiseModel
+
+    pred = torch.cat([torch.zeros(4, 3), torch.full((4, 3), 1e3)]).requires_grad_()
+    for loss in (rawnerf_loss(pred, target), noise_nll_loss(pred, target, NoiseModel(shot=[1e-3] * 3))):
+        g, = torch.autograd.grad(loss, pred)
+        assert bool(torch.isfinite(loss)) and bool(torch.isfinite(g).all())
+
+
+@pytest.mark.parametrize("dtype", [torch.bfloat16, torch.float16])
+def test_field_under_autocast(dtype):
+    f = FastField(torch.tensor([[-1.0] * 3, [1.0] * 3]), resolution=16)
+    x = torch.rand(64, 3) * 2 - 1
+    with torch.autocast("cpu", dtype=dtype):
+        sigma, rgb = f(x, torch.nn.functional.normalize(x, dim=-1))
+        t = torch.linspace(0, 1, 9).expand(8, 9)
+        out = volume_render(sigma.reshape(8, 8).float(), rgb.reshape(8, 8, 3).float(), t)
+        loss = rawnerf_loss(out["rgb"], torch.rand(8, 3))
+    loss.backward()
+    assert bool(torch.isfinite(loss)) and all(bool(torch.isfinite(p.grad).all()) for p in f.parameters()
+                                              if p.grad is not None)
