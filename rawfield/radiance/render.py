@@ -40,6 +40,13 @@ def render_view(model, cam: Camera, *, aperture_radius: float = 0.0, focus_dista
     return {"rgb": acc_rgb.reshape(h, w, 3), "depth": depth.reshape(h, w), "acc": acc.reshape(h, w)}
 
 
+def aperture_radius(f_number: float, focal_length: float) -> float:
+    """Thin-lens aperture radius ``f / (2N)`` in the units of ``focal_length`` (scene units)."""
+    if f_number <= 0:
+        raise ValueError("f-number must be > 0")
+    return focal_length / (2.0 * f_number)
+
+
 def reexpose(rgb: torch.Tensor, ev: float) -> torch.Tensor:
     """Linear re-exposure by ``ev`` stops: ``rgb · 2^ev`` (+1 EV doubles every value)."""
     return rgb * (2.0**ev)

@@ -78,7 +78,8 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         n_groups = int(rays.group.max()) + 1
         self.model = RadianceModel(cfg, aabb, n_groups).to(self.device)
-        grid = [p for n, p in self.model.named_parameters() if p.requires_grad and (".enc." in n or n.startswith("enc"))]
+        grid = [p for n, p in self.model.named_parameters()
+                if p.requires_grad and (".enc." in n or n.startswith("enc"))]
         ids = {id(p) for p in grid}
         rest = [p for p in self.model.parameters() if p.requires_grad and id(p) not in ids]
         groups = [{"params": rest, "lr_scale": cfg.mlp_lr_scale if grid else 1.0}]
