@@ -174,10 +174,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         big = write_synthetic_dng(tmp / "big.dng", reference_chart(*size))
-        res["speed_ms_per_mp"] = {"synthetic": speed_table(big, 2 if args.quick else 3)}
+        res["speed_ms_per_mp"] = {"synthetic": speed_table(big, 2 if args.quick else 5)}
         for name in ("canon550d_colorchecker.dng", "kodak_dc50.kdc"):
             if (SHARED / "raw" / name).exists():
-                res["speed_ms_per_mp"][name] = speed_table(SHARED / "raw" / name, 3)
+                res["speed_ms_per_mp"][name] = speed_table(SHARED / "raw" / name, 7)
         res["peak_memory"] = peak_memory(big)
         n, fsize = (6, (600, 900)) if args.quick else (20, (2000, 3000))
         res["jobs"] = {"files": n, "size": f"{fsize[0] * fsize[1] / 1e6:.1f} MP", **jobs_scaling(tmp, n, fsize)}

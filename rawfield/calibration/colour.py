@@ -169,3 +169,52 @@ def camera_rgb_of_raw(raw, centres: np.ndarray, white_patch: int = 18, half: int
     gains = white[1] / white
     img = apply_white_balance(torch.from_numpy(img).permute(2, 0, 1), gains).permute(1, 2, 0).numpy()
     return patch_means(img, centres, half)
+
+
+def detect_patches(raw, working_width: int = 1440) -> np.ndarray:
+    """Find the 24-patch ColorChecker in a raw capture and return its patch centres ``(24, 2)``
+    (x, y), row-major from dark skin. Detection by colour-checker-detection's segmentation method
+    on a quick grey-world develop; the chart's orientation (which corner is dark skin) is chosen
+    so that the bottom row is the neutral ramp, white to black."""
+    try:
+        import colour_checker_detection as ccd
+    except ImportError:
+        raise CalibrationError("automatic patch detection needs colour-checker-detection",
+                               hint="pip install colour-checker-detection, or give --patches/--grid") from None
+    import torch
+
+    from rawfield.isp import develop
+
+    lin = develop(raw, encoding="linear", bits=32, wb="grey-world", clip_highlights=True)
+    disp = np.clip(lin / max(np.percentile(lin, 99), 1e-6), 0, 1) ** (1 / 2.2)
+    found = ccd.detect_colour_checkers_segmentation(disp.astype(np.float32), additional_data=True)
+    if not found:
+        raise CalibrationError("no ColorChecker found", path=raw.path, hint="give --patches FILE or --grid")
+    quad = np.asarray(found[0].quadrilateral, dtype=np.float64) * (lin.shape[1] / working_width)
+    best, best_score = None, -np.inf
+    for shift in range(4):
+        for flip in (False, True):
+            q = np.roll(quad[::-1] if flip else quad, shift, axis=0)  # q[0..3] = tl, tr, br, bl
+            tl, tr, br, bl = q
+            if np.linalg.norm(tr - tl) < np.linalg.norm(bl - tl):
+                continue  # landscape: 6 columns along the long side
+            centres = []
+            for r in range(4):
+                v = (r + 0.5) / 4
+                left, right = tl + (bl - tl) * v, tr + (br - tr) * v
+                for c in range(6):
+                    centres.append(left + (right - left) * ((c + 0.5) / 6))
+            centres = np.array(centres)
+            half = max(2, int(0.25 * np.linalg.norm(tr - tl) / 6))
+            try:
+                means = patch_means(lin, centres, half)
+            except CalibrationError:
+                continue
+            grey = means[18:24].mean(1)
+            chroma = np.abs(means[18:24] / np.maximum(means[18:24].mean(1, keepdims=True), 1e-9) - 1).mean()
+            score = float(np.sum(np.diff(grey) < 0)) - 5 * chroma + float(torch.tensor(grey[0] > grey[-1]))
+            if score > best_score:
+                best, best_score = centres, score
+    if best is None:
+        raise CalibrationError("the detected chart is not a 6x4 ColorChecker", path=raw.path)
+    return best

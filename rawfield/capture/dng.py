@@ -9,6 +9,7 @@ then rename).
 from __future__ import annotations
 
 import os
+import struct
 import tempfile
 from fractions import Fraction
 from pathlib import Path
@@ -19,6 +20,7 @@ from rawfield.errors import InvalidInputError
 from rawfield.isp.cfa import check_cfa
 
 _CFA_CODES = {"R": 0, "G": 1, "B": 2}
+_EXIF_PLACEHOLDER = 34664  # the tag just below ExifIFD (34665), so IFD0 stays sorted
 
 
 def _srational(values, den: int = 1_000_000) -> tuple[int, ...]:
@@ -96,12 +98,18 @@ def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
         tags.append((50964, "2i", 9, _srational(forward_matrix, 10000), True))
     if as_shot_neutral is not None:
         tags.append((50728, "2I", 3, _rational(as_shot_neutral), True))
+    exif: list[tuple[int, int, bytes]] = []  # also in an EXIF IFD, where LibRaw reads them
     if exposure_time is not None:
         tags.append((33434, "2I", 1, _rational([exposure_time]), True))
+        exif.append((33434, 5, struct.pack("<2I", *_rational([exposure_time]))))
     if f_number is not None:
         tags.append((33437, "2I", 1, _rational([f_number]), True))
+        exif.append((33437, 5, struct.pack("<2I", *_rational([f_number]))))
     if iso is not None:
         tags.append((34855, "H", 1, int(round(iso)), True))
+        exif.append((34855, 3, struct.pack("<H", int(round(iso)))))
+    if exif:
+        tags.append((_EXIF_PLACEHOLDER, "I", 1, 0, True))  # becomes the ExifIFD pointer after writing
     if focal_length is not None:
         tags.append((37386, "2I", 1, _rational([focal_length]), True))
     if datetime is not None:
@@ -117,13 +125,44 @@ def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
     os.close(fd)
     try:
         tifffile.imwrite(tmp, data, photometric=34892 if linear else 32803, planarconfig="contig",
-                         extratags=tags, metadata=None, software="rawfield")
+                         extratags=tags, metadata=None, software="rawfield", byteorder="<")
+        if exif:
+            _append_exif_ifd(tmp, exif)
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def _append_exif_ifd(path: str, entries: list[tuple[int, int, bytes]]) -> None:
+    """Append a little-endian EXIF IFD to a TIFF and point IFD0's ExifIFD tag (34665) at it."""
+    import tifffile
+
+    with tifffile.TiffFile(path) as tif:
+        tag = tif.pages[0].tags[_EXIF_PLACEHOLDER]
+        entry, pointer = tag.offset, tag.valueoffset
+    with open(path, "r+b") as f:
+        f.seek(0, os.SEEK_END)
+        start = f.tell() + (f.tell() & 1)
+        entries = sorted(entries)
+        data_at = start + 2 + 12 * len(entries) + 4
+        table, blob = b"", b""
+        for tag, typ, value in entries:
+            size = {3: 2, 4: 4, 5: 8}[typ]
+            count = len(value) // size
+            if len(value) <= 4:
+                table += struct.pack("<HHI", tag, typ, count) + value.ljust(4, b"\0")
+            else:
+                table += struct.pack("<HHII", tag, typ, count, data_at + len(blob))
+                blob += value
+        f.seek(start)
+        f.write(struct.pack("<H", len(entries)) + table + struct.pack("<I", 0) + blob)
+        f.seek(pointer)
+        f.write(struct.pack("<I", start))
+        f.seek(entry)  # tifffile will not write tag 34665 itself: rename the placeholder (order kept)
+        f.write(struct.pack("<H", 34665))
 
 
 def _umask() -> int:

@@ -51,13 +51,14 @@ def color_cli(
     grid: Annotated[str | None, typer.Option(
         help="Centres of the 4 corner patches 'x,y;x,y;x,y;x,y' (top-left, top-right, bottom-left, "
              "bottom-right); the others are interpolated.")] = None,
+    detect: Annotated[bool, typer.Option("--detect", help="Find the chart automatically.")] = False,
     method: Annotated[str, typer.Option(help="cheung2004 (3x3) or finlayson2015 (root-polynomial).")] = "cheung2004",
     json_out: Annotated[bool, typer.Option("--json", help="Print the fit and ΔE2000 per patch as JSON.")] = False,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="Write/extend a profile with the CCM.")] = None,
 ) -> None:
     """Fit a colour-correction matrix from a ColorChecker capture; ΔE2000 per patch (and leave-one-out).
 
-    Patches are located by --patches or --grid (automatic detection is not implemented yet).
+    Patches are located by --patches, --grid or --detect (colour-checker-detection's segmentation).
     """
     import numpy as np
 
@@ -65,9 +66,14 @@ def color_cli(
     from rawfield.capture import read_raw
     from rawfield.errors import InvalidInputError
 
-    if (patches is None) == (grid is None):
-        raise InvalidInputError("give exactly one of --patches FILE or --grid 'x,y;x,y;x,y;x,y'")
-    if patches is not None:
+    if sum([patches is not None, grid is not None, detect]) != 1:
+        raise InvalidInputError("give exactly one of --patches FILE, --grid 'x,y;x,y;x,y;x,y' or --detect")
+    raw = read_raw(raw_file)
+    if detect:
+        from rawfield.calibration.colour import detect_patches
+
+        centres = detect_patches(raw)
+    elif patches is not None:
         centres = np.asarray(json.loads(patches.read_text()), dtype=float)
     else:
         try:
@@ -78,14 +84,14 @@ def color_cli(
         centres = grid_patches(corners)
     if centres.shape != (24, 2):
         raise InvalidInputError(f"need 24 patch centres, got {centres.shape}", path=patches)
-    rgb = camera_rgb_of_raw(read_raw(raw_file), centres)
+    rgb = camera_rgb_of_raw(raw, centres)
     xyz, white = colorchecker_xyz()
     report = calibrate_ccm(rgb, xyz, white, method).to_json()
     if output is not None:
         from rawfield.calibration.profile import load_profile, save_profile
 
         prof = load_profile(output) if output.exists() else {"profiles": []}
-        md = read_raw(raw_file).metadata
+        md = raw.metadata
         prof.setdefault("camera", " ".join(filter(None, [md.make, md.model])) or "unknown")
         prof["ccm"] = {"method": method, "matrix": report["matrix"]}
         save_profile(output, prof)

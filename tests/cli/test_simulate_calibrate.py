@@ -82,3 +82,17 @@ def test_calibrate_color_and_develop_with_profile(shared, tmp_path):
     assert side["settings"]["ccm"] is not None
     res = runner.invoke(app, ["calibrate", "color", str(raw)])
     assert res.exit_code == 1 and "--grid" in res.output
+
+
+def test_calibrate_color_detects_the_chart(shared):
+    pytest.importorskip("colour_checker_detection")
+    from rawfield.calibration.colour import detect_patches, grid_patches
+    from rawfield.capture import read_raw
+
+    raw_path = shared("raw", "canon550d_colorchecker.dng")
+    centres = detect_patches(read_raw(raw_path))
+    hand = grid_patches([(715, 630), (1252, 630), (702, 928), (1262, 928)])
+    assert np.abs(centres - hand).max() < 40  # the same 24 patches, in the same order
+    res = runner.invoke(app, ["calibrate", "color", str(raw_path), "--detect", "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["mean_delta_e2000"] < 4.0

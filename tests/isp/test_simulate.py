@@ -92,6 +92,10 @@ def test_dng_burst_reads_back_with_rawpy(tmp_path, chart_scene):
     with rawpy.imread(str(files[0])) as r:
         assert r.raw_pattern.tolist() == [[1, 0], [2, 3]] and r.black_level_per_channel == [256] * 4
         assert r.white_level == 4095 and r.other.shutter_speed == pytest.approx(1 / 30, rel=1e-4)
+        assert r.other.iso_speed == 800
+        wb = np.asarray(r.camera_whitebalance[:3])
+        cap = simulate_capture(chart_scene, cam, CaptureSettings(shutter=1 / 30, iso=800, seed=0))
+        np.testing.assert_allclose(wb / wb[1], cap.neutral[1] / cap.neutral, rtol=1e-4)  # LibRaw's WB = 1/neutral
     raw = read_raw(files[1])
     md = raw.metadata
     assert raw.cfa == "GRBG" and md.iso == 800 and md.exposure_time == pytest.approx(1 / 30)
