@@ -12,6 +12,8 @@ scene box ``aabb``.
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -75,9 +77,11 @@ class FastField(nn.Module):
         self.de = PositionalEncoding(3, dir_levels)
         self.density = nn.Sequential(nn.Linear(self.enc.out_dim, hidden), nn.ReLU(), nn.Linear(hidden, 1 + hidden))
         self.colour = nn.Sequential(nn.Linear(hidden + self.de.out_dim, hidden), nn.ReLU(), nn.Linear(hidden, 3))
+        with torch.no_grad():  # start mid-grey and nearly transparent: no opaque fog to dig out of
+            self.colour[-1].bias.fill_(5.0 + math.log(0.3))
 
     def forward(self, pts: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.density(self.enc(self.norm(pts)))
-        sigma = F.softplus(h[..., 0] - 1.0) * 10.0
+        sigma = F.softplus(h[..., 0] - 5.0) * 10.0
         rgb = hdr_activation(self.colour(torch.cat([F.relu(h[..., 1:]), self.de(dirs)], -1)))
         return sigma, rgb

@@ -31,8 +31,8 @@ CFG = dict(steps=400, batch_rays=512, coarse_samples=48, fine_samples=0, grid_re
 
 
 def test_training_lowers_the_loss_and_reaches_a_stated_psnr():
-    """12 noisy RGGB frames of 32x32, RawNeRF loss, 400 steps (~25 s on 2 cores): the loss falls
-    10x and a held-out view (full RGB) scores >= 19 dB against the exact render (measured ~21)."""
+    """12 noisy RGGB frames of 32x32, RawNeRF loss, 400 steps (~30 s on 2 cores): the loss falls
+    10x and a held-out view (full RGB) scores >= 21 dB against the exact render (measured 23.5)."""
     cams, imgs = noisy_frames(13, 32)
     trainer = Trainer(get_preset("fast").replace(**CFG), RayBatchSource.from_frames(cams[:12], imgs[:12]), SCENE.aabb)
     hist = trainer.train(progress=False)
@@ -40,7 +40,7 @@ def test_training_lowers_the_loss_and_reaches_a_stated_psnr():
     assert last < first / 10
     test = dataclasses.replace(cams[12], cfa=None)
     out = render_view(trainer.model, test)
-    assert psnr(out["rgb"].clamp(0, 1), render_truth(SCENE, test)[0]) >= 19.0
+    assert psnr(out["rgb"].clamp(0, 1), render_truth(SCENE, test)[0]) >= 21.0
 
 
 def test_resume_reproduces_the_uninterrupted_run(tmp_path):
