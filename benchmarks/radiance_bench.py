@@ -55,6 +55,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--size", type=int, default=100)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    ap.add_argument("--eval-views", type=int, default=10, help="held-out views scored (the MLP renders slowly)")
+    ap.add_argument("--mlp-eval-views", type=int, default=2)
     args = ap.parse_args()
     from rawfield.isp import encode
     from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
@@ -67,7 +69,7 @@ def main() -> None:
     if LEGO.exists():
         cams, imgs = load_lego(args.size)
         train_ids = list(range(min(90, len(cams) - 1)))
-        test_ids = list(range(len(train_ids), len(cams)))[: 2 if args.quick else 10]
+        test_all = list(range(len(train_ids), len(cams)))
         rays = RayBatchSource.from_frames([cams[i] for i in train_ids], [imgs[i] for i in train_ids])
         aabb = torch.tensor([[-1.5] * 3, [1.5] * 3])
         curves = {}
@@ -76,6 +78,7 @@ def main() -> None:
                                              fine_samples=0 if name == "fast" else 128,
                                              coarse_samples=64)
             tr = Trainer(cfg, rays, aabb)
+            test_ids = test_all[: 2 if args.quick else (args.eval_views if name == "fast" else args.mlp_eval_views)]
             curve, spent = [], 0.0
             for b in budgets:
                 t = time.perf_counter()
@@ -88,7 +91,8 @@ def main() -> None:
                     enc = encode(out["rgb"].clamp(0, 1).permute(2, 0, 1), "srgb").clamp(0, 1)
                     truth = encode(imgs[i].permute(2, 0, 1), "srgb").clamp(0, 1)
                     scores.append(psnr(torch.round(enc * 255) / 255, torch.round(truth * 255) / 255))
-                curve.append({"seconds": round(spent, 1), "steps": tr.step, "psnr": float(np.mean(scores))})
+                curve.append({"seconds": round(spent, 1), "steps": tr.step, "psnr": float(np.mean(scores)),
+                              "views": len(test_ids)})
                 print(name, curve[-1], flush=True)
             curves[name] = curve
         res["lego"] = curves
@@ -100,7 +104,8 @@ def main() -> None:
     if "lego" in res:
         lines += ["", "| field | " + " | ".join(f"{b} s" for b in budgets) + " |", "|---|" + "---|" * len(budgets)]
         for k, c in res["lego"].items():
-            lines.append(f"| {k} | " + " | ".join(f"{p['psnr']:.2f} dB ({p['steps']} steps)" for p in c) + " |")
+            lines.append(f"| {k} ({c[0]['views']} views) | "
+                         + " | ".join(f"{p['psnr']:.2f} dB ({p['steps']} steps)" for p in c) + " |")
     (args.out / "radiance_bench.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

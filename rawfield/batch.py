@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from rawfield._fs import atomic_path
 from rawfield.errors import InvalidInputError, RawfieldError
 from rawfield.imageio import FORMATS, write_image
 from rawfield.isp.pipeline import PipelineConfig, develop
@@ -124,9 +125,8 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
                                                     "colour_managed": params.colour_managed, "notes": params.notes},
             "metadata": md.to_dict(),
         }
-        tmp = sidecar.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(record, indent=2, default=str))
-        tmp.replace(sidecar)
+        with atomic_path(sidecar, ".json") as tmp:
+            Path(tmp).write_text(json.dumps(record, indent=2, default=str))
     except RawfieldError as exc:
         return FileResult(path, "failed", None, time.perf_counter() - t0, str(exc))
     return FileResult(path, "done", out, time.perf_counter() - t0)

@@ -5,14 +5,13 @@ Arrays are ``(H, W, C)`` numpy: uint8, uint16 or float32 (EXR is stored as half 
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from rawfield import _lazy
+from rawfield._fs import atomic_path
 from rawfield.errors import InvalidInputError, RawfieldError
 
 FORMATS = {"exr": ".exr", "tiff": ".tif", "png": ".png", "jpg": ".jpg"}
@@ -58,10 +57,7 @@ def write_image(path: str | Path, pixels: np.ndarray, *, attributes: dict[str, A
             spec.attribute(k, v)
         else:
             spec.attribute(k, str(v))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".tmp{ext}", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, ext) as tmp:
         out = oiio.ImageOutput.create(tmp)
         if out is None or not out.open(tmp, spec):
             raise ImageWriteError(f"cannot open for writing: {oiio.geterror()}", path=path)
@@ -69,11 +65,6 @@ def write_image(path: str | Path, pixels: np.ndarray, *, attributes: dict[str, A
         out.close()
         if not ok:
             raise ImageWriteError(f"write failed: {oiio.geterror()}", path=path)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 
@@ -92,8 +83,3 @@ def read_image(path: str | Path, float32: bool = False) -> tuple[np.ndarray, dic
         inp.close()
     return np.asarray(pixels), attrs
 
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import os
 import struct
-import tempfile
 from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 
+from rawfield._fs import atomic_path
 from rawfield.errors import InvalidInputError
 from rawfield.isp.cfa import check_cfa
 
@@ -120,19 +120,11 @@ def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
         flat = [float(v) for pair in noise_profile for v in pair]
         tags.append((51041, "d", len(flat), tuple(flat), True))
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".dng.tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path, ".dng") as tmp:
         tifffile.imwrite(tmp, data, photometric=34892 if linear else 32803, planarconfig="contig",
                          extratags=tags, metadata=None, software="rawfield", byteorder="<")
         if exif:
             _append_exif_ifd(tmp, exif)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 
@@ -164,8 +156,3 @@ def _append_exif_ifd(path: str, entries: list[tuple[int, int, bytes]]) -> None:
         f.seek(entry)  # tifffile will not write tag 34665 itself: rename the placeholder (order kept)
         f.write(struct.pack("<H", 34665))
 
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask

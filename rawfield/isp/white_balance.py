@@ -66,7 +66,7 @@ def _channel_stats(x: torch.Tensor, cfa: str | None, reduce: Callable[[torch.Ten
             v = xf[..., 0, :, :]
             ok = m.expand_as(v)
         if valid is not None:
-            ok = ok & valid.reshape(v.shape if valid.shape[-3] == 1 else valid[..., c, :, :].shape)
+            ok = ok & (valid[..., 0, :, :] if valid.shape[-3] == 1 else valid[..., c, :, :])
         sel = v[ok]
         out.append(float(reduce(sel)) if sel.numel() else float("nan"))
     return np.asarray(out)

@@ -120,7 +120,7 @@ class RadianceModel(nn.Module):
         coarse_field = self.coarse if self.coarse is not None else self.field
 
         def run(field, tt):
-            if self.grid is not None and not self.training_grid_disabled:
+            if self.grid is not None:
                 return query_skipping(field, self.grid, origins, dirs, tt)
             return query(field, origins, dirs, tt)
 
@@ -134,5 +134,3 @@ class RadianceModel(nn.Module):
             fine["coarse_rgb"] = out["rgb"]
             return fine
         return out
-
-    training_grid_disabled = False

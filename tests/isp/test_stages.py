@@ -232,3 +232,12 @@ def test_gradcheck_float64(stage):
     fn, c = GRAD_STAGES[stage]
     x = (torch.rand(c, 6, 6, dtype=torch.float64) * 0.8 + 0.1).requires_grad_()
     assert torch.autograd.gradcheck(fn, (x,), eps=1e-6, atol=1e-5)
+
+
+def test_grey_world_ignores_invalid_pixels():
+    img = torch.full((3, 8, 8), 0.2)
+    img[0, :4] = 1.0  # a saturated red region
+    valid = torch.ones(3, 8, 8, dtype=torch.bool)
+    valid[:, :4] = False
+    np.testing.assert_allclose(grey_world(img, valid=valid), [1.0, 1.0, 1.0], rtol=1e-6)
+    assert grey_world(img)[0] < 0.5  # without the mask the red region biases the estimate
