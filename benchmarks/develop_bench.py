@@ -23,19 +23,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _common import ROOT, SHARED, best_of
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED = (ROOT / ".." / "shared" / "data").resolve()
 ACES = "ACES 2.0 - SDR 100 nits (Rec.709)"
-
-
-def best(fn, repeats: int = 3) -> float:
-    out = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t)
-    return min(out)
 
 
 def speed_table(path: Path, repeats: int) -> dict[str, float]:
@@ -49,25 +39,25 @@ def speed_table(path: Path, repeats: int) -> dict[str, float]:
     wb = [*map(float, raw.metadata.as_shot_wb), float(raw.metadata.as_shot_wb[1])]
     develop(raw, demosaic="bilinear"), develop(raw, demosaic="menon2007")  # compile / warm up
     t: dict[str, float] = {}
-    t["rawfield develop, fused bilinear"] = best(lambda: develop(raw, demosaic="bilinear"), repeats)
-    t["rawfield develop, fused menon2007"] = best(lambda: develop(raw, demosaic="menon2007"), repeats)
-    t["rawfield develop, staged menon2007 (torch)"] = best(lambda: develop(raw, demosaic="menon2007", fast=False), 1)
+    t["rawfield develop, fused bilinear"] = best_of(lambda: develop(raw, demosaic="bilinear"), repeats)
+    t["rawfield develop, fused menon2007"] = best_of(lambda: develop(raw, demosaic="menon2007"), repeats)
+    t["rawfield develop, staged menon2007 (torch)"] = best_of(lambda: develop(raw, demosaic="menon2007", fast=False), 1)
     for alg in ("AHD", "LINEAR"):
         algo = getattr(rawpy.DemosaicAlgorithm, alg)
         with rawpy.imread(str(path)) as r:
             _ = r.raw_image_visible  # decode before timing
-            t[f"rawpy postprocess {alg}"] = best(lambda r=r, a=algo: r.postprocess(
+            t[f"rawpy postprocess {alg}"] = best_of(lambda r=r, a=algo: r.postprocess(
                 demosaic_algorithm=a, user_wb=wb, output_bps=8, no_auto_bright=True), repeats)
 
     def rawpy_file(alg=rawpy.DemosaicAlgorithm.AHD):
         with rawpy.imread(str(path)) as r:
             r.postprocess(demosaic_algorithm=alg, user_wb=wb, output_bps=8, no_auto_bright=True)
 
-    t["file→8-bit: rawfield read_raw + fused bilinear"] = best(lambda: develop(read_raw(path), demosaic="bilinear"),
+    t["file→8-bit: rawfield read_raw + fused bilinear"] = best_of(lambda: develop(read_raw(path), demosaic="bilinear"),
                                                                repeats)
-    t["file→8-bit: rawfield read_raw + fused menon2007"] = best(
+    t["file→8-bit: rawfield read_raw + fused menon2007"] = best_of(
         lambda: develop(read_raw(path), demosaic="menon2007"), repeats)
-    t["file→8-bit: rawpy imread + postprocess AHD"] = best(rawpy_file, repeats)
+    t["file→8-bit: rawpy imread + postprocess AHD"] = best_of(rawpy_file, repeats)
     return {k: v / mp * 1e3 for k, v in t.items()}
 
 
@@ -149,8 +139,8 @@ def ocio_view(size: tuple[int, int]) -> dict[str, float]:
     baked_view(ACES)
     apply_view(img[:8], ACES)
     exact = apply_view(img, ACES, exact=True)
-    t_exact = best(lambda: apply_view(img, ACES, exact=True), 1)
-    t_baked = best(lambda: apply_view(img, ACES), 3)
+    t_exact = best_of(lambda: apply_view(img, ACES, exact=True), 1)
+    t_baked = best_of(lambda: apply_view(img, ACES), 3)
     d = np.abs(apply_view(img, ACES).astype(int) - exact.astype(int))
     return {"exact OCIO ms/MP (2 threads)": t_exact / mp * 1e3, "baked 65³ LUT ms/MP": t_baked / mp * 1e3,
             "LUT error mean (8-bit codes)": float(d.mean()), "LUT error p99.9": float(np.percentile(d, 99.9)),

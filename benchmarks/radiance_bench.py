@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from _common import ROOT, SHARED
 
-ROOT = Path(__file__).resolve().parents[1]
-LEGO = (ROOT / ".." / "shared" / "data" / "multiview" / "lego").resolve()
+LEGO = SHARED / "multiview" / "lego"
 
 
 def throughput(name: str, points: int = 65536) -> dict[str, float]:

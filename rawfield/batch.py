@@ -101,7 +101,7 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
     try:
         raw = read_raw(path)
         params = Pipeline(cfg).resolve(raw)
-        pixels = develop(raw, cfg)
+        pixels = develop(raw, cfg, params=params)
         md = raw.metadata
         attrs: dict[str, Any] = {
             "Make": md.make, "Model": md.model, "ExposureTime": md.exposure_time,

@@ -181,7 +181,6 @@ def detect_patches(raw, working_width: int = 1440) -> np.ndarray:
     except ImportError:
         raise CalibrationError("automatic patch detection needs colour-checker-detection",
                                hint="pip install colour-checker-detection, or give --patches/--grid") from None
-    import torch
 
     from rawfield.isp import develop
 
@@ -212,7 +211,7 @@ def detect_patches(raw, working_width: int = 1440) -> np.ndarray:
                 continue
             grey = means[18:24].mean(1)
             chroma = np.abs(means[18:24] / np.maximum(means[18:24].mean(1, keepdims=True), 1e-9) - 1).mean()
-            score = float(np.sum(np.diff(grey) < 0)) - 5 * chroma + float(torch.tensor(grey[0] > grey[-1]))
+            score = float(np.sum(np.diff(grey) < 0)) - 5 * chroma + float(grey[0] > grey[-1])
             if score > best_score:
                 best, best_score = centres, score
     if best is None:

@@ -164,6 +164,7 @@ def read_raw(path: str | Path) -> RawImage:
         else:
             white = torch.full((1, 1, 1), white_level)
         deltas = _black_deltas(tags, h, w)
+        periodic = deltas is None
         if deltas is not None:
             black = black.expand(1, h, w) + deltas
     else:
@@ -173,7 +174,7 @@ def read_raw(path: str | Path) -> RawImage:
         if float(data.max()) > white_level:  # LibRaw rescaled 8-bit data to 16 bits
             white_level = 65535.0
         white = torch.full((3, 1, 1), white_level)
-    periodic = cfa is None or _black_deltas(tags, *data.shape[-2:]) is None
+        periodic = True
     return RawImage(data=data, black=black, white=white, cfa=cfa, metadata=metadata, path=path,
                     black_periodic=periodic)
 

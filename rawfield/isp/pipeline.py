@@ -237,7 +237,8 @@ def _orient_np(a: np.ndarray, orientation: int) -> np.ndarray:
     return np.ascontiguousarray(ops.get(int(orientation), lambda t: t)(a))
 
 
-def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, **settings: Any) -> np.ndarray:
+def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, params: DevelopParams | None = None,
+            **settings: Any) -> np.ndarray:
     """Develop a :class:`~rawfield.capture.RawImage` to an image array.
 
     Args:
@@ -246,6 +247,8 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, **s
             (``demosaic=``, ``wb=``, ``ev=``, ``tonemap=``, ``encoding=``, ``bits=`` ...).
         fast: use the fused numba kernel (:mod:`rawfield.isp.fast`) when the settings allow it;
             its output equals the staged pipeline's within one 8-bit code value.
+        params: white balance, matrix and EV already resolved by :meth:`Pipeline.resolve` for these
+            settings (e.g. to record them in a sidecar); resolved here when None.
     Returns:
         ``(H, W, 3)`` numpy array: uint8 / uint16 for ``bits`` 8 / 16, float32 (unclipped) for 32.
     """
@@ -256,10 +259,10 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, **s
     if cfg.view is not None:  # scene-linear develop, then the OCIO display view
         from rawfield.isp.display import apply_view
 
-        lin = develop(raw, cfg.replace(view=None, encoding="linear", bits=32), fast=fast)
+        lin = develop(raw, cfg.replace(view=None, encoding="linear", bits=32), fast=fast, params=params)
         return apply_view(lin, cfg.view, cfg.display, cfg.space, bits=cfg.bits, exact=cfg.view_exact)
     if fast and raw.cfa is not None and raw.black_periodic and min(raw.height, raw.width) >= 4 and _fast.can_fuse(cfg):
-        p = pipe.resolve(raw)
+        p = params or pipe.resolve(raw)
         kernel = _fast.fused_menon if cfg.demosaic == "menon2007" else _fast.fused_bilinear
         out = kernel(raw.data[0].numpy(), raw.cfa, np.reshape(raw.black_level_2x2(), (2, 2)),
                                    np.reshape(raw.white_level_2x2(), (2, 2)), p.wb_gains, p.matrix, p.ev,
@@ -267,7 +270,10 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, **s
                                    bits=cfg.bits)
         return _orient_np(out, raw.metadata.orientation) if cfg.orient else out
     with torch.no_grad():
-        out = pipe(raw)
+        x = raw.normalised()
+        p = params or pipe.resolve(raw, x)
+        out = pipe.render(x, raw.cfa, p.wb_gains, p.matrix, p.ev)
+        out = _orient(out, raw.metadata.orientation) if cfg.orient else out
     if cfg.bits == 32:
         return np.ascontiguousarray(out.to(torch.float32).permute(1, 2, 0).cpu().numpy())
     return np.ascontiguousarray(quantise(out, cfg.bits).transpose(1, 2, 0))

@@ -164,11 +164,8 @@ def plan(scene: Scene, camera: Camera, settings: CaptureSettings) -> list[str]:
 
 
 def noise_at_iso(camera: Camera, settings: CaptureSettings) -> NoiseModel:
-    """The camera's noise after the ISO gain, quantised to the sensor's bit depth."""
-    g = settings.iso / camera.base_iso
-    m = camera.noise.scaled(g)
-    return NoiseModel(shot=m.shot, read=m.read, row=m.row, prnu=m.prnu, dsnu=m.dsnu,
-                      bits=m.bits, clip=m.clip, pattern_seed=m.pattern_seed)
+    """The camera's noise after the ISO gain (:meth:`NoiseModel.scaled`)."""
+    return camera.noise.scaled(settings.iso / camera.base_iso)
 
 
 # -- effects ---------------------------------------------------------------------------------------

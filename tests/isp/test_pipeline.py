@@ -15,6 +15,7 @@ PATCH_ROWS, PATCH_COLS = 4, 6
 
 
 def chart_patch_means(img: np.ndarray, h: int = 120, w: int = 180) -> np.ndarray:
+    """Means of the 24 patch centres of the synthetic chart (4 rows x 6 columns, see reference_chart)."""
     top = int(h * 2 / 3)
     ph, pw = top // 4, w // 6
     out = []
