@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,36 +17,10 @@ from typing import Any
 import numpy as np
 
 from rawfield._fs import atomic_path
+from rawfield.capture.burst import RAW_EXTENSIONS, collect_inputs  # noqa: F401 (re-exported)
 from rawfield.errors import InvalidInputError, RawfieldError
 from rawfield.imageio import FORMATS, write_image
 from rawfield.isp.pipeline import PipelineConfig, develop
-
-RAW_EXTENSIONS = frozenset(
-    ".dng .cr2 .cr3 .crw .nef .nrw .arw .srf .sr2 .raf .orf .rw2 .pef .srw .kdc .dcr .mrw .3fr .erf "
-    ".mef .mos .raw .x3f .gpr .iiq .rwl".split())
-
-
-def collect_inputs(inputs: Iterable[str | Path], recursive: bool = False) -> list[Path]:
-    """Files as given plus raw files in given folders (extensions matched case-insensitively),
-    sorted and de-duplicated. Missing paths raise :class:`InvalidInputError`."""
-    out: list[Path] = []
-    for item in inputs:
-        p = Path(item)
-        if p.is_dir():
-            it = p.rglob("*") if recursive else p.iterdir()
-            out += sorted(f for f in it if f.is_file() and f.suffix.lower() in RAW_EXTENSIONS)
-        elif p.is_file():
-            out.append(p)
-        else:
-            raise InvalidInputError("no such file or folder", path=p, hint="check the path")
-    seen: set[Path] = set()
-    unique = []
-    for f in out:
-        key = f.resolve()
-        if key not in seen:
-            seen.add(key)
-            unique.append(f)
-    return unique
 
 
 def config_for_format(config: PipelineConfig, fmt: str) -> PipelineConfig:

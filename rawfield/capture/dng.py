@@ -46,7 +46,7 @@ def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
               exposure_time: float | None = None, iso: float | None = None, f_number: float | None = None,
               focal_length: float | None = None, noise_profile: list[tuple[float, float]] | None = None,
               baseline_exposure: float | None = None, make: str = "rawfield", model: str = "Synthetic",
-              orientation: int = 1, datetime: str | None = None) -> Path:
+              orientation: int = 1, datetime: str | None = None, gain_maps: list | None = None) -> Path:
     """Write ``data`` as a DNG and return its path.
 
     Args:
@@ -56,6 +56,7 @@ def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
         as_shot_neutral: camera neutral ``(3,)`` (WB multipliers are its reciprocal).
         color_matrix: XYZ→camera ``(3, 3)`` under ``calibration_illuminant`` (EXIF code; 21 = D65).
         noise_profile: ``[(S, O)]`` per plane (or one pair for all): variance = S·x + O, x in [0, 1].
+        gain_maps: :class:`rawfield.capture.opcodes.GainMap` list written as OpcodeList2 (lens shading).
     """
     import tifffile
 
@@ -119,6 +120,12 @@ def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
     if noise_profile is not None:
         flat = [float(v) for pair in noise_profile for v in pair]
         tags.append((51041, "d", len(flat), tuple(flat), True))
+
+    if gain_maps:
+        from rawfield.capture.opcodes import opcode_list_bytes
+
+        blob = opcode_list_bytes(gain_maps)
+        tags.append((51009, 7, len(blob), blob, True))  # OpcodeList2, UNDEFINED
 
     with atomic_path(path, ".dng") as tmp:
         tifffile.imwrite(tmp, data, photometric=34892 if linear else 32803, planarconfig="contig",

@@ -118,8 +118,11 @@ def _libraw_error(exc: Exception, path: Path) -> Exception:
     return RawDecodeError(f"raw decode failed: {exc}", path=path, hint="check that this is a camera raw file")
 
 
-def read_raw(path: str | Path) -> RawImage:
+def read_raw(path: str | Path, *, apply_opcodes: bool = True) -> RawImage:
     """Decode a raw file with rawpy into a :class:`RawImage` (see module doc for what is supported).
+
+    ``apply_opcodes``: apply the DNG OpcodeList2 lens-shading GainMaps (:mod:`rawfield.capture.opcodes`;
+    LibRaw's wheels skip them); the names of opcodes applied and skipped go to ``metadata.extra``.
 
     Raises:
         RawDecodeError: missing, truncated or corrupt files, non-raw files.
@@ -175,8 +178,59 @@ def read_raw(path: str | Path) -> RawImage:
             white_level = 65535.0
         white = torch.full((3, 1, 1), white_level)
         periodic = True
+    if apply_opcodes and tags.get("OpcodeList2") is not None:
+        data = _apply_opcode_list(data, black, white, tags["OpcodeList2"], metadata, path)
     return RawImage(data=data, black=black, white=white, cfa=cfa, metadata=metadata, path=path,
                     black_periodic=periodic)
+
+
+def _apply_opcode_list(data: torch.Tensor, black: torch.Tensor, white: torch.Tensor, blob, metadata, path: Path):
+    from rawfield.capture.opcodes import apply_gain_maps, parse_opcode_list
+
+    try:
+        maps, others = parse_opcode_list(blob)
+    except InvalidInputError as exc:
+        raise RawDecodeError(exc.message, path=path, hint=exc.hint) from None
+    if others:
+        metadata.extra["opcodes_skipped"] = others
+    if not maps:
+        return data
+    scale = white - black
+    linear = apply_gain_maps((data - black) / scale, maps)
+    metadata.extra["opcodes_applied"] = [f"GainMap x{len(maps)}"]
+    return linear * scale + black
+
+
+@dataclass
+class RawHeader:
+    """What a raw file says about itself without decoding its pixels."""
+
+    path: Path
+    width: int
+    height: int
+    cfa: str | None
+    metadata: CameraMetadata
+
+
+def read_raw_header(path: str | Path) -> RawHeader:
+    """Size, CFA and :class:`CameraMetadata` of a raw file; the pixel data is not unpacked
+    (milliseconds per file). Raises like :func:`read_raw`."""
+    import rawpy
+
+    path = Path(path)
+    if not path.is_file():
+        raise RawDecodeError("file not found", path=path, hint="check the path")
+    try:
+        with rawpy.imread(str(path)) as raw:
+            cfa = _cfa_name(raw, path) if raw.raw_type == rawpy.RawType.Flat else None
+            metadata = build_metadata(path, raw, read_tiff_tags(path))
+            return RawHeader(path, int(raw.sizes.width), int(raw.sizes.height), cfa, metadata)
+    except RawDecodeError:
+        raise
+    except rawpy.LibRawError as exc:
+        raise _libraw_error(exc, path) from None
+    except (OSError, ValueError) as exc:
+        raise RawDecodeError(f"cannot read file: {exc}", path=path) from None
 
 
 def _site_map(values: torch.Tensor, h: int, w: int) -> torch.Tensor:

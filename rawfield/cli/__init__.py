@@ -8,6 +8,7 @@ from rawfield.cli import calibrate as _calibrate
 from rawfield.cli import demo as _demo
 from rawfield.cli import develop as _develop
 from rawfield.cli import inspect as _inspect
+from rawfield.cli import radiance as _radiance
 from rawfield.cli import simulate as _simulate
 
 app = typer.Typer(
@@ -21,6 +22,11 @@ app.command("inspect")(_inspect.inspect_cli)
 app.command("develop")(_develop.develop_cli)
 app.command("simulate")(_simulate.simulate_cli)
 app.add_typer(_calibrate.app, name="calibrate")
+app.command("poses")(_radiance.poses_cli)
+app.command("train")(_radiance.train_cli)
+app.command("render")(_radiance.render_cli)
+app.command("refocus")(_radiance.refocus_cli)
+app.command("reexpose")(_radiance.reexpose_cli)
 app.command("demo")(_demo.demo_cli)
 
 

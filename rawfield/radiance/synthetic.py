@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from rawfield.radiance.cameras import Camera, pixel_rays
 
@@ -65,3 +66,104 @@ def render_truth(scene: Spheres, cam: Camera) -> tuple[torch.Tensor, torch.Tenso
     o, d = pixel_rays(cam, ys.reshape(-1), xs.reshape(-1))
     c, t = scene.trace(o, d)
     return c.reshape(cam.height, cam.width, 3), t.reshape(cam.height, cam.width)
+
+
+@dataclass
+class Tabletop:
+    """A textured still life for the demo and pose tests: three spheres on a round table top,
+    black surroundings. Albedo is multi-octave value noise (a seeded random lattice sampled
+    trilinearly), so every surface has the fine, non-repeating texture that SIFT needs; Lambertian
+    shading from a head light (0.35 + 0.65·cos). World axes as OpenCV cameras: y points down."""
+
+    seed: int = 0
+    table_y: float = 0.5
+    table_radius: float = 1.3
+    spheres: list[tuple[tuple[float, float, float], float, tuple[float, float, float]]] = field(
+        default_factory=lambda: [((0.0, 0.05, 0.0), 0.45, (0.9, 0.45, 0.2)), ((0.75, 0.2, -0.45), 0.3, (0.2, 0.7, 0.3)),
+                                 ((-0.7, 0.2, 0.5), 0.3, (0.25, 0.35, 0.9))])
+
+    def __post_init__(self) -> None:
+        g = torch.Generator().manual_seed(self.seed)
+        self._lattices = [torch.rand(1, 1, n, n, n, generator=g) for n in (12, 40, 96)]
+
+    @property
+    def aabb(self) -> torch.Tensor:
+        r = self.table_radius
+        return torch.tensor([[-r, -0.6, -r], [r, self.table_y + 0.05, r]])
+
+    def albedo(self, x: torch.Tensor) -> torch.Tensor:
+        """Noise in [0, 1] at points ``x (R, 3)`` (the lattices span the box [-1.5, 1.5]³)."""
+        grid = (x / 1.5).clamp(-1, 1).reshape(1, -1, 1, 1, 3)
+        v = sum(w * F.grid_sample(lat, grid, align_corners=True).reshape(-1)
+                for w, lat in zip((0.3, 0.4, 0.3), self._lattices, strict=True))
+        return ((v - 0.5) * 2.2 + 0.5).clamp(0, 1)
+
+    def trace(self, origins: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Colour ``(R, 3)`` (linear) and depth ``(R,)`` (inf where nothing is hit)."""
+        best = torch.full(origins.shape[:1], float("inf"))
+        base = torch.zeros(origins.shape[0], 3)
+        normal = torch.zeros(origins.shape[0], 3)
+        t = (self.table_y - origins[:, 1]) / torch.where(dirs[:, 1].abs() < 1e-9, 1e-9, dirs[:, 1])
+        p = origins + dirs * t[:, None]
+        hit = (t > 0) & (p[:, 0] ** 2 + p[:, 2] ** 2 < self.table_radius**2)
+        best = torch.where(hit, t, best)
+        base = torch.where(hit[:, None], torch.tensor([0.75, 0.7, 0.6]), base)
+        normal = torch.where(hit[:, None], torch.tensor([0.0, -1.0, 0.0]), normal)
+        for c, r, col in self.spheres:
+            oc = origins - torch.tensor(c)
+            b = (oc * dirs).sum(-1)
+            disc = b * b - ((oc * oc).sum(-1) - r * r)
+            ts = -b - torch.sqrt(disc.clamp_min(0))
+            h = (disc > 0) & (ts > 0) & (ts < best)
+            best = torch.where(h, ts, best)
+            base = torch.where(h[:, None], torch.tensor(col), base)
+            normal = torch.where(h[:, None], (oc + dirs * ts[:, None]) / r, normal)
+        hit_any = torch.isfinite(best)
+        pts = origins + dirs * torch.where(hit_any, best, 0.0)[:, None]
+        shade = 0.35 + 0.65 * (-(normal * dirs).sum(-1)).clamp(0, 1)
+        colour = base * (0.25 + 0.75 * self.albedo(pts))[:, None] * shade[:, None]
+        return torch.where(hit_any[:, None], colour, torch.zeros_like(colour)), best
+
+
+def arc_cameras(n: int, width: int = 160, height: int = 120, radius: float = 3.2, arc_deg: float = 100.0,
+                height_above: float = 1.4, fov_deg: float = 50.0, cfa: str | None = "RGGB") -> list[Camera]:
+    """``n`` cameras on a horizontal arc of ``arc_deg`` at ``height_above`` the table's centre,
+    looking at the origin — a handheld, forward-facing capture (OpenCV, y down)."""
+    cams = []
+    f = 0.5 * width / np.tan(np.radians(fov_deg) / 2)
+    for a in np.radians(np.linspace(-arc_deg / 2, arc_deg / 2, n)):
+        pos = np.array([radius * np.sin(a), -height_above + 0.1 * np.cos(3 * a), -radius * np.cos(a)])
+        fwd = -pos / np.linalg.norm(pos)
+        right = np.cross([0.0, 1.0, 0.0], fwd)
+        right /= np.linalg.norm(right)
+        down = np.cross(fwd, right)
+        cams.append(Camera(width, height, f, f, width / 2, height / 2, np.stack([right, down, fwd, pos], 1), cfa=cfa))
+    return cams
+
+
+def write_tabletop_burst(outdir, *, frames: int = 16, width: int = 320, height: int = 240, iso: float = 800.0,
+                         shutter: float | None = None, bracket: bool = False, seed: int = 0):
+    """Simulate a low-light raw burst of :class:`Tabletop` from :func:`arc_cameras` and write it as
+    DNGs ``outdir/frame_NNN.dng`` (the project's noise model at ``iso``; ``shutter`` default keeps
+    the scene at the reference brightness, ``bracket`` alternates it with one stop less).
+    Returns ``(paths, cameras, clean)`` — the true cameras and clean linear renders ``(H, W, 3)``."""
+    from pathlib import Path
+
+    from rawfield.capture.synthetic import write_capture
+    from rawfield.isp.simulate import Camera as SensorCamera
+    from rawfield.isp.simulate import CaptureSettings, Scene, simulate_capture
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    scene, cams = Tabletop(seed=seed), arc_cameras(frames, width, height)
+    sensor = SensorCamera()
+    base = shutter or (1 / 100) * sensor.base_iso / iso
+    paths, clean = [], []
+    for i, cam in enumerate(cams):
+        img, _ = render_truth(scene, cam)
+        st = CaptureSettings(shutter=base / (2 if bracket and i % 2 else 1), iso=iso, seed=seed * 1000 + i)
+        cap = simulate_capture(Scene(img.permute(2, 0, 1).contiguous()), sensor, st)
+        paths.append(write_capture(outdir / f"frame_{i:03d}.dng", cap, sensor,
+                                   datetime=f"2026:01:01 12:00:{i:02d}" if i < 60 else None))
+        clean.append(img)
+    return paths, cams, clean

@@ -1,0 +1,182 @@
+"""``rawfield poses | train | render | refocus | reexpose``: a folder of raws → a run folder → views.
+
+Thin over :mod:`rawfield.radiance.run`; each command can be re-run, and ``train --resume``
+continues from the run's last checkpoint.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rawfield.cli._common import console, report_errors
+
+RunOpt = Annotated[Path, typer.Option("-o", "--run", help="Run folder (poses, checkpoints, logs, renders).")]
+Binning = Annotated[int, typer.Option(help="1 = full resolution, 2 = Bayer-aware 2x2 binning for training.")]
+MaxSize = Annotated[int, typer.Option(help="Longer side of the previews used for structure from motion.")]
+
+
+def _default_run(folder: Path) -> Path:
+    return Path("runs") / folder.resolve().name
+
+
+@report_errors
+def poses_cli(
+    folder: Annotated[Path, typer.Argument(help="Folder of raw files (one camera).")],
+    run: Annotated[Path | None, typer.Option("-o", "--run", help="Run folder (default runs/<folder name>).")] = None,
+    poses_from: Annotated[Path | None, typer.Option("--from", help="Import instead: COLMAP model folder, "
+                                                    "transforms.json or poses_bounds.npy.")] = None,
+    max_size: MaxSize = 1000,
+) -> None:
+    """Estimate camera poses from the raws themselves (ISP previews → pycolmap), or import them."""
+    from rawfield.radiance.run import Run, poses_for
+
+    r = Run(run or _default_run(folder))
+    _, poses = poses_for(folder, r, poses_from=poses_from, max_size=max_size, recompute=True,
+                         progress=lambda m: console.print(f"  {m}"))
+    st = poses.stats
+    err = st.get("mean_reprojection_error_px")
+    console.print(f"posed [bold]{len(poses)}[/] frames ({poses.source})"
+                  + (f", {st.get('points', 0)} points, mean reprojection error {err:.2f} px" if err is not None else "")
+                  + (f"; not registered: {', '.join(st['not_registered'])}" if st.get("not_registered") else ""))
+    console.print(f"poses in [bold]{r.poses_path}[/]")
+
+
+@report_errors
+def train_cli(
+    folder: Annotated[Path, typer.Argument(help="Folder of raw files (one camera).")],
+    run: RunOpt,
+    preset: Annotated[str, typer.Option(help="fast (CPU: factorised grid) or paper (the RawNeRF MLP).")] = "fast",
+    steps: Annotated[int | None, typer.Option(help="Training steps (default: the preset's).")] = None,
+    resume: Annotated[bool, typer.Option(help="Continue from the run's last checkpoint.")] = False,
+    loss: Annotated[str | None, typer.Option(help="rawnerf (weighted L2), l2, or nll (noise-aware).")] = None,
+    binning: Binning = 1,
+    poses_from: Annotated[Path | None, typer.Option("--poses", help="Import poses (COLMAP model, transforms.json, "
+                                                    "poses_bounds.npy) instead of estimating.")] = None,
+    max_size: MaxSize = 1000,
+) -> None:
+    """Train a radiance field on the linear raw burst (poses estimated first when missing)."""
+    from rawfield.radiance.run import train
+
+    settings = {"loss": loss} if loss else None
+    summary = train(folder, run, preset=preset, steps=steps, resume=resume, binning=binning, poses_from=poses_from,
+                    max_size=max_size, settings=settings, log=lambda m: console.print(f"  {m}"))
+    console.print(f"trained [bold]{summary['steps']}[/] steps on {summary['frames']} frames "
+                  f"({summary['rays']} rays) in {summary['seconds']:.0f} s; last loss {summary['loss']:.4g}, "
+                  f"train PSNR {summary['psnr']:.2f} dB")
+    console.print(f"checkpoint [bold]{summary['checkpoint']}[/]")
+
+
+def _focus(value: str | None) -> float | str | None:
+    if value is None or value == "auto":
+        return value
+    try:
+        return float(value)
+    except ValueError:
+        from rawfield.errors import InvalidInputError
+
+        raise InvalidInputError(f"--focus {value!r} is not a distance",
+                                hint="give scene units, e.g. 2.5, or auto") from None
+
+
+def _parse_px(value: str | None) -> tuple[int, int] | None:
+    if value is None:
+        return None
+    try:
+        x, y = (int(v) for v in value.split(","))
+        return x, y
+    except ValueError:
+        from rawfield.errors import InvalidInputError
+
+        raise InvalidInputError(f"--at {value!r}", hint="give the pixel as X,Y") from None
+
+
+def _aperture(run: Path, f_number: float | None, radius: float | None) -> float:
+    """Aperture radius in scene units: ``--aperture-radius``, or from an f-number with the
+    frames' focal length (EXIF, mm) and the poses' scale (source units taken as metres)."""
+    if radius is not None:
+        return radius
+    if f_number is None:
+        return 0.0
+    import json
+
+    from rawfield.errors import InvalidInputError
+    from rawfield.radiance.render import aperture_radius
+    from rawfield.radiance.run import Run
+
+    r = Run(run)
+    focal_mm = r.info().get("focal_length_mm")
+    if not focal_mm:
+        raise InvalidInputError("the frames record no focal length", path=r.info_path,
+                                hint="give --aperture-radius in scene units instead")
+    scale = json.loads(r.poses_path.read_text())["scale"]
+    return aperture_radius(f_number, focal_mm / 1000.0) * scale
+
+
+@report_errors
+def render_cli(
+    run: Annotated[Path, typer.Argument(help="A trained run folder.")],
+    path: Annotated[str, typer.Option(help="spiral, interpolate, or frame:I (a training view).")] = "frame:0",
+    frames: Annotated[int, typer.Option(help="Views along spiral/interpolate paths.")] = 30,
+    ev: Annotated[list[float] | None, typer.Option(help="Re-exposure in stops (repeatable).")] = None,
+    focus: Annotated[str | None, typer.Option(help="Focus distance (scene units) or auto.")] = None,
+    at: Annotated[str | None, typer.Option(help="Autofocus pixel X,Y (default: the centre).")] = None,
+    aperture: Annotated[float | None, typer.Option(help="f-number (needs the focal length in the raws).")] = None,
+    aperture_radius: Annotated[float | None, typer.Option(help="Thin-lens aperture radius in scene units.")] = None,
+    lens_samples: Annotated[int, typer.Option(help="Rays per pixel through the lens when refocusing.")] = 16,
+    tonemap: Annotated[str, typer.Option(help="Tonemap for PNG/MP4 (none, reinhard2002, hable, agx ...).")] = "agx",
+    fmt: Annotated[list[str] | None, typer.Option("--format", help="exr, png, mp4 (repeatable).")] = None,
+    scale: Annotated[float, typer.Option(help="Resolution relative to the training frames.")] = 1.0,
+) -> None:
+    """Render novel views: linear EXR (with depth), tonemapped PNG, MP4; refocus and re-expose."""
+    from rawfield.radiance.run import render
+
+    files = render(run, path=path, frames=frames, evs=tuple(ev or [0.0]), focus=_focus(focus),
+                   focus_pixel=_parse_px(at), aperture_radius=_aperture(run, aperture, aperture_radius),
+                   lens_samples=lens_samples, tonemap=tonemap, formats=tuple(fmt or ["exr", "png"]), scale=scale)
+    _report(files)
+
+
+@report_errors
+def refocus_cli(
+    run: Annotated[Path, typer.Argument(help="A trained run folder.")],
+    focus: Annotated[str, typer.Option(help="Focus distance (scene units) or auto.")] = "auto",
+    at: Annotated[str | None, typer.Option(help="Autofocus pixel X,Y (default: the centre).")] = None,
+    aperture: Annotated[float | None, typer.Option(help="f-number (needs the focal length in the raws).")] = None,
+    aperture_radius: Annotated[float | None, typer.Option(help="Aperture radius in scene units.")] = None,
+    frame: Annotated[int, typer.Option(help="Training view to refocus.")] = 0,
+    lens_samples: Annotated[int, typer.Option(help="Rays per pixel through the lens.")] = 16,
+    tonemap: Annotated[str, typer.Option(help="Tonemap for the PNG.")] = "agx",
+) -> None:
+    """Post-capture refocus of a view through a thin lens (EXR + PNG)."""
+    from rawfield.errors import InvalidInputError
+    from rawfield.radiance.run import render
+
+    radius = _aperture(run, aperture, aperture_radius)
+    if radius <= 0:
+        raise InvalidInputError("refocus needs an aperture", hint="give --aperture F or --aperture-radius R")
+    _report(render(run, path=f"frame:{frame}", focus=_focus(focus), focus_pixel=_parse_px(at), aperture_radius=radius,
+                   lens_samples=lens_samples, tonemap=tonemap, formats=("exr", "png")))
+
+
+@report_errors
+def reexpose_cli(
+    run: Annotated[Path, typer.Argument(help="A trained run folder.")],
+    ev: Annotated[list[float], typer.Option(help="Exposure change in stops (repeatable).")],
+    frame: Annotated[int, typer.Option(help="Training view to re-expose.")] = 0,
+    tonemap: Annotated[str, typer.Option(help="Tonemap for the PNGs.")] = "agx",
+) -> None:
+    """HDR re-exposure: one linear render, then a PNG per EV (2^EV in linear light, no re-render)."""
+    from rawfield.radiance.run import render
+
+    _report(render(run, path=f"frame:{frame}", evs=tuple(ev), tonemap=tonemap, formats=("exr", "png"),
+                   name=f"frame{frame}_reexpose"))
+
+
+def _report(files: list[Path]) -> None:
+    for f in files:
+        console.print(f"  {f}")
+    if files:
+        console.print(f"{len(files)} file(s) in [bold]{files[0].parent}[/]")
