@@ -143,7 +143,8 @@ def arc_cameras(n: int, width: int = 160, height: int = 120, radius: float = 3.2
 
 def write_tabletop_burst(outdir, *, frames: int = 16, width: int = 320, height: int = 240, iso: float = 800.0,
                          shutter: float | None = None, bracket: bool = False, seed: int = 0):
-    """Simulate a low-light raw burst of :class:`Tabletop` from :func:`arc_cameras` and write it as
+    """Simulate a low-light raw burst of :class:`Tabletop` from :func:`arc_cameras` (6° apart, at
+    most 100° in all) and write it as
     DNGs ``outdir/frame_NNN.dng`` (the project's noise model at ``iso``; ``shutter`` default keeps
     the scene at the reference brightness, ``bracket`` alternates it with one stop less).
     Returns ``(paths, cameras, clean)`` — the true cameras and clean linear renders ``(H, W, 3)``."""
@@ -155,7 +156,7 @@ def write_tabletop_burst(outdir, *, frames: int = 16, width: int = 320, height: 
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    scene, cams = Tabletop(seed=seed), arc_cameras(frames, width, height)
+    scene, cams = Tabletop(seed=seed), arc_cameras(frames, width, height, arc_deg=min(100.0, 6.0 * frames))
     sensor = SensorCamera()
     base = shutter or (1 / 100) * sensor.base_iso / iso
     paths, clean = [], []

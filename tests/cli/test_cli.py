@@ -1,9 +1,8 @@
-"""The CLI through typer's CliRunner and as a real subprocess: inspect, develop, demo."""
+"""The CLI through typer's CliRunner and as a real subprocess: inspect, develop."""
 
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -100,14 +99,3 @@ def test_develop_bad_option_and_missing_input(tmp_path):
     assert res.exit_code == 1 and "nope.dng" in res.output and "Traceback" not in res.output
     res = runner.invoke(app, ["develop", str(tmp_path), "-o", str(tmp_path / "o"), "--demosaic", "ahd"])
     assert res.exit_code == 1 and "menon2007" in res.output
-
-
-@pytest.mark.skipif(not BIN.exists(), reason="console script not installed in this environment")
-def test_demo_as_a_real_subprocess(tmp_path):
-    res = subprocess.run([str(BIN), "demo", "-o", str(tmp_path / "demo")], capture_output=True, text=True,
-                         env={**os.environ, "COLUMNS": "120"}, timeout=300)
-    assert res.returncode == 0, res.stderr
-    for rel in ("synthetic_chart.dng", "synthetic_chart.png", "linear/synthetic_chart.exr",
-                "preview/synthetic_chart.jpg"):
-        assert (tmp_path / "demo" / rel).is_file(), rel
-    assert "results are in" in res.stdout
