@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import typer
 
+from rawfield.cli import bench as _bench
 from rawfield.cli import calibrate as _calibrate
 from rawfield.cli import demo as _demo
 from rawfield.cli import develop as _develop
@@ -28,6 +29,7 @@ app.command("render")(_radiance.render_cli)
 app.command("refocus")(_radiance.refocus_cli)
 app.command("reexpose")(_radiance.reexpose_cli)
 app.command("demo")(_demo.demo_cli)
+app.command("bench")(_bench.bench_cli)
 
 
 def main() -> None:

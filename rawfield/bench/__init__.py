@@ -1,0 +1,55 @@
+"""The benchmark suite behind ``rawfield bench`` (and ``python -m benchmarks``): one run, one JSON,
+one markdown report with PNG plots, every number measured in that run.
+
+Sections (:data:`SECTIONS`): ``demosaic`` (Kodak24 CPSNR against ms/MP, ours and the anchors:
+colour-demosaicing, OpenCV, LibRaw), ``develop`` (throughput against rawpy, ``--jobs`` scaling),
+``radiance`` (PSNR against training seconds per field and sampler, render time, refocus against
+lens samples), ``shutter`` (RawNeRF's shutter-speed table), ``fourier`` (Fourier features against
+σ), ``calibration`` (noise error against frames, CCM ΔE2000 against method). ``quick`` runs every
+section at tiny sizes (minutes, in CI); full mode is the real measurement.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from rawfield.bench.report import Section, write_report
+
+
+def _sections() -> dict[str, Callable[..., Section]]:
+    from rawfield.bench.isp import calibration_section, demosaic_section, develop_section
+    from rawfield.bench.radiance import fourier_section, radiance_section
+    from rawfield.bench.shutter import shutter_section
+
+    return {"demosaic": demosaic_section, "develop": develop_section, "radiance": radiance_section,
+            "shutter": shutter_section, "fourier": fourier_section, "calibration": calibration_section}
+
+
+SECTIONS = ("demosaic", "develop", "radiance", "shutter", "fourier", "calibration")
+
+
+def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None = None, scene: Path | None = None,
+              log: Callable[[str], None] | None = None) -> tuple[Path, Path]:
+    """Run the chosen sections (default all) into ``out``; returns the JSON and markdown paths."""
+    from rawfield.errors import unknown_method
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = _sections()
+    chosen = sections or list(SECTIONS)
+    for s in chosen:
+        if s not in table:
+            raise unknown_method("benchmark section", s, list(SECTIONS))
+    done = []
+    for s in chosen:
+        if log:
+            log(f"{s} ({'quick' if quick else 'full'})")
+        t = time.perf_counter()
+        kw = {"scene": scene} if s in ("radiance", "shutter") else {}
+        sec = table[s](out, quick, **kw)
+        sec.seconds = time.perf_counter() - t
+        done.append(sec)
+        write_report(out, done, mode="quick" if quick else "full")  # a partial report survives an interruption
+    return write_report(out, done, mode="quick" if quick else "full")

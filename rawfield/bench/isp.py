@@ -1,0 +1,242 @@
+"""ISP sections: demosaic quality against time (Pareto), develop throughput and ``--jobs`` scaling,
+noise-calibration error against frame count, CCM ΔE2000 against method."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rawfield.bench.report import Section, Table, plot_lines, plot_pareto
+
+SHARED = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
+
+
+def best_of(fn, repeats: int = 3) -> float:
+    """Fastest of ``repeats`` wall-clock timings in seconds (the same rule for ours and anchors)."""
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def _kodak(limit: int) -> list[np.ndarray]:
+    from rawfield.imageio import read_image
+
+    files = sorted((SHARED / "demosaic" / "kodak24").glob("kodim*.png"))[:limit]
+    if files:
+        return [read_image(f)[0][..., :3].astype(np.float32) / 255 for f in files]
+    from rawfield.capture.synthetic import reference_chart
+    from rawfield.isp.encode import encode
+
+    return [encode(reference_chart(256, 384), "srgb").permute(1, 2, 0).numpy()]  # no Kodak here: the chart
+
+
+def demosaic_methods() -> dict:
+    """``name → f(mosaic (H, W) float32 RGGB) → (H, W, 3)`` for ours and every installed anchor."""
+    from rawfield.isp import DEMOSAIC_METHODS, demosaic
+    from rawfield.isp import fast as _fast
+
+    def ours(m, method):
+        with torch.no_grad():
+            return demosaic(torch.from_numpy(m)[None], "RGGB", method).permute(1, 2, 0).numpy()
+
+    def fused(m, kernel):
+        z = np.zeros((2, 2))
+        return kernel(m * 16383, "RGGB", z, np.full((2, 2), 16383.0), np.ones(3), np.eye(3), 0.0, False,
+                      tonemap_name="none", encoding="linear", bits=32)
+
+    out = {f"rawfield {n}": (lambda m, n=n: ours(m, n)) for n in DEMOSAIC_METHODS}
+    out["rawfield fused bilinear (numba)"] = lambda m: fused(m, _fast.fused_bilinear)
+    out["rawfield fused menon2007 (numba)"] = lambda m: fused(m, _fast.fused_menon)
+    try:
+        import colour_demosaicing as cd
+
+        out["colour-demosaicing bilinear"] = lambda m: cd.demosaicing_CFA_Bayer_bilinear(m, "RGGB")
+        out["colour-demosaicing Malvar2004"] = lambda m: cd.demosaicing_CFA_Bayer_Malvar2004(m, "RGGB")
+        out["colour-demosaicing Menon2007"] = lambda m: cd.demosaicing_CFA_Bayer_Menon2007(m, "RGGB")
+    except ImportError:
+        pass
+    try:
+        import cv2
+
+        def cv(m, code, u16=True):
+            s = 65535 if u16 else 255
+            a = np.round(np.clip(m, 0, 1) * s).astype(np.uint16 if u16 else np.uint8)
+            return cv2.cvtColor(a, code).astype(np.float32) / s
+
+        out["OpenCV bilinear"] = lambda m: cv(m, cv2.COLOR_BayerBG2RGB)
+        out["OpenCV edge-aware"] = lambda m: cv(m, cv2.COLOR_BayerBG2RGB_EA)
+        out["OpenCV VNG"] = lambda m: cv(m, cv2.COLOR_BayerBG2RGB_VNG, u16=False)
+    except ImportError:
+        pass
+    return out
+
+
+def _libraw_methods(tmp: Path) -> dict:
+    """LibRaw (rawpy ``postprocess``) demosaics of a DNG of the mosaic: linear output, no WB/colour."""
+    import rawpy
+
+    from rawfield.capture.dng import write_dng
+
+    def run(m, alg):
+        path = write_dng(tmp / "k.dng", np.round(np.clip(m, 0, 1) * 65535).astype(np.uint16), white_level=65535,
+                         as_shot_neutral=np.ones(3))
+        with rawpy.imread(str(path)) as r:
+            img = r.postprocess(demosaic_algorithm=alg, output_color=rawpy.ColorSpace.raw, gamma=(1, 1),
+                                no_auto_bright=True, output_bps=16, user_wb=[1, 1, 1, 1], user_flip=0)
+        return img.astype(np.float32) / 65535
+
+    algs = {"LINEAR": rawpy.DemosaicAlgorithm.LINEAR, "VNG": rawpy.DemosaicAlgorithm.VNG,
+            "PPG": rawpy.DemosaicAlgorithm.PPG, "AHD": rawpy.DemosaicAlgorithm.AHD,
+            "DHT": rawpy.DemosaicAlgorithm.DHT, "AAHD": rawpy.DemosaicAlgorithm.AAHD}
+    return {f"LibRaw {k}": (lambda m, a=a: run(m, a)) for k, a in algs.items()}
+
+
+def demosaic_section(out: Path, quick: bool) -> Section:
+    from rawfield.isp import mosaic
+
+    sec = Section("demosaic", "Demosaic: Kodak24 CPSNR against time")
+    images = _kodak(3 if quick else 24)
+    with tempfile.TemporaryDirectory() as tmp:
+        methods = {**demosaic_methods(), **_libraw_methods(Path(tmp))}
+        scores = {k: [] for k in methods}
+        for img in images:
+            m = mosaic(torch.from_numpy(img).permute(2, 0, 1), "RGGB")[0].numpy()
+            for name, fn in methods.items():
+                err = (np.clip(fn(m), 0, 1) - img)[10:-10, 10:-10]
+                scores[name].append(float(10 * np.log10(1 / np.mean(err**2))))
+        timing = np.random.default_rng(0).uniform(0, 1, (512, 768) if quick else (1536, 2304)).astype(np.float32)
+        mp = timing.size / 1e6
+        ms = {name: best_of(lambda fn=fn: fn(timing), 1 if quick else 3) / mp * 1e3 for name, fn in methods.items()}
+    cpsnr = {k: float(np.mean(v)) for k, v in scores.items()}
+    rows = sorted(([k, cpsnr[k], ms[k]] for k in methods), key=lambda r: -r[1])
+    label = f"Kodak24 ({len(images)} images)" if (SHARED / "demosaic" / "kodak24").exists() else "synthetic chart"
+    sec.tables.append(Table(f"CPSNR on {label} (RGGB re-mosaic, 10 px border crop) and time per megapixel "
+                            f"({mp:.1f} MP mosaic, LibRaw includes its DNG decode)",
+                            ["method", "CPSNR dB", "ms/MP"], rows))
+    sec.plots.append(plot_pareto(out / "demosaic_pareto.png", {k: (ms[k], cpsnr[k]) for k in methods},
+                                 title="Demosaic: quality against time", xlabel="ms per megapixel (log)",
+                                 ylabel="CPSNR (dB)"))
+    sec.data = {"cpsnr_db": cpsnr, "ms_per_mp": ms, "images": len(images)}
+    return sec
+
+
+def develop_section(out: Path, quick: bool) -> Section:
+    import rawpy
+
+    from rawfield.batch import develop_batch
+    from rawfield.capture import read_raw
+    from rawfield.capture.synthetic import reference_chart, write_synthetic_dng
+    from rawfield.isp import develop
+    from rawfield.isp.pipeline import get_preset
+
+    sec = Section("develop", "Develop: throughput against rawpy, and --jobs scaling")
+    h, w = (800, 1200) if quick else (4000, 6000)
+    mp = h * w / 1e6
+    reps = 1 if quick else 3
+    with tempfile.TemporaryDirectory() as tmp:
+        dng = write_synthetic_dng(Path(tmp) / "b.dng", reference_chart(h, w))
+        raw = read_raw(dng)
+        wb = list(raw.metadata.as_shot_wb) + [raw.metadata.as_shot_wb[1]]
+
+        def libraw(alg):
+            with rawpy.imread(str(dng)) as r:
+                r.postprocess(demosaic_algorithm=alg, user_wb=wb, output_bps=8, no_auto_bright=True)
+
+        t = {"rawfield fused bilinear (file → 8-bit sRGB)": best_of(lambda: develop(read_raw(dng)), reps),
+             "rawfield fused menon2007 (file → 8-bit sRGB)": best_of(
+                 lambda: develop(read_raw(dng), demosaic="menon2007"), reps),
+             "rawfield staged torch bilinear": best_of(lambda: develop(read_raw(dng), fast=False), reps),
+             "rawpy postprocess AHD": best_of(lambda: libraw(rawpy.DemosaicAlgorithm.AHD), reps),
+             "rawpy postprocess LINEAR": best_of(lambda: libraw(rawpy.DemosaicAlgorithm.LINEAR), reps)}
+        ahd = t["rawpy postprocess AHD"]
+        sec.tables.append(Table(f"One {mp:.1f} MP raw, decode included (best of {reps})",
+                                ["what", "ms/MP", "rawpy AHD time / this"],
+                                [[k, v / mp * 1e3, ahd / v] for k, v in t.items()]))
+        n = 4 if quick else 12
+        files = [write_synthetic_dng(Path(tmp) / f"f{i}.dng", reference_chart(600, 900), seed=i) for i in range(n)]
+        cfg = get_preset("default")
+        rate = {}
+        for jobs in (1, 2, 4):
+            outdir = Path(tmp) / f"o{jobs}"
+            t0 = time.perf_counter()
+            develop_batch(files, outdir, cfg, "png", jobs=jobs, overwrite=True)
+            rate[jobs] = n / (time.perf_counter() - t0)
+        sec.tables.append(Table(f"--jobs scaling: {n} raws of 0.54 MP to PNG", ["jobs", "files/s", "speed-up"],
+                                [[j, r, r / rate[1]] for j, r in rate.items()]))
+        sec.plots.append(plot_lines(out / "develop_jobs.png", {"rawfield develop": (list(rate), list(rate.values()))},
+                                    title="develop --jobs scaling", xlabel="jobs", ylabel="files per second"))
+    sec.data = {"ms_per_mp": {k: v / mp * 1e3 for k, v in t.items()}, "files_per_s": rate}
+    sec.notes.append(f"{torch.get_num_threads()} CPU threads available; scaling flattens beyond the core count.")
+    return sec
+
+
+def calibration_section(out: Path, quick: bool) -> Section:
+    from rawfield.calibration.colour import CCM_METHODS, calibrate_ccm, colorchecker_xyz
+    from rawfield.calibration.noise import fit_burst
+    from rawfield.capture.synthetic import reference_chart
+    from rawfield.isp.noise import NoiseModel
+    from rawfield.isp.simulate import Camera, CaptureSettings, Scene, simulate_capture
+
+    sec = Section("calibration", "Calibration: noise error against frames; CCM ΔE2000 against method")
+    truth = NoiseModel(shot=[8e-4] * 3, read=[6.4e-5] * 3)
+    cam = Camera(noise=truth)
+    scene = Scene(reference_chart(120, 180) if quick else reference_chart(240, 360))
+    counts = [4, 8, 16] if quick else [4, 8, 16, 32, 64]
+    frames = [np.asarray(simulate_capture(scene, cam, CaptureSettings(seed=s), normalised=True).counts).reshape(
+        scene.radiance.shape[-2:]) for s in range(max(counts))]
+    rows, shot_err, read_err = [], [], []
+    for n in counts:
+        t0 = time.perf_counter()
+        fit = fit_burst(np.stack(frames[:n]), "RGGB")
+        dt = time.perf_counter() - t0
+        es = float(np.mean([abs(v / 8e-4 - 1) for v in fit.shot.values()]) * 100)
+        er = float(np.mean([abs(v / 6.4e-5 - 1) for v in fit.read.values()]) * 100)
+        shot_err.append(es)
+        read_err.append(er)
+        rows.append([n, es, er, dt * 1e3])
+    sec.tables.append(Table("Photon-transfer fit on simulated bursts (shot 8e-4, read 6.4e-5): mean |error| per "
+                            "channel", ["frames", "shot error %", "read error %", "fit ms"], rows))
+    sec.plots.append(plot_lines(out / "noise_fit.png", {"shot": (counts, shot_err), "read": (counts, read_err)},
+                                title="Noise calibration error", xlabel="frames", ylabel="mean |error| (%)",
+                                logx=True))
+    sens = SHARED / "spectral"
+    ccm_rows = []
+    cams = sorted(sens.glob("rawtoaces/camera/*.json"))[: 2 if quick else 6] if sens.exists() else []
+    if cams:
+        from rawfield.calibration.colour import load_rawtoaces_camera, load_reflectances_csv, spectral_capture
+
+        refl = sens / "colorchecker" / "babelcolor_average.csv"
+        if refl.is_file():
+            rwl, rr = load_reflectances_csv(refl)
+            for c in cams:
+                wl, s = load_rawtoaces_camera(c)
+                rgb, xyz, white = spectral_capture(wl, s, rwl, rr)
+                for method in CCM_METHODS:
+                    t0 = time.perf_counter()
+                    rep = calibrate_ccm(rgb, xyz, white, method=method)
+                    ccm_rows.append([c.stem.replace("_380_780_5", ""), method, float(rep.delta_e.mean()),
+                                     float(rep.delta_e_loo.mean()), (time.perf_counter() - t0) * 1e3])
+    if not ccm_rows:  # no spectral data here: the ColorChecker under D65 through the default camera matrix
+        from rawfield.isp.simulate import DEFAULT_XYZ_TO_CAMERA
+
+        xyz, white = colorchecker_xyz()
+        rng = np.random.default_rng(0)
+        rgb = xyz @ DEFAULT_XYZ_TO_CAMERA.T * (1 + rng.normal(0, 0.01, xyz.shape))
+        for method in CCM_METHODS:
+            t0 = time.perf_counter()
+            rep = calibrate_ccm(rgb, xyz, white, method=method)
+            ccm_rows.append(["default camera (+1% noise)", method, float(rep.delta_e.mean()),
+                             float(rep.delta_e_loo.mean()), (time.perf_counter() - t0) * 1e3])
+    sec.tables.append(Table("Colour-correction matrices on 24 ColorChecker patches (synthetic spectral captures: "
+                            "rawtoaces sensitivities × BabelColor reflectances × D65)", ["camera", "method",
+                            "mean ΔE2000", "leave-one-out ΔE2000", "fit ms"], ccm_rows))
+    sec.data = {"noise": {"frames": counts, "shot_err_pct": shot_err, "read_err_pct": read_err},
+                "ccm": ccm_rows}
+    return sec

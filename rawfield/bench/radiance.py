@@ -1,0 +1,209 @@
+"""Radiance sections: PSNR against training seconds per field and sampler configuration, render
+time per frame, refocus quality and time against lens samples; Fourier features on a 2D image
+(Tancik et al. 2020: no encoding, positional encoding, random Fourier features at several σ)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rawfield.bench.report import Section, Table, plot_lines
+
+SHARED = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
+
+
+def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None):
+    """``(train_cams, train_imgs, test_cams, test_imgs, aabb, name, background)``: a NeRF scene folder
+    (``transforms*.json``; lego by default when present, white background) or the built-in
+    :class:`~rawfield.radiance.synthetic.Tabletop` (black surroundings). Images ``(H, W, 3)`` linear."""
+    from rawfield.radiance.cameras import Camera
+
+    folder = scene or (SHARED / "multiview" / "lego")
+    if folder.exists():
+        from rawfield.capture.scenes import load_scene
+
+        views = load_scene(folder, background=1.0, max_size=size, frames=n_train + n_test)
+        cams = [Camera.from_blender(v.camera_to_world, v.radiance.shape[2], v.radiance.shape[1], v.fov_x)
+                for v in views]
+        imgs = [v.radiance.permute(1, 2, 0).contiguous() for v in views]
+        n_test = min(n_test, max(len(cams) - 3, 1))
+        aabb = torch.tensor([[-1.5] * 3, [1.5] * 3])
+        return cams[:-n_test], imgs[:-n_test], cams[-n_test:], imgs[-n_test:], aabb, folder.name, 1.0
+    from rawfield.radiance.synthetic import Tabletop, arc_cameras, render_truth
+
+    sc = Tabletop()
+    cams = arc_cameras(n_train + n_test, size, size * 3 // 4, arc_deg=100, cfa=None)
+    test_idx = set(np.linspace(1, len(cams) - 2, n_test).round().astype(int).tolist())
+    imgs = [render_truth(sc, c)[0] for c in cams]
+    tr = [i for i in range(len(cams)) if i not in test_idx]
+    te = sorted(test_idx)
+    aabb = torch.tensor([[-1.5, -1.0, -1.5], [1.5, 0.6, 1.5]])
+    return ([cams[i] for i in tr], [imgs[i] for i in tr], [cams[i] for i in te], [imgs[i] for i in te], aabb,
+            "built-in tabletop", 0.0)
+
+
+def srgb_psnr(pred: torch.Tensor, truth: torch.Tensor) -> float:
+    """PSNR of 8-bit sRGB encodings of linear ``(H, W, 3)`` images."""
+    from rawfield.isp.encode import encode
+    from rawfield.radiance.losses import psnr
+
+    def q(x):
+        return torch.round(encode(x.clamp(0, 1).permute(2, 0, 1), "srgb").clamp(0, 1) * 255) / 255
+
+    return float(psnr(q(pred), q(truth)))
+
+
+def train_curve(cfg, cams, imgs, aabb, test_cams, test_imgs, budgets: list[float]) -> list[dict]:
+    """Train for cumulative wall-clock ``budgets`` (s); held-out sRGB PSNR after each."""
+    from rawfield.radiance import RayBatchSource, Trainer, render_view
+
+    tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb)
+    curve, spent = [], 0.0
+    for b in budgets:
+        t = time.perf_counter()
+        while spent + (time.perf_counter() - t) < b and tr.step < cfg.steps:
+            tr.train_step()
+        spent += time.perf_counter() - t
+        t = time.perf_counter()
+        scores = [srgb_psnr(render_view(tr.model, c)["rgb"], im) for c, im in zip(test_cams, test_imgs, strict=True)]
+        curve.append({"seconds": round(spent, 1), "steps": tr.step, "psnr": float(np.mean(scores)),
+                      "render_s": (time.perf_counter() - t) / len(test_cams)})
+    curve[-1]["model"] = tr.model
+    return curve
+
+
+def radiance_section(out: Path, quick: bool, scene: Path | None = None) -> Section:
+    from rawfield.radiance import get_preset, render_view
+    from rawfield.radiance.render import autofocus
+
+    size = 32 if quick else 100
+    cams, imgs, tcams, timgs, aabb, name, bg = scene_views(size, 20 if quick else 90, 2 if quick else 10, scene)
+    budgets = [2.0, 4.0] if quick else [24.0, 30.0, 60.0, 120.0, 240.0]
+    sec = Section("radiance", f"Radiance fields on {name} at {size} px: PSNR against training time")
+    base = {"loss": "l2", "background": bg, "steps": 10**6}
+    configs = {
+        "fast (planes + occupancy grid)": get_preset("fast").replace(**base),
+        "fast, no occupancy grid": get_preset("fast").replace(**base, occupancy=False),
+        "fast + importance pass": get_preset("fast").replace(**base, fine_samples=32),
+        "hash grid + occupancy grid": get_preset("fast").replace(**base, field="hash"),
+        "paper MLP (64 + 128 samples)": get_preset("paper").replace(**base),
+    }
+    if quick:
+        configs.pop("fast + importance pass")
+    curves, models = {}, {}
+    for label, cfg in configs.items():
+        tc, ti = (tcams, timgs) if not label.startswith("paper") or quick else (tcams[:2], timgs[:2])
+        c = train_curve(cfg, cams, imgs, aabb, tc, ti, budgets)
+        models[label] = c[-1].pop("model")
+        curves[label] = c
+    sec.tables.append(Table(f"Held-out PSNR (sRGB 8-bit, {len(tcams)} views; paper MLP on 2 in full mode) after "
+                            "equal wall-clock budgets (steps in brackets)", ["configuration"] +
+                            [f"{b:g} s" for b in budgets] + ["render s/frame"],
+                            [[k] + [f"{p['psnr']:.2f} ({p['steps']})" for p in c] + [c[-1]["render_s"]]
+                             for k, c in curves.items()]))
+    sec.plots.append(plot_lines(out / "radiance_psnr_time.png",
+                                {k: ([p["seconds"] for p in c], [p["psnr"] for p in c]) for k, c in curves.items()},
+                                title=f"{name} {size}px: held-out PSNR", xlabel="training seconds",
+                                ylabel="PSNR (dB)", logx=True))
+    fast, mlp = curves["fast (planes + occupancy grid)"], curves["paper MLP (64 + 128 samples)"]
+    reach = next((p["seconds"] for p in fast if p["psnr"] >= mlp[-1]["psnr"]), None)
+    sec.notes.append(f"the fast field reaches the paper MLP's {budgets[-1]:g} s PSNR ({mlp[-1]['psnr']:.2f} dB) "
+                     + (f"by {reach:g} s ({budgets[-1] / reach:.0f}× sooner)" if reach else "within no budget"))
+
+    # refocus: quality and time against lens samples, against a many-sample reference
+    model, cam = models["fast (planes + occupancy grid)"], tcams[0]
+    depth = render_view(model, cam)["depth"]
+    focus = autofocus(depth, cam, (cam.width // 2, cam.height // 2))
+    radius = 0.05 * float(np.linalg.norm(cam.c2w[:, 3]))
+    ref = render_view(model, cam, aperture_radius=radius, focus_distance=focus, lens_samples=64 if quick else 256,
+                      seed=99)["rgb"]
+    rows, xs, ys = [], [], []
+    for n in (1, 2, 4, 8) if quick else (1, 2, 4, 8, 16, 32, 64):
+        t = time.perf_counter()
+        img = render_view(model, cam, aperture_radius=radius, focus_distance=focus, lens_samples=n)["rgb"]
+        dt = time.perf_counter() - t
+        p = srgb_psnr(img, ref)
+        rows.append([n, p, dt])
+        xs.append(n)
+        ys.append(p)
+    sec.tables.append(Table(f"Refocus (thin lens, aperture radius {radius:.3g}, autofocus at the centre): PSNR "
+                            f"against a {64 if quick else 256}-sample render, and render time",
+                            ["lens samples", "PSNR dB", "seconds"], rows))
+    sec.plots.append(plot_lines(out / "refocus_samples.png", {"refocus": (xs, ys)}, title="Refocus quality",
+                                xlabel="lens samples per pixel", ylabel="PSNR vs reference (dB)", logx=True))
+    sec.data = {"curves": curves, "refocus": rows, "scene": name, "size": size}
+    return sec
+
+
+def fourier_section(out: Path, quick: bool) -> Section:
+    """Regress an image ``f(x, y) → RGB`` with a 4-layer ReLU MLP (Tancik 2020, Fig. 2): trained on
+    every other pixel, scored on the others, so σ too small under-fits and too large over-fits."""
+    from rawfield.radiance.encodings import FourierFeatures, PositionalEncoding
+    from rawfield.radiance.losses import psnr
+
+    sec = Section("fourier", "Fourier features: 2D image regression against the bandwidth σ")
+    img = _fourier_image(64 if quick else 128)
+    width = 128
+    h, w = img.shape[:2]
+    ys, xs = torch.meshgrid(torch.linspace(0, 1, h), torch.linspace(0, 1, w), indexing="ij")
+    coords = torch.stack([xs, ys], -1)
+    train_m = torch.zeros(h, w, dtype=torch.bool)
+    train_m[::2, ::2] = True
+    steps = 100 if quick else 1000
+    encs = {"none": None, "positional (L=8)": PositionalEncoding(2, 8)}
+    for s in (1.0, 10.0, 100.0) if quick else (1.0, 3.0, 10.0, 30.0, 100.0):
+        encs[f"Fourier σ={s:g}"] = FourierFeatures(2, 256, s)
+    rows, sig_x, sig_tr, sig_te = [], [], [], []
+    for label, enc in encs.items():
+        torch.manual_seed(0)
+        dim = 2 if enc is None else enc(coords[:1, :1].reshape(-1, 2)).shape[-1]
+        mlp = torch.nn.Sequential(torch.nn.Linear(dim, width), torch.nn.ReLU(), torch.nn.Linear(width, width),
+                                  torch.nn.ReLU(), torch.nn.Linear(width, width), torch.nn.ReLU(),
+                                  torch.nn.Linear(width, 3))
+        feats = coords.reshape(-1, 2) if enc is None else enc(coords.reshape(-1, 2)).detach()
+        opt = torch.optim.Adam(mlp.parameters(), 1e-3)
+        m = train_m.reshape(-1)
+        t = time.perf_counter()
+        for _ in range(steps):
+            loss = ((torch.sigmoid(mlp(feats[m])) - img.reshape(-1, 3)[m]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        dt = time.perf_counter() - t
+        with torch.no_grad():
+            pred = torch.sigmoid(mlp(feats))
+        tr = float(psnr(pred[m], img.reshape(-1, 3)[m]))
+        te = float(psnr(pred[~m], img.reshape(-1, 3)[~m]))
+        rows.append([label, tr, te, dt])
+        if label.startswith("Fourier"):
+            sig_x.append(float(label.split("=")[1]))
+            sig_tr.append(tr)
+            sig_te.append(te)
+    sec.tables.append(Table(f"{h}×{w} image, 4-layer {width}-wide MLP, {steps} Adam steps (lr 1e-3) on 1/4 "
+                            "of the pixels (every other row and column), scored on the other 3/4",
+                            ["encoding", "train PSNR dB", "held-out PSNR dB", "seconds"], rows))
+    sec.plots.append(plot_lines(out / "fourier_sigma.png", {"train pixels": (sig_x, sig_tr),
+                                                            "held-out pixels": (sig_x, sig_te)},
+                                title="Random Fourier features", xlabel="σ", ylabel="PSNR (dB)", logx=True))
+    best = sig_x[int(np.argmax(sig_te))]
+    sec.notes.append(f"held-out PSNR peaks at σ = {best:g}: smaller σ under-fits (blurry), larger σ over-fits "
+                     "(train PSNR keeps rising while held-out falls)")
+    sec.data = {"rows": rows}
+    return sec
+
+
+def _fourier_image(size: int) -> torch.Tensor:
+    kodak = SHARED / "demosaic" / "kodak24" / "kodim19.png"
+    if kodak.is_file():
+        from rawfield.imageio import read_image
+
+        a = read_image(kodak)[0][..., :3].astype(np.float32) / 255
+        y0, x0 = (a.shape[0] - size) // 2, (a.shape[1] - size) // 2
+        return torch.from_numpy(np.ascontiguousarray(a[y0 : y0 + size, x0 : x0 + size]))
+    from rawfield.capture.synthetic import reference_chart
+    from rawfield.isp.encode import encode
+
+    return encode(reference_chart(size, size), "srgb").clamp(0, 1).permute(1, 2, 0).contiguous()
