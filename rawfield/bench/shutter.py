@@ -158,8 +158,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
     elapsed = time.perf_counter() - t_all
     sec = Section("shutter", f"RawNeRF shutter-speed experiment on {name} at {size} px")
     header = ["method"] + [lbl for lbl, _ in SHUTTERS]
-    table = [[m] + [("—" if math.isinf(v) else f"{v:.2f}") for v in vals] for m, vals in rows.items()]
-    table += [[f"paper: {m}"] + ["" if v is None else f"{v:.2f}" for v in vals] for m, vals in PAPER.items()]
+    table = [[m] + [("—" if math.isinf(v) else round(v, 2)) for v in vals] for m, vals in rows.items()]
+    table += [[f"paper: {m}"] + ["" if v is None else v for v in vals] for m, vals in PAPER.items()]
     sec.tables.append(Table(f"Held-out PSNR (dB; {len(tcams)} views) after {seconds:g} s of training per cell, "
                             f"{len(cams)} training views; sensor shot {shot:.3g}, read {0.05 * shot:.3g} at 1/7 s",
                             header, table))

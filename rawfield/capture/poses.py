@@ -370,7 +370,7 @@ def run_sfm(images: str | Path, workdir: str | Path, *, single_camera: bool = Tr
             p.unlink()
     sparse.mkdir(parents=True)
     pycolmap.set_random_seed(seed)
-    pycolmap.logging.minloglevel = max(pycolmap.logging.minloglevel, 2)  # errors only: COLMAP INFO/WARNING lines are noise here
+    pycolmap.logging.minloglevel = max(pycolmap.logging.minloglevel, 2)  # errors only: COLMAP's INFO is noise here
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = camera_model
     mode = pycolmap.CameraMode.SINGLE if single_camera else pycolmap.CameraMode.PER_IMAGE

@@ -78,7 +78,10 @@ class HashGrid(nn.Module):
 
 
 class PlaneLineGrid(nn.Module):
-    """TensoRF VM: ``f(x) = Σ_m P_m(x_{ij}) ⊙ L_m(x_k)`` over the three axis pairs."""
+    """TensoRF VM: ``f(x) = Σ_m P_m(x_{ij}) ⊙ L_m(x_k)`` over the three axis pairs (the three
+    planes and the three lines are each sampled in one batched ``grid_sample``). :meth:`resample`
+    re-grids the features onto a sub-box at a new resolution (TensoRF's coarse-to-fine upsampling
+    and bounding-box shrinking)."""
 
     _PAIRS = ((0, 1, 2), (0, 2, 1), (1, 2, 0))
 
@@ -89,12 +92,36 @@ class PlaneLineGrid(nn.Module):
         self.lines = nn.Parameter(torch.randn(3, components, resolution, 1) * init_scale)
         self.out_dim = 3 * components
 
+    @property
+    def resolution(self) -> int:
+        return self.planes.shape[-1]
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        feats = []
-        for m, (i, j, k) in enumerate(self._PAIRS):
-            gp = x[:, [i, j]].reshape(1, -1, 1, 2)
-            gl = torch.stack([torch.zeros_like(x[:, k]), x[:, k]], -1).reshape(1, -1, 1, 2)
-            p = F.grid_sample(self.planes[m : m + 1], gp, mode="bilinear", align_corners=True)[0, :, :, 0]
-            line = F.grid_sample(self.lines[m : m + 1], gl, mode="bilinear", align_corners=True)[0, :, :, 0]
-            feats.append((p * line).T)
-        return torch.cat(feats, -1)
+        ij = torch.stack([x[:, [i, j]] for i, j, _ in self._PAIRS])[:, :, None]  # (3, P, 1, 2)
+        k = torch.stack([x[:, k] for *_, k in self._PAIRS])
+        kk = torch.stack([torch.zeros_like(k), k], -1)[:, :, None]
+        p = F.grid_sample(self.planes, ij.to(self.planes.dtype), mode="bilinear", align_corners=True)[..., 0]
+        line = F.grid_sample(self.lines, kk.to(self.lines.dtype), mode="bilinear", align_corners=True)[..., 0]
+        return (p * line).permute(2, 0, 1).reshape(x.shape[0], -1)  # (P, 3C), pair-major
+
+    @torch.no_grad()
+    def resample(self, resolution: int, lo: torch.Tensor | None = None, hi: torch.Tensor | None = None,
+                 opt_state: dict | None = None) -> None:
+        """Bilinearly re-grid onto the box ``[lo, hi]`` (in the current ``[-1, 1]³`` coordinates;
+        default the whole box) at ``resolution``. The tensors are replaced in place
+        (``param.data``); Adam moments in ``opt_state`` (an optimiser's ``state``) are re-gridded
+        the same way (resetting them instead makes every feature jump by the learning rate)."""
+        lo = torch.full((3,), -1.0) if lo is None else lo.float().cpu()
+        hi = torch.full((3,), 1.0) if hi is None else hi.float().cpu()
+        axes = [torch.linspace(float(lo[a]), float(hi[a]), resolution) for a in range(3)]
+        gp, gl = [], []
+        for i, j, k in self._PAIRS:
+            yy, xx = torch.meshgrid(axes[j], axes[i], indexing="ij")
+            gp.append(torch.stack([xx, yy], -1))
+            gl.append(torch.stack([torch.zeros(resolution), axes[k]], -1)[:, None])
+        for p, grid in ((self.planes, torch.stack(gp)), (self.lines, torch.stack(gl))):
+            grid = grid.to(p.device, p.dtype)
+            for key, v in (opt_state or {}).get(p, {}).items():
+                if torch.is_tensor(v) and v.shape == p.shape:
+                    opt_state[p][key] = F.grid_sample(v, grid, mode="bilinear", align_corners=True).contiguous()
+            p.data = F.grid_sample(p, grid, mode="bilinear", align_corners=True).contiguous()

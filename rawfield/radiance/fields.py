@@ -68,20 +68,79 @@ class NeRFMLP(nn.Module):
 
 
 class FastField(nn.Module):
+    """Grid features and tiny MLPs, split as in TensoRF so that rendering can query the density
+    alone (occupancy updates, every sample) and the colour only where a sample's weight matters.
+
+    ``planes``: two TensoRF VM grids (Chen et al. 2022) — density ``σ = softplus(Σ f_σ + shift)·scale``
+    straight from the summed density features, colour from appearance features through a linear
+    basis and a small MLP with the view direction. ``hash``: one multiresolution hash grid
+    (Müller et al. 2022) and an MLP for both. ``set_box`` re-grids the features onto a sub-box
+    (bounding-box shrinking); ``upsample`` raises the resolution (coarse-to-fine).
+    """
+
     def __init__(self, aabb: torch.Tensor, encoding: str = "planes", resolution: int = 96, components: int = 12,
-                 hidden: int = 64, dir_levels: int = 2) -> None:
+                 hidden: int = 64, dir_levels: int = 2, density_components: int | None = None,
+                 app_dim: int = 27, density_shift: float = -5.0, density_scale: float = 10.0) -> None:
         super().__init__()
         self.norm = _Normalise(aabb)
-        self.enc = (PlaneLineGrid(resolution, components) if encoding == "planes"
-                    else HashGrid(levels=8, features=2, log2_size=15, base=8, finest=resolution * 2))
+        self.encoding = encoding
+        self.shift, self.scale = density_shift, density_scale
         self.de = PositionalEncoding(3, dir_levels)
-        self.density = nn.Sequential(nn.Linear(self.enc.out_dim, hidden), nn.ReLU(), nn.Linear(hidden, 1 + hidden))
-        self.colour = nn.Sequential(nn.Linear(hidden + self.de.out_dim, hidden), nn.ReLU(), nn.Linear(hidden, 3))
+        if encoding == "planes":
+            self.sigma_grid = PlaneLineGrid(resolution, density_components or components)
+            self.app_grid = PlaneLineGrid(resolution, components)
+            self.basis = nn.Linear(self.app_grid.out_dim, app_dim, bias=False)
+            width = app_dim
+        else:
+            self.enc = HashGrid(levels=8, features=2, log2_size=15, base=8, finest=resolution * 2)
+            self.density_mlp = nn.Sequential(nn.Linear(self.enc.out_dim, hidden), nn.ReLU(),
+                                             nn.Linear(hidden, 1 + hidden))
+            width = hidden
+        self.colour = nn.Sequential(nn.Linear(width + self.de.out_dim, hidden), nn.ReLU(), nn.Linear(hidden, 3))
         with torch.no_grad():  # start mid-grey and nearly transparent: no opaque fog to dig out of
             self.colour[-1].bias.fill_(5.0 + math.log(0.3))
 
+    def grids(self) -> list[nn.Module]:
+        return [self.sigma_grid, self.app_grid] if self.encoding == "planes" else [self.enc]
+
+    def _sigma(self, raw: torch.Tensor) -> torch.Tensor:
+        return F.softplus(raw + self.shift) * self.scale
+
+    def density(self, pts: torch.Tensor) -> torch.Tensor:
+        x = self.norm(pts)
+        if self.encoding == "planes":
+            return self._sigma(self.sigma_grid(x).sum(-1))
+        return self._sigma(self.density_mlp(self.enc(x))[..., 0])
+
+    def appearance(self, pts: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
+        x = self.norm(pts)
+        if self.encoding == "planes":
+            h = self.basis(self.app_grid(x))
+        else:
+            h = F.relu(self.density_mlp(self.enc(x))[..., 1:])
+        return hdr_activation(self.colour(torch.cat([h, self.de(dirs)], -1)))
+
     def forward(self, pts: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        h = self.density(self.enc(self.norm(pts)))
-        sigma = F.softplus(h[..., 0] - 5.0) * 10.0
+        if self.encoding == "planes":
+            return self.density(pts), self.appearance(pts, dirs)
+        h = self.density_mlp(self.enc(self.norm(pts)))
         rgb = hdr_activation(self.colour(torch.cat([F.relu(h[..., 1:]), self.de(dirs)], -1)))
-        return sigma, rgb
+        return self._sigma(h[..., 0]), rgb
+
+    @torch.no_grad()
+    def set_box(self, lo: torch.Tensor, hi: torch.Tensor, resolution: int | None = None,
+                opt_state: dict | None = None) -> None:
+        """Re-grid the plane/line features (and their Adam moments) onto the world box ``[lo, hi]``."""
+        if self.encoding != "planes":
+            return
+        a, b = self.norm.lo, self.norm.hi
+        nlo, nhi = (lo.to(a) - a) / (b - a) * 2 - 1, (hi.to(a) - a) / (b - a) * 2 - 1
+        for g in self.grids():
+            g.resample(resolution or g.resolution, nlo, nhi, opt_state)
+        self.norm.lo.copy_(lo)
+        self.norm.hi.copy_(hi)
+
+    def upsample(self, resolution: int, opt_state: dict | None = None) -> None:
+        if self.encoding == "planes":
+            for g in self.grids():
+                g.resample(resolution, opt_state=opt_state)

@@ -1,8 +1,11 @@
 """Configs, the model (field + sampler + exposure), and ray rendering.
 
 Presets (:data:`PRESETS`): ``paper`` — the seed's MLP with 64 coarse + 128 fine samples
-(hierarchical, two fields as in NeRF); ``fast`` — the plane/line field with an occupancy grid and
-one pass of stratified samples plus one importance pass on the same field.
+(hierarchical, two fields as in NeRF); ``fast`` — TensoRF-style plane/line fields (Chen et al.
+2022) with one pass of 64 stratified samples, an occupancy grid (instant-ngp, Müller et al. 2022)
+that skips empty space after a short warm-up, the box shrunk to the occupied cells at step 300
+(TensoRF), colour evaluated only where density is, and small batches while the field is still fog.
+Lego at 100 px, one busy CPU thread: 23.9 dB after 24 s, 28.7 dB after 120 s, 29.9 dB after 240 s.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ from torch import nn
 
 from rawfield.errors import unknown_method
 from rawfield.radiance.fields import FastField, NeRFMLP
-from rawfield.radiance.rendering import volume_render
+from rawfield.radiance.rendering import compute_weights, volume_render
 from rawfield.radiance.samplers import OccupancyGrid, query, query_skipping, sample_pdf, stratified
 
 
@@ -25,19 +28,41 @@ class RadianceConfig:
 
     field: str = "fast"
     """``fast`` (plane/line grid + tiny MLP), ``hash`` (hash grid + tiny MLP) or ``mlp`` (the paper's)."""
-    coarse_samples: int = 48
+    coarse_samples: int = 64
     """Stratified samples per ray."""
-    fine_samples: int = 48
+    fine_samples: int = 0
     """Importance samples per ray drawn from the coarse weights (0: single pass)."""
     separate_coarse: bool = False
     """A second, separate field for the coarse pass (the paper's two-network setup)."""
     occupancy: bool = True
     """Empty-space skipping with an occupancy grid (updated every ``occupancy_every`` steps)."""
     occupancy_every: int = 16
+    occupancy_resolution: int = 64
+    occupancy_threshold: float = 0.5
+    """A cell is occupied where its (decaying max) density exceeds this, or the mean (nerfacc)."""
+    occupancy_warmup: int = 32
+    """Steps before the first occupancy update: no skipping while the field is still fog."""
+    shrink_step: int = 300
+    """Step at which the field's box shrinks to the occupied cells (TensoRF; 0: never)."""
     grid_resolution: int = 96
-    """Plane/line (or hash) grid resolution."""
+    """Plane/line (or hash) grid resolution (the final one when upsampling)."""
+    grid_start: int = 0
+    """Initial plane/line resolution, raised geometrically to ``grid_resolution`` at
+    ``upsample_steps`` (TensoRF's coarse-to-fine; 0: start at ``grid_resolution``)."""
+    upsample_steps: tuple[int, ...] = ()
+    components: int = 12
+    """Appearance plane/line components (per axis pair)."""
+    density_components: int = 12
+    hidden: int = 64
+    """Width of the fast field's MLPs."""
+    colour_threshold: float = 0.0
+    """Fast field: colour is evaluated only for samples whose weight exceeds this (TensoRF's
+    appearance mask; 0: every sample with density)."""
     steps: int = 2000
     batch_rays: int = 1024
+    target_samples: int = 16384
+    """If > 0, fewer rays (down to ``batch_rays`` / 8) while more than this many samples per step
+    would reach the field: cheap steps while the field is still fog (cf. instant-ngp's batch sizing)."""
     lr: float = 1e-2
     lr_final: float = 5e-4
     mlp_lr_scale: float = 0.1
@@ -65,7 +90,7 @@ class RadianceConfig:
 PRESETS = {
     "fast": RadianceConfig(),
     "paper": RadianceConfig(field="mlp", coarse_samples=64, fine_samples=128, separate_coarse=True, occupancy=False,
-                            lr=5e-4, lr_final=5e-5, warmup=100, batch_rays=1024),
+                            lr=5e-4, lr_final=5e-5, warmup=100, batch_rays=1024, target_samples=0),
 }
 
 
@@ -76,10 +101,12 @@ def get_preset(name: str) -> RadianceConfig:
 
 
 def make_field(cfg: RadianceConfig, aabb: torch.Tensor) -> nn.Module:
-    if cfg.field == "fast":
-        return FastField(aabb, "planes", resolution=cfg.grid_resolution)
-    if cfg.field == "hash":
-        return FastField(aabb, "hash", resolution=cfg.grid_resolution)
+    if cfg.field in ("fast", "hash"):
+        res = cfg.grid_resolution
+        if cfg.grid_start and cfg.field == "fast":
+            res = min(cfg.grid_start, res)
+        return FastField(aabb, "planes" if cfg.field == "fast" else "hash", resolution=res, components=cfg.components,
+                         hidden=cfg.hidden, density_components=cfg.density_components)
     if cfg.field == "mlp":
         return NeRFMLP(aabb)
     raise unknown_method("field", cfg.field, ["fast", "hash", "mlp"])
@@ -95,7 +122,8 @@ class RadianceModel(nn.Module):
         self.register_buffer("aabb", aabb.float())
         self.field = make_field(cfg, aabb)
         self.coarse = make_field(cfg, aabb) if cfg.separate_coarse else None
-        self.grid = OccupancyGrid(aabb, 32) if cfg.occupancy else None
+        self.register_buffer("box", aabb.float().clone())
+        self.grid = OccupancyGrid(aabb, cfg.occupancy_resolution, cfg.occupancy_threshold) if cfg.occupancy else None
         # log-gains per exposure group and channel; group 0 (the reference) is not learned
         self.log_gain = nn.Parameter(torch.zeros(max(n_exposures, 1), 3), requires_grad=cfg.learn_exposure)
 
@@ -105,12 +133,74 @@ class RadianceModel(nn.Module):
         return g[groups]
 
     def near_far(self, origins: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Ray/box intersection with the scene box (slab method)."""
+        """Ray/box intersection with the scene box (slab method); the shrunk box once shrunk."""
         inv = 1.0 / torch.where(dirs.abs() < 1e-9, torch.full_like(dirs, 1e-9), dirs)
-        t0, t1 = (self.aabb[0] - origins) * inv, (self.aabb[1] - origins) * inv
+        t0, t1 = (self.box[0] - origins) * inv, (self.box[1] - origins) * inv
         near = torch.minimum(t0, t1).amax(-1).clamp_min(0.05)
         far = torch.maximum(t0, t1).amin(-1)
         return near, torch.maximum(far, near + 1e-3)
+
+    def fields(self) -> list[nn.Module]:
+        return [f for f in (self.field, self.coarse) if f is not None]
+
+    def upsample_resolution(self, step: int) -> int | None:
+        """The plane/line resolution to switch to at ``step`` (None: no change)."""
+        cfg = self.cfg
+        if not cfg.grid_start or step not in cfg.upsample_steps:
+            return None
+        k = sorted(cfg.upsample_steps).index(step) + 1
+        r0 = min(cfg.grid_start, cfg.grid_resolution)
+        return round(r0 * (cfg.grid_resolution / r0) ** (k / len(cfg.upsample_steps)))
+
+    @torch.no_grad()
+    def shrink(self, margin: int = 1, opt_state: dict | None = None) -> None:
+        """Shrink the sampling box (and re-grid the fields onto it) to the occupied cells."""
+        if self.grid is None or not bool(self.grid.occupied.any()):
+            return
+        r = self.grid.resolution
+        idx = self.grid.occupied.nonzero()
+        lo_i, hi_i = (idx.amin(0) - margin).clamp_min(0), (idx.amax(0) + 1 + margin).clamp_max(r)
+        size = self.aabb[1] - self.aabb[0]
+        lo, hi = self.aabb[0] + lo_i.to(size) / r * size, self.aabb[0] + hi_i.to(size) / r * size
+        self.box.copy_(torch.stack([torch.maximum(lo, self.box[0]), torch.minimum(hi, self.box[1])]))
+        for f in self.fields():
+            if hasattr(f, "set_box"):
+                f.set_box(self.box[0], self.box[1], opt_state=opt_state)
+
+    def match_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Resize re-gridded parameters to a checkpoint's shapes before ``load_state_dict``."""
+        for name, p in self.named_parameters():
+            if name in state and state[name].shape != p.shape:
+                p.data = torch.empty_like(state[name], device=p.device)
+
+    def _query(self, field, origins, dirs, t):
+        cfg = self.cfg
+        self._samples = getattr(self, "_samples", 0) + t.shape[0] * (t.shape[-1] - 1)
+        if not hasattr(field, "density"):
+            if self.grid is not None:
+                return query_skipping(field, self.grid, origins, dirs, t)
+            return query(field, origins, dirs, t)
+        mid = 0.5 * (t[..., 1:] + t[..., :-1])
+        pts = (origins[..., None, :] + dirs[..., None, :] * mid[..., None]).reshape(-1, 3)
+        sigma = pts.new_zeros(pts.shape[0])
+        rgb = pts.new_zeros(pts.shape[0], 3)
+        if self.grid is not None:
+            keep = self.grid.mask(pts).nonzero()[:, 0]
+            self._samples += keep.numel() - pts.shape[0]
+            if keep.numel():
+                sigma = sigma.index_put((keep,), field.density(pts[keep]).to(sigma.dtype))
+        else:
+            sigma = field.density(pts).to(sigma.dtype)
+        sigma = sigma.reshape(mid.shape)
+        if cfg.colour_threshold > 0:
+            w, _ = compute_weights(sigma.detach(), t)
+            sel = (w > cfg.colour_threshold).reshape(-1).nonzero()[:, 0]
+        else:
+            sel = (sigma.detach() > 0).reshape(-1).nonzero()[:, 0]
+        if sel.numel():
+            d = dirs[..., None, :].expand(*mid.shape, 3).reshape(-1, 3)
+            rgb = rgb.index_put((sel,), field.appearance(pts[sel], d[sel]).to(rgb.dtype))
+        return sigma, rgb.reshape(*mid.shape, 3)
 
     def render_rays(self, origins: torch.Tensor, dirs: torch.Tensor, *, randomized: bool = False,
                     generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
@@ -118,18 +208,12 @@ class RadianceModel(nn.Module):
         near, far = self.near_far(origins, dirs)
         t = stratified(near, far, cfg.coarse_samples, randomized=randomized, generator=generator)
         coarse_field = self.coarse if self.coarse is not None else self.field
-
-        def run(field, tt):
-            if self.grid is not None:
-                return query_skipping(field, self.grid, origins, dirs, tt)
-            return query(field, origins, dirs, tt)
-
-        sigma, rgb = run(coarse_field, t)
+        sigma, rgb = self._query(coarse_field, origins, dirs, t)
         out = volume_render(sigma, rgb, t, cfg.background)
         if cfg.fine_samples > 0:
             tf = sample_pdf(t, out["weights"], cfg.fine_samples, randomized=randomized, generator=generator)
             t_all = torch.sort(torch.cat([t, tf], -1), -1).values if self.coarse is None else tf
-            sigma_f, rgb_f = run(self.field, t_all)
+            sigma_f, rgb_f = self._query(self.field, origins, dirs, t_all)
             fine = volume_render(sigma_f, rgb_f, t_all, cfg.background)
             fine["coarse_rgb"] = out["rgb"]
             return fine

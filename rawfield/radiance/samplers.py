@@ -87,9 +87,9 @@ class OccupancyGrid:
         jitter = torch.rand(g.shape, generator=generator)
         lo, hi = self.aabb
         pts = lo + (g + jitter) / r * (hi - lo)
-        sigma, _ = field(pts, torch.zeros_like(pts))
+        sigma = field.density(pts) if hasattr(field, "density") else field(pts, torch.zeros_like(pts))[0]
         self.density = torch.maximum(self.density * decay, sigma.reshape((r,) * 3).float())
-        self.occupied = self.density > self.threshold
+        self.occupied = self.density > min(self.threshold, float(self.density.mean()))
 
     def mask(self, pts: torch.Tensor) -> torch.Tensor:
         idx, inside = self._cells(pts)

@@ -78,8 +78,8 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         n_groups = int(rays.group.max()) + 1
         self.model = RadianceModel(cfg, aabb, n_groups).to(self.device)
-        grid = [p for n, p in self.model.named_parameters()
-                if p.requires_grad and (".enc." in n or n.startswith("enc"))]
+        grid = [p for f in self.model.fields() if hasattr(f, "grids") for g in f.grids() for p in g.parameters()]
+        self.grid_params = grid
         ids = {id(p) for p in grid}
         rest = [p for p in self.model.parameters() if p.requires_grad and id(p) not in ids]
         groups = [{"params": rest, "lr_scale": cfg.mlp_lr_scale if grid else 1.0}]
@@ -88,7 +88,17 @@ class Trainer:
         self.opt = torch.optim.Adam(groups, lr=cfg.lr, eps=1e-15)
         self.gen = torch.Generator().manual_seed(cfg.seed)
         self.step = 0
+        self.samples_per_ray = float(cfg.coarse_samples + cfg.fine_samples)
         self.history: list[dict] = []
+
+    def batch_size(self) -> int:
+        """Rays this step: ``batch_rays``, fewer while the recent samples per ray would exceed
+        ``target_samples`` in all (before empty space is skipped)."""
+        cfg = self.cfg
+        if cfg.target_samples <= 0:
+            return cfg.batch_rays
+        n = cfg.target_samples / max(self.samples_per_ray, 1.0)
+        return int(min(max(n, cfg.batch_rays // 8), cfg.batch_rays))
 
     def _loss(self, pred, target, mask):
         if self.cfg.loss == "rawnerf":
@@ -98,12 +108,22 @@ class Trainer:
         return ldr_l2_loss(pred.clamp(0, 1), target, mask)
 
     def train_step(self) -> dict:
-        cfg, r = self.cfg, self.rays
-        if self.model.grid is not None and self.step % cfg.occupancy_every == 0:
-            self.model.grid.update(self.model.field, generator=self.gen)
-        idx = torch.randint(0, len(r), (cfg.batch_rays,), generator=self.gen)
+        cfg, r, model = self.cfg, self.rays, self.model
+        if model.grid is not None and self.step >= cfg.occupancy_warmup and self.step % cfg.occupancy_every == 0:
+            model.grid.update(model.field, generator=self.gen)
+        if cfg.shrink_step and self.step == cfg.shrink_step and model.grid is not None:
+            model.shrink(opt_state=self.opt.state)
+        res = model.upsample_resolution(self.step)
+        if res is not None:
+            for f in model.fields():
+                if hasattr(f, "upsample"):
+                    f.upsample(res, self.opt.state)
+        n = self.batch_size()
+        idx = torch.randint(0, len(r), (n,), generator=self.gen)
         o, d = r.origins[idx].to(self.device), r.dirs[idx].to(self.device)
+        model._samples = 0
         out = self.model.render_rays(o, d, randomized=True, generator=self.gen)
+        self.samples_per_ray = 0.9 * self.samples_per_ray + 0.1 * model._samples / n
         scale = (r.exposure[idx].to(self.device)[:, None]) * self.model.gains(r.group[idx].to(self.device))
         pred = out["rgb"] * scale
         tgt, m = r.targets[idx].to(self.device), r.masks[idx].to(self.device)
@@ -154,7 +174,8 @@ class Trainer:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         state = {"step": self.step, "model": self.model.state_dict(), "opt": self.opt.state_dict(),
-                 "rng": self.gen.get_state(), "torch_rng": torch.get_rng_state(), "config": asdict(self.cfg),
+                 "rng": self.gen.get_state(), "samples_per_ray": self.samples_per_ray,
+                 "torch_rng": torch.get_rng_state(), "config": asdict(self.cfg),
                  "grid": None if self.model.grid is None else (self.model.grid.density, self.model.grid.occupied),
                  "history": self.history}
         tmp = path.with_suffix(".tmp")
@@ -164,11 +185,13 @@ class Trainer:
 
     def load(self, path: Path) -> None:
         state = torch.load(Path(path), weights_only=False)
+        self.model.match_state(state["model"])
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["opt"])
         self.gen.set_state(state["rng"])
         torch.set_rng_state(state["torch_rng"])
         self.step = state["step"]
+        self.samples_per_ray = state.get("samples_per_ray", self.samples_per_ray)
         self.history = state["history"]
         if state["grid"] is not None and self.model.grid is not None:
             self.model.grid.density, self.model.grid.occupied = state["grid"]

@@ -96,6 +96,19 @@ def test_encodings_and_fields_shapes(rng):
         assert s.shape == (50,) and c.shape == (50, 3) and float(s.min()) >= 0 and float(c.min()) > 0
 
 
+def test_plane_line_resample_keeps_the_function():
+    g = PlaneLineGrid(16, 4)
+    x = torch.rand(200, 3) * 2 - 1
+    before = g(x).detach()
+    g.resample(16)  # same grid: exact
+    torch.testing.assert_close(g(x).detach(), before, atol=1e-6, rtol=0)
+    lo, hi = torch.tensor([-0.5, 0.0, -1.0]), torch.tensor([0.5, 1.0, 0.0])
+    inner = g(lo + (x + 1) / 2 * (hi - lo)).detach()
+    g.resample(120, lo, hi)  # a sub-box, finer: the same features (up to re-interpolation at old nodes)
+    assert g.resolution == 120
+    assert float((g(x).detach() - inner).abs().mean()) < 0.01 * float(inner.abs().mean())
+
+
 def _cam(**kw):
     c2w = np.concatenate([np.eye(3), [[0.0], [0.0], [-2.0]]], 1)
     return Camera(8, 6, 10.0, 10.0, 4.0, 3.0, c2w, **kw)

@@ -47,7 +47,8 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path):
     cams, imgs = noisy_frames(4, 12)
     rays = RayBatchSource.from_frames(cams, imgs)
     cfg = get_preset("fast").replace(steps=12, batch_rays=64, coarse_samples=8, fine_samples=8, grid_resolution=16,
-                                     occupancy_every=4)
+                                     occupancy_every=4, occupancy_warmup=0, target_samples=256, shrink_step=5,
+                                     grid_start=8, upsample_steps=(3, 8))  # resumes across shrink and upsampling
     full = Trainer(cfg, rays, SCENE.aabb)
     full.train(progress=False)
     part = Trainer(cfg, rays, SCENE.aabb)
@@ -56,6 +57,7 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path):
     resumed.load(tmp_path / "ck.pt")
     assert resumed.step == 6
     resumed.train(progress=False)
+    assert full.model.field.sigma_grid.resolution == 16  # upsampled from 8
     for (n, a), (_, b) in zip(full.model.state_dict().items(), resumed.model.state_dict().items(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0, msg=n)
 
