@@ -81,7 +81,7 @@ def radiance_section(out: Path, quick: bool, scene: Path | None = None) -> Secti
 
     size = 32 if quick else 100
     cams, imgs, tcams, timgs, aabb, name, bg = scene_views(size, 20 if quick else 90, 2 if quick else 10, scene)
-    budgets = [2.0, 4.0] if quick else [24.0, 30.0, 60.0, 120.0, 240.0]
+    budgets = [2.0, 4.0] if quick else [15.0, 30.0, 60.0, 120.0]  # benchmarks/radiance_bench.py: fast vs MLP at 240 s
     sec = Section("radiance", f"Radiance fields on {name} at {size} px: PSNR against training time")
     base = {"loss": "l2", "background": bg, "steps": 10**6}
     configs = {

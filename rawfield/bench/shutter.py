@@ -90,9 +90,9 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
     from rawfield.isp.noise import NoiseModel
     from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
 
-    size = size or (16 if quick else 64)
-    seconds = seconds or (0.8 if quick else 60.0)
-    cams, imgs, tcams, timgs, aabb, name, bg = scene_views(size, 10 if quick else 60, 1 if quick else 6, scene)
+    size = size or (16 if quick else 48)
+    seconds = seconds or (0.8 if quick else 30.0)
+    cams, imgs, tcams, timgs, aabb, name, bg = scene_views(size, 10 if quick else 40, 1 if quick else 4, scene)
     peak = max(float(torch.stack([x.reshape(-1, 3).max(0).values for x in imgs]).max()), 1e-6)
     space = RawSpace(0.9 / peak)  # the brightest scene value reaches 90% of the white level: no clipping
     raw_train = [space.srgb_to_raw(x) for x in imgs]  # clean raw (H, W, 3)

@@ -44,7 +44,8 @@ def demo_cli(
     console.print(f"[bold]1/4[/] simulating {frames} raw frames (ISO {iso:g}) of the built-in scene")
     paths, _, _ = write_tabletop_burst(raws, frames=frames, iso=iso)
     console.print(f"[bold]2/4[/] poses from the raws, then training for {seconds:g} s")
-    summary = train(raws, run_dir, preset="fast", binning=2, seconds=seconds, log=lambda m: console.print(f"    {m}"))
+    summary = train(raws, run_dir, preset="fast", binning=2, steps=3000, seconds=seconds,
+                    log=lambda m: console.print(f"    {m}"))
     run = Run(run_dir)
     stats = run.info()["pose_stats"]
     console.print(f"    posed {stats['registered']}/{frames} frames (reprojection error "

@@ -152,3 +152,24 @@ def test_binned_burst_noise_drops_by_two(tmp_path):
     assert binned.frames[0].width == 48 and binned.frames[0].height == 32
     assert float(a.std()) / float(b.std()) == pytest.approx(2.0, rel=0.12)
     assert float(b.mean()) == pytest.approx(float(a.mean()), abs=1e-4)
+
+
+def test_linear_raw_burst_trains_on_all_channels(tmp_path):
+    """LinearRaw frames (Apple ProRAW-like) go through the burst → rays path without demosaicing:
+    three channels per pixel, all measured (masks of ones)."""
+    from rawfield.capture.poses import Poses
+    from rawfield.radiance.dataset import burst_frames
+    from rawfield.radiance.train import RayBatchSource
+
+    for i in range(3):
+        rgb = np.full((H, W, 3), (4000 + 1000 * i, 8000, 6000), np.uint16)
+        write_dng(tmp_path / f"p{i}.dng", rgb, cfa=None, white_level=65535, exposure_time=1 / 60, iso=100)
+    burst = Burst.from_folder(tmp_path)
+    c2w = np.tile(np.eye(4)[:3], (3, 1, 1))
+    poses = Poses(burst.names, c2w, np.array([[W, H]] * 3), np.array([[50.0, 50.0, W / 2, H / 2]] * 3),
+                  np.zeros((3, 4)))
+    cams, imgs = burst_frames(burst, poses)
+    assert all(c.cfa is None for c in cams) and imgs[0].shape == (H, W, 3)
+    np.testing.assert_allclose(imgs[2][0, 0].numpy(), np.array([6000, 8000, 6000]) / 65535, rtol=1e-5)
+    rays = RayBatchSource.from_frames(cams, imgs)
+    assert bool((rays.masks == 1).all()) and len(rays) == 3 * H * W
