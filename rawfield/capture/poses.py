@@ -355,10 +355,11 @@ def make_previews(burst, outdir: str | Path, *, max_size: int = 1000, blur_sigma
 
 
 def run_sfm(images: str | Path, workdir: str | Path, *, single_camera: bool = True,
-            camera_model: str = "SIMPLE_RADIAL", seed: int = 0, progress=None):
+            camera_model: str = "SIMPLE_RADIAL", seed: int = 0, min_registered: float = 0.9, progress=None):
     """SIFT + exhaustive matching + incremental mapping (COLMAP) on the images in ``images``;
     writes ``workdir/database.db`` and ``workdir/sparse/0``. Returns the largest
-    ``pycolmap.Reconstruction`` (None when nothing reconstructs)."""
+    ``pycolmap.Reconstruction`` (None when nothing reconstructs); when fewer than
+    ``min_registered`` of the images register, the mapping is retried with a relaxed initial pair."""
     import pycolmap
 
     workdir = Path(workdir)
@@ -380,14 +381,27 @@ def run_sfm(images: str | Path, workdir: str | Path, *, single_camera: bool = Tr
     if progress is not None:
         progress("matching")
     pycolmap.match_exhaustive(db)
-    opts = pycolmap.IncrementalPipelineOptions()
-    opts.min_model_size = 3
-    opts.random_seed = seed
-    opts.multiple_models = False
-    if progress is not None:
-        progress("incremental mapping")
-    recs = pycolmap.incremental_mapping(db, images, sparse, opts)
-    best = max(recs.values(), key=lambda r: r.num_reg_images(), default=None)
+    n_images = sum(1 for p in Path(images).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".tif", ".tiff"))
+    best = None
+    # COLMAP's initial pair needs 16° of triangulation angle (wide photo collections); a handheld,
+    # forward-facing burst may have less: retry the mapping (features and matches kept) relaxed.
+    for angle, inliers in ((16.0, 100), (4.0, 50)):
+        opts = pycolmap.IncrementalPipelineOptions()
+        opts.min_model_size = 3
+        opts.random_seed = seed
+        opts.multiple_models = False
+        opts.mapper.init_min_tri_angle = angle
+        opts.mapper.init_min_num_inliers = inliers
+        if progress is not None:
+            progress(f"incremental mapping (initial pair ≥ {angle:g}°)")
+        shutil.rmtree(sparse, ignore_errors=True)
+        sparse.mkdir(parents=True)
+        recs = pycolmap.incremental_mapping(db, images, sparse, opts)
+        cand = max(recs.values(), key=lambda r: r.num_reg_images(), default=None)
+        if cand is not None and (best is None or cand.num_reg_images() > best.num_reg_images()):
+            best = cand
+        if best is not None and best.num_reg_images() >= min_registered * n_images:
+            break
     if best is not None:
         (sparse / "0").mkdir(exist_ok=True)
         best.write(str(sparse / "0"))
