@@ -31,8 +31,10 @@ SECTIONS = ("demosaic", "develop", "radiance", "shutter", "fourier", "calibratio
 
 
 def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None = None, scene: Path | None = None,
-              log: Callable[[str], None] | None = None) -> tuple[Path, Path]:
-    """Run the chosen sections (default all) into ``out``; returns the JSON and markdown paths."""
+              merge: bool = False, log: Callable[[str], None] | None = None) -> tuple[Path, Path]:
+    """Run the chosen sections (default all) into ``out``; returns the JSON and markdown paths.
+    ``merge`` keeps the other sections of an existing ``out/bench.json`` (same mode), replacing
+    the ones run now; each section states the date of the run that measured it."""
     from rawfield.errors import unknown_method
 
     out = Path(out)
@@ -42,7 +44,14 @@ def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None
     for s in chosen:
         if s not in table:
             raise unknown_method("benchmark section", s, list(SECTIONS))
-    done = []
+    done: list[Section] = []
+    mode = "quick" if quick else "full"
+    if merge and (out / "bench.json").is_file():
+        import json
+
+        old = json.loads((out / "bench.json").read_text())
+        if old.get("mode") == mode:
+            done = [Section.from_dict(d) for d in old["sections"] if d["name"] not in chosen]
     for s in chosen:
         if log:
             log(f"{s} ({'quick' if quick else 'full'})")
@@ -50,6 +59,8 @@ def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None
         kw = {"scene": scene} if s in ("radiance", "shutter") else {}
         sec = table[s](out, quick, **kw)
         sec.seconds = time.perf_counter() - t
+        sec.date = time.strftime("%Y-%m-%d %H:%M")
         done.append(sec)
-        write_report(out, done, mode="quick" if quick else "full")  # a partial report survives an interruption
-    return write_report(out, done, mode="quick" if quick else "full")
+        done.sort(key=lambda x: SECTIONS.index(x.name))
+        write_report(out, done, mode=mode)  # a partial report survives an interruption
+    return write_report(out, done, mode=mode)

@@ -149,10 +149,12 @@ def develop_section(out: Path, quick: bool) -> Section:
             with rawpy.imread(str(dng)) as r:
                 r.postprocess(demosaic_algorithm=alg, user_wb=wb, output_bps=8, no_auto_bright=True)
 
-        t = {"rawfield fused bilinear (file → 8-bit sRGB)": best_of(lambda: develop(read_raw(dng)), reps),
+        t = {"rawfield fused bilinear (file → 8-bit sRGB)": best_of(
+                 lambda: develop(read_raw(dng), demosaic="bilinear"), reps),
              "rawfield fused menon2007 (file → 8-bit sRGB)": best_of(
                  lambda: develop(read_raw(dng), demosaic="menon2007"), reps),
-             "rawfield staged torch bilinear": best_of(lambda: develop(read_raw(dng), fast=False), reps),
+             "rawfield staged torch bilinear": best_of(
+                 lambda: develop(read_raw(dng), demosaic="bilinear", fast=False), reps),
              "rawpy postprocess AHD": best_of(lambda: libraw(rawpy.DemosaicAlgorithm.AHD), reps),
              "rawpy postprocess LINEAR": best_of(lambda: libraw(rawpy.DemosaicAlgorithm.LINEAR), reps)}
         ahd = t["rawpy postprocess AHD"]

@@ -29,6 +29,11 @@ class Section:
     notes: list[str] = field(default_factory=list)
     data: dict = field(default_factory=dict)
     seconds: float = 0.0
+    date: str = ""
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Section:
+        return cls(**{**d, "tables": [Table(**t) for t in d.get("tables", [])]})
 
 
 def machine() -> dict:
@@ -62,9 +67,9 @@ def write_report(out: Path, sections: list[Section], *, mode: str) -> tuple[Path
              f"torch {info['torch']}" + (" · CUDA" if info["cuda"] else " · CPU only"),
              "", "Versions: " + ", ".join(f"{k} {v}" for k, v in info.items()
                                           if k in ("numpy", "rawpy", "pycolmap", "colour", "kornia", "OpenImageIO")),
-             "", "Every number below was measured in this run.", ""]
+             "", "Every number below was measured in the run of its section (date under each heading).", ""]
     for s in sections:
-        lines += [f"## {s.title}", "", f"_{s.seconds:.0f} s_", ""]
+        lines += [f"## {s.title}", "", f"_measured {s.date or info['date']}, {s.seconds:.0f} s_", ""]
         for t in s.tables:
             lines += [f"**{t.caption}**", "", "| " + " | ".join(t.header) + " |", "|" + "---|" * len(t.header)]
             lines += ["| " + " | ".join(_fmt(v) for v in row) + " |" for row in t.rows]
@@ -118,7 +123,7 @@ def plot_pareto(path: Path, points: dict[str, tuple[float, float]], *, title: st
         ours = name.startswith("rawfield")
         ax.scatter([c], [q], marker="o" if ours else "s", color="C0" if ours else "C1", zorder=3)
         ax.annotate(name, (c, q), fontsize=6, xytext=(3, 3), textcoords="offset points")
-        if q > best:
+        if q > best + 0.01:  # strictly better quality at a higher cost
             front.append((c, q))
             best = q
     ax.plot(*zip(*front, strict=True), color="grey", alpha=0.5, zorder=1)

@@ -18,9 +18,11 @@ def bench_cli(
     output: Annotated[Path, typer.Option("-o", "--output", help="Folder for bench.json, bench.md, plots.")] = Path(
         "bench_output"),
     scene: Annotated[Path | None, typer.Option(help="Multi-view scene (transforms*.json): radiance, shutter.")] = None,
+    merge: Annotated[bool, typer.Option(help="Keep the other sections of an existing report in -o.")] = False,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
 
-    js, md = run_suite(output, quick=quick, sections=sections, scene=scene, log=lambda m: console.print(f"  {m}"))
+    js, md = run_suite(output, quick=quick, sections=sections, scene=scene, merge=merge,
+                       log=lambda m: console.print(f"  {m}"))
     console.print(f"report [bold]{md}[/] (data {js})")
