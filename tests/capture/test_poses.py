@@ -141,3 +141,19 @@ def test_camera_rescales_intrinsics():
               np.zeros((1, 4)))
     c = p.camera(0, 320, 240)
     assert (c["fx"], c["cx"], c["cy"]) == (250.0, 160.0, 120.0)
+
+
+def test_bracketed_burst_previews_match_and_register(tmp_path):
+    """A burst alternating two exposures (one stop apart): relative exposures come from the raws'
+    shutter/ISO, previews are exposure-normalised (same brightness), and every frame registers."""
+    from rawfield.capture.poses import make_previews
+    from rawfield.imageio import read_image
+    from rawfield.radiance.synthetic import write_tabletop_burst
+
+    write_tabletop_burst(tmp_path / "raws", frames=8, iso=400, bracket=True)
+    burst = Burst.from_folder(tmp_path / "raws")
+    np.testing.assert_allclose(burst.exposures, [1.0, 0.5] * 4, rtol=1e-3)
+    previews = make_previews(burst, tmp_path / "prev")
+    means = [read_image(p)[0].mean() for p in previews]
+    assert max(means) / min(means) < 1.1  # without the normalisation every other frame is a stop darker
+    assert len(estimate_poses(burst, tmp_path / "work")) == 8
