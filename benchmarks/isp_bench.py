@@ -12,7 +12,6 @@ import json
 import platform
 import tempfile
 import time
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -82,27 +81,9 @@ def main() -> None:
     results["ratio_vs_rawpy_ahd"] = {k: ahd / v for k, v in speed.items() if k.startswith("develop")}
 
     if (SHARED / "demosaic" / "kodak24").exists():
-        def ours(m: np.ndarray, method: str) -> np.ndarray:
-            return demosaic(torch.from_numpy(m)[None], "RGGB", method).permute(1, 2, 0).numpy()
+        from rawfield.bench.isp import demosaic_methods
 
-        methods = {f"rawfield {n}": partial(ours, method=n) for n in DEMOSAIC_METHODS}
-        try:
-            import colour_demosaicing as cd
-
-            methods["colour-demosaicing bilinear"] = lambda m: cd.demosaicing_CFA_Bayer_bilinear(m, "RGGB")
-            methods["colour-demosaicing Malvar2004"] = lambda m: cd.demosaicing_CFA_Bayer_Malvar2004(m, "RGGB")
-            methods["colour-demosaicing Menon2007"] = lambda m: cd.demosaicing_CFA_Bayer_Menon2007(m, "RGGB")
-        except ImportError:
-            pass
-        try:
-            import cv2
-
-            methods["OpenCV bilinear"] = lambda m: cv2.cvtColor(
-                np.round(m * 65535).astype(np.uint16), cv2.COLOR_BayerBG2RGB).astype(np.float32) / 65535
-            methods["OpenCV VNG"] = lambda m: cv2.cvtColor(
-                np.round(m * 255).astype(np.uint8), cv2.COLOR_BayerBG2RGB_VNG).astype(np.float32) / 255
-        except ImportError:
-            pass
+        methods = demosaic_methods()  # ours and every installed anchor, shared with `rawfield bench`
         results["kodak24_cpsnr_db"] = kodak(methods, 3 if args.quick else 24)
         results["kodak24_images"] = 3 if args.quick else 24
 
