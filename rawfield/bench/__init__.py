@@ -31,10 +31,12 @@ SECTIONS = ("demosaic", "develop", "radiance", "shutter", "fourier", "calibratio
 
 
 def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None = None, scene: Path | None = None,
-              merge: bool = False, log: Callable[[str], None] | None = None) -> tuple[Path, Path]:
+              merge: bool = False, shutter: dict | None = None,
+              log: Callable[[str], None] | None = None) -> tuple[Path, Path]:
     """Run the chosen sections (default all) into ``out``; returns the JSON and markdown paths.
     ``merge`` keeps the other sections of an existing ``out/bench.json`` (same mode), replacing
-    the ones run now; each section states the date of the run that measured it."""
+    the ones run now; each section states the date of the run that measured it. ``shutter``:
+    keyword arguments of the shutter section (``size``, ``seconds``, ``views``)."""
     from rawfield.errors import unknown_method
 
     out = Path(out)
@@ -57,6 +59,8 @@ def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None
             log(f"{s} ({'quick' if quick else 'full'})")
         t = time.perf_counter()
         kw = {"scene": scene} if s in ("radiance", "shutter") else {}
+        if s == "shutter":
+            kw.update(shutter or {})
         sec = table[s](out, quick, **kw)
         sec.seconds = time.perf_counter() - t
         sec.date = time.strftime("%Y-%m-%d %H:%M")

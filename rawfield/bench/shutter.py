@@ -84,7 +84,10 @@ def _demosaic_rgb(mosaic: torch.Tensor, cfa: str = "RGGB") -> torch.Tensor:
 
 
 def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: int | None = None,
-                    seconds: float | None = None, target_db: float = 23.33) -> Section:
+                    seconds: float | None = None, views: tuple[int, int] | None = None,
+                    target_db: float = 23.33) -> Section:
+    """The experiment of the module doc. ``size`` (longer side, px), ``seconds`` (training per
+    cell) and ``views`` (training, held-out) default to tiny values in quick mode."""
     from rawfield.bench.radiance import scene_views
     from rawfield.isp.cfa import mosaic
     from rawfield.isp.noise import NoiseModel
@@ -92,7 +95,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
 
     size = size or (16 if quick else 48)
     seconds = seconds or (0.8 if quick else 30.0)
-    cams, imgs, tcams, timgs, aabb, name, bg = scene_views(size, 10 if quick else 40, 1 if quick else 4, scene)
+    n_train, n_test = views or ((10, 1) if quick else (40, 4))
+    cams, imgs, tcams, timgs, aabb, name, bg = scene_views(size, n_train, n_test, scene)
     peak = max(float(torch.stack([x.reshape(-1, 3).max(0).values for x in imgs]).max()), 1e-6)
     space = RawSpace(0.9 / peak)  # the brightest scene value reaches 90% of the white level: no clipping
     raw_train = [space.srgb_to_raw(x) for x in imgs]  # clean raw (H, W, 3)

@@ -19,10 +19,21 @@ def bench_cli(
         "bench_output"),
     scene: Annotated[Path | None, typer.Option(help="Multi-view scene (transforms*.json): radiance, shutter.")] = None,
     merge: Annotated[bool, typer.Option(help="Keep the other sections of an existing report in -o.")] = False,
+    size: Annotated[int | None, typer.Option(help="shutter: image size (longer side, px).")] = None,
+    seconds: Annotated[float | None, typer.Option(help="shutter: training seconds per cell.")] = None,
+    views: Annotated[str | None, typer.Option(help="shutter: TRAIN,TEST view counts (e.g. 40,4).")] = None,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
+    from rawfield.errors import InvalidInputError
 
+    shutter: dict = {"size": size, "seconds": seconds}
+    if views is not None:
+        parts = views.split(",")
+        if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):
+            raise InvalidInputError(f"--views {views!r}", hint="give TRAIN,TEST view counts, e.g. 40,4")
+        shutter["views"] = (int(parts[0]), int(parts[1]))
     js, md = run_suite(output, quick=quick, sections=sections, scene=scene, merge=merge,
+                       shutter={k: v for k, v in shutter.items() if v is not None},
                        log=lambda m: console.print(f"  {m}"))
     console.print(f"report [bold]{md}[/] (data {js})")

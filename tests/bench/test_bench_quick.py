@@ -56,3 +56,15 @@ def test_measured_relations_hold(report):
 def test_unknown_section_is_a_clear_error(tmp_path):
     res = CliRunner().invoke(app, ["bench", "nope", "-o", str(tmp_path)])
     assert res.exit_code == 1 and "shutter" in res.output
+
+
+def test_shutter_experiment_on_any_scene_with_its_parameters(shared, tmp_path):
+    lego = shared("multiview", "lego")
+    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "12", "--seconds", "0.2",
+                                   "--views", "6,1", "-o", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    sec = json.loads((tmp_path / "bench.json").read_text())["sections"][0]
+    assert sec["name"] == "shutter" and sec["data"]["scene"] == "lego" and sec["data"]["size"] == 12
+    assert sec["data"]["seconds"] == 0.2 and "6 training views" in sec["tables"][0]["caption"]
+    res = CliRunner().invoke(app, ["bench", "shutter", "--views", "6", "-o", str(tmp_path)])
+    assert res.exit_code == 1 and "TRAIN,TEST" in res.output
