@@ -90,8 +90,8 @@ class Poses:
             centre = np.median(self.points, 0)
             extent = np.percentile(np.linalg.norm(self.points - centre, axis=1), 95)
         else:
-            centre, extent = _look_at_centre(self.c2w), None
-            extent = 0.5 * np.linalg.norm(self.c2w[:, :, 3] - centre, axis=1).mean() if extent is None else extent
+            centre = look_at_centre(self.c2w)
+            extent = 0.5 * np.linalg.norm(self.c2w[:, :, 3] - centre, axis=1).mean()
         s = radius / max(float(extent), 1e-9)
         c2w = self.c2w.copy()
         c2w[:, :, 3] = (c2w[:, :, 3] - centre) * s
@@ -138,7 +138,7 @@ class Poses:
                    d["scale"], d.get("stats", {}))
 
 
-def _look_at_centre(c2w: np.ndarray) -> np.ndarray:
+def look_at_centre(c2w: np.ndarray) -> np.ndarray:
     """Least-squares point closest to every camera's optical axis (the region they look at)."""
     a, b = np.zeros((3, 3)), np.zeros(3)
     for c in c2w:

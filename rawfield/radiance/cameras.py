@@ -14,9 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from rawfield.capture.poses import OPENGL_TO_OPENCV
 from rawfield.isp.cfa import cfa_masks
-
-OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
 @dataclass

@@ -250,7 +250,7 @@ def camera_path(cams: list[Camera], path: str, frames: int = 30) -> list[Camera]
     and I+1), ``interpolate`` (``frames`` views along the training
     cameras in order, rotations slerped) or ``spiral`` (around the mean pose, LLFF-style, radius
     from the cameras' spread, looking at the point they all look at)."""
-    from rawfield.capture.poses import _look_at_centre
+    from rawfield.capture.poses import look_at_centre
 
     def like(c: Camera, c2w: np.ndarray) -> Camera:
         return Camera(c.width, c.height, c.fx, c.fy, c.cx, c.cy, c2w, c.distortion, None, 1.0)
@@ -278,7 +278,7 @@ def camera_path(cams: list[Camera], path: str, frames: int = 30) -> list[Camera]
     if path == "spiral":
         c2ws = np.stack([c.c2w for c in cams])
         centre = c2ws[:, :, 3].mean(0)
-        target = _look_at_centre(c2ws)
+        target = look_at_centre(c2ws)
         spread = np.percentile(np.abs(c2ws[:, :, 3] - centre), 70, 0)
         down = c2ws[:, :, 1].mean(0)
         out = []
@@ -339,7 +339,11 @@ def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs:
     out_dir.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     videos: dict[float, list[np.ndarray]] = {ev: [] for ev in evs}
-    bar = _progress(progress, len(views), f"render {name}")
+    from rich.progress import Progress
+
+    bar = Progress(transient=True, disable=not progress or len(views) < 2)
+    bar.start()
+    task = bar.add_task(f"render {name}", total=len(views))
     for k, cam in enumerate(views):
         f = None
         if aperture_radius > 0:
@@ -361,10 +365,8 @@ def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs:
                     written.append(write_image(out_dir / f"{stem}_ev{ev:+g}.png", np.ascontiguousarray(img)))
                 if "mp4" in formats:
                     videos[ev].append(img)
-        if bar is not None:
-            bar.advance(0)
-    if bar is not None:
-        bar.stop()
+        bar.advance(task)
+    bar.stop()
     for ev, imgs in videos.items():
         if imgs:
             written.append(_write_mp4(out_dir / f"video_ev{ev:+g}.mp4", imgs))
@@ -380,25 +382,6 @@ def _render_name(path: str, focus, aperture_radius: float) -> str:
     if aperture_radius > 0:
         base += f"_focus{focus if isinstance(focus, str) or focus is None else f'{focus:g}'}_ap{aperture_radius:g}"
     return base
-
-
-class _Bar:
-    def __init__(self, total: int, label: str) -> None:
-        from rich.progress import Progress
-
-        self.p = Progress(transient=True)
-        self.p.start()
-        self.task = self.p.add_task(label, total=total)
-
-    def advance(self, _: int) -> None:
-        self.p.advance(self.task)
-
-    def stop(self) -> None:
-        self.p.stop()
-
-
-def _progress(enabled: bool, total: int, label: str) -> _Bar | None:
-    return _Bar(total, label) if enabled and total > 1 else None
 
 
 def _write_mp4(path: Path, frames: list[np.ndarray], fps: int = 24) -> Path:
