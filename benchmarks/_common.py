@@ -1,10 +1,19 @@
-"""Shared by the benchmark scripts (run as ``python benchmarks/<name>.py``): paths and timing."""
+"""Shared by the benchmark scripts (run as ``python benchmarks/<name>.py``): paths, timing, output."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
-from rawfield.bench.isp import best_of  # noqa: F401 (the same timing rule for ours and anchors)
+from rawfield.bench.data import SHARED_DATA as SHARED  # noqa: F401 (one definition of the shared-data path)
+from rawfield.bench.data import best_of  # noqa: F401 (the same timing rule for ours and anchors)
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = (ROOT / ".." / "shared" / "data").resolve()
+
+
+def write_results(out: Path, name: str, results: dict, lines: list[str]) -> None:
+    """``out/<name>.json`` and ``out/<name>.md`` (the markdown ``lines``), and print the markdown."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps(results, indent=2))
+    (out / f"{name}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))

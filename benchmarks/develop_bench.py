@@ -14,7 +14,6 @@ Writes ``develop_bench.json`` and ``develop_bench.md``.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import subprocess
 import sys
@@ -23,7 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import ROOT, SHARED, best_of
+from _common import ROOT, SHARED, best_of, write_results
 
 ACES = "ACES 2.0 - SDR 100 nits (Rec.709)"
 
@@ -62,32 +61,22 @@ def speed_table(path: Path, repeats: int) -> dict[str, float]:
 
 
 def kodak_cpsnr(limit: int) -> dict[str, float]:
+    """Ours only (the anchors' scores come from isp_bench): torch bilinear and the numba Menon."""
     import torch
 
-    from rawfield.imageio import read_image
-    from rawfield.isp import demosaic, mosaic
-    from rawfield.isp.fast import menon_planes
+    from rawfield.bench.data import demosaic_cpsnr, kodak_images
+    from rawfield.isp import demosaic
+    from rawfield.isp.kernels import menon_planes
 
-    files = sorted((SHARED / "demosaic" / "kodak24").glob("kodim*.png"))[:limit]
-    scores: dict[str, list[float]] = {"bilinear": [], "menon2007 (numba)": [], "LibRaw AHD": []}
-    import rawpy  # noqa: F401  (AHD scores come from isp_bench; here ours only)
-
-    scores.pop("LibRaw AHD")
-    for f in files:
-        truth = read_image(f)[0][..., :3].astype(np.float32) / 255
-        m = mosaic(torch.from_numpy(truth).permute(2, 0, 1), "RGGB")
-        outs = {"bilinear": demosaic(m, "RGGB", "bilinear").permute(1, 2, 0).numpy(),
-                "menon2007 (numba)": np.stack(menon_planes(m[0].numpy(), "RGGB"), -1)}
-        for k, out in outs.items():
-            err = (np.clip(out, 0, 1) - truth)[10:-10, 10:-10]
-            scores[k].append(float(10 * np.log10(1 / np.mean(err**2))))
-    return {k: float(np.mean(v)) for k, v in scores.items()}
+    methods = {"bilinear": lambda m: demosaic(torch.from_numpy(m)[None], "RGGB", "bilinear").permute(1, 2, 0).numpy(),
+               "menon2007 (numba)": lambda m: np.stack(menon_planes(m, "RGGB"), -1)}
+    return {k: float(np.mean(v)) for k, v in demosaic_cpsnr(methods, kodak_images(limit)).items()}
 
 
 def jobs_scaling(tmp: Path, n_files: int, size: tuple[int, int]) -> dict[str, float]:
-    from rawfield.batch import develop_batch
-    from rawfield.capture.synthetic import reference_chart, write_synthetic_dng
     from rawfield.isp import get_preset
+    from rawfield.sim.charts import reference_chart, write_synthetic_dng
+    from rawfield.workflows.develop import develop_batch
 
     folder = tmp / "folder"
     scene = reference_chart(*size)
@@ -155,7 +144,7 @@ def main() -> None:
     import rawpy
     import torch
 
-    from rawfield.capture.synthetic import reference_chart, write_synthetic_dng
+    from rawfield.sim.charts import reference_chart, write_synthetic_dng
 
     size = (1000, 1500) if args.quick else (4000, 6000)
     res: dict = {"date": time.strftime("%Y-%m-%d %H:%M"), "machine": platform.platform(),
@@ -175,8 +164,6 @@ def main() -> None:
         res["kodak24_cpsnr_db"] = kodak_cpsnr(3 if args.quick else 24)
     res["ocio_aces2"] = ocio_view((500, 1000) if args.quick else (2000, 2000))
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "develop_bench.json").write_text(json.dumps(res, indent=2))
     lines = [f"# develop benchmark ({res['date']}, {res['torch_threads']} threads, LibRaw {res['libraw']})", ""]
     for src, table in res["speed_ms_per_mp"].items():
         ahd = table["rawpy postprocess AHD"]
@@ -191,8 +178,7 @@ def main() -> None:
             lines += [f"| {k} | {v:.3f} |" if isinstance(v, float) else f"| {k} | {v} |"
                       for k, v in res[section].items()]
             lines.append("")
-    (args.out / "develop_bench.md").write_text("\n".join(lines))
-    print("\n".join(lines))
+    write_results(args.out, "develop_bench", res, lines)
 
 
 if __name__ == "__main__":

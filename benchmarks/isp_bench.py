@@ -8,7 +8,6 @@ to compare). Writes ``isp_bench.json`` and ``isp_bench.md``.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import tempfile
 import time
@@ -16,24 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from _common import ROOT, SHARED, best_of
-
-
-def kodak(methods: dict, limit: int) -> dict[str, float]:
-    from rawfield.imageio import read_image
-    from rawfield.isp import mosaic
-
-    files = sorted((SHARED / "demosaic" / "kodak24").glob("kodim*.png"))[:limit]
-    scores: dict[str, list[float]] = {k: [] for k in methods}
-    for f in files:
-        truth = read_image(f)[0][..., :3].astype(np.float32) / 255
-        t = torch.from_numpy(truth).permute(2, 0, 1)
-        m = mosaic(t, "RGGB")
-        for name, fn in methods.items():
-            out = np.clip(fn(m[0].numpy()), 0, 1)
-            err = (out - truth)[10:-10, 10:-10]
-            scores[name].append(float(10 * np.log10(1 / np.mean(err**2))))
-    return {k: float(np.mean(v)) for k, v in scores.items()}
+from _common import ROOT, SHARED, best_of, write_results
 
 
 def main() -> None:
@@ -44,8 +26,8 @@ def main() -> None:
     import rawpy
 
     from rawfield.capture import read_raw
-    from rawfield.capture.synthetic import reference_chart, write_synthetic_dng
     from rawfield.isp import DEMOSAIC_METHODS, demosaic, develop
+    from rawfield.sim.charts import reference_chart, write_synthetic_dng
 
     h, w = (1632, 2448) if args.quick else (4000, 6000)
     mp = h * w / 1e6
@@ -81,14 +63,14 @@ def main() -> None:
     results["ratio_vs_rawpy_ahd"] = {k: ahd / v for k, v in speed.items() if k.startswith("develop")}
 
     if (SHARED / "demosaic" / "kodak24").exists():
+        from rawfield.bench.data import demosaic_cpsnr, kodak_images
         from rawfield.bench.isp import demosaic_methods
 
         methods = demosaic_methods()  # ours and every installed anchor, shared with `rawfield bench`
-        results["kodak24_cpsnr_db"] = kodak(methods, 3 if args.quick else 24)
+        scores = demosaic_cpsnr(methods, kodak_images(3 if args.quick else 24))
+        results["kodak24_cpsnr_db"] = {k: float(np.mean(v)) for k, v in scores.items()}
         results["kodak24_images"] = 3 if args.quick else 24
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "isp_bench.json").write_text(json.dumps(results, indent=2))
     lines = [f"# ISP benchmark ({results['date']}, {mp:.1f} MP synthetic mosaic, "
              f"{results['machine']['cpu_threads']} threads, torch {torch.__version__}, "
              f"LibRaw {results['machine']['libraw']})", "", "| what | ms/MP | rawpy AHD / this |", "|---|---|---|"]
@@ -98,8 +80,7 @@ def main() -> None:
         lines += ["", f"Kodak24 CPSNR (RGGB re-mosaic of the 8-bit sRGB truth, 10 px crop, "
                   f"{results['kodak24_images']} images):", "", "| method | dB |", "|---|---|"]
         lines += [f"| {k} | {v:.2f} |" for k, v in results["kodak24_cpsnr_db"].items()]
-    (args.out / "isp_bench.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_results(args.out, "isp_bench", results, lines)
 
 
 if __name__ == "__main__":

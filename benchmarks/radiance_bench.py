@@ -12,22 +12,18 @@
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
-from _common import ROOT, SHARED
-
-LEGO = SHARED / "multiview" / "lego"
+from _common import ROOT, write_results
 
 
 def throughput(name: str, points: int = 65536) -> dict[str, float]:
-    from rawfield.radiance.model import get_preset, make_field
+    from rawfield.radiance.model import field_for, get_preset
 
     cfg = get_preset("paper" if name == "mlp" else "fast").replace(field=name)
-    f = make_field(cfg, torch.tensor([[-1.5] * 3, [1.5] * 3]))
+    f = field_for(cfg, torch.tensor([[-1.5] * 3, [1.5] * 3]))
     x = torch.rand(points, 3) * 3 - 1.5
     d = torch.nn.functional.normalize(torch.randn(points, 3), dim=-1)
     opt = torch.optim.Adam(f.parameters(), 1e-3)
@@ -42,15 +38,6 @@ def throughput(name: str, points: int = 65536) -> dict[str, float]:
     return {"points_per_s": points / min(times)}
 
 
-def load_lego(size: int):
-    from rawfield.capture.scenes import load_scene
-    from rawfield.radiance.cameras import Camera
-
-    views = load_scene(LEGO, background=1.0, max_size=size)
-    cams = [Camera.from_blender(v.camera_to_world, v.radiance.shape[2], v.radiance.shape[1], v.fov_x) for v in views]
-    return cams, [v.radiance.permute(1, 2, 0).contiguous() for v in views]
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true")
@@ -59,44 +46,24 @@ def main() -> None:
     ap.add_argument("--eval-views", type=int, default=10, help="held-out views scored (the MLP renders slowly)")
     ap.add_argument("--mlp-eval-views", type=int, default=2)
     args = ap.parse_args()
-    from rawfield.isp import encode
-    from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
-    from rawfield.radiance.losses import psnr
+    from rawfield.bench.data import LEGO, scene_views, train_curve
+    from rawfield.radiance import get_preset
 
     res: dict = {"date": time.strftime("%Y-%m-%d %H:%M"), "threads": torch.get_num_threads(), "size": args.size}
-    res["throughput"] = {n: throughput(n, 8192 if args.quick else 65536) for n in ("fast", "hash", "mlp")}
+    res["throughput"] = {n: throughput(n, 8192 if args.quick else 65536) for n in ("planes", "hash", "mlp")}
     budgets = [5, 10] if args.quick else [24, 30, 60, 120, 240]
     res["budgets_s"] = budgets
-    if LEGO.exists():
-        cams, imgs = load_lego(args.size)
-        train_ids = list(range(min(90, len(cams) - 1)))
-        test_all = list(range(len(train_ids), len(cams)))
-        rays = RayBatchSource.from_frames([cams[i] for i in train_ids], [imgs[i] for i in train_ids])
-        aabb = torch.tensor([[-1.5] * 3, [1.5] * 3])
+    if LEGO.exists():  # views 0–89 train, the last 10 held out
+        cams, imgs, tcams, timgs, aabb, _, _ = scene_views(args.size, 90, 10, LEGO)
         curves = {}
         for name, preset in (("fast", "fast"), ("mlp", "paper")):
             cfg = get_preset(preset).replace(loss="l2", background=1.0, steps=10**6)  # constant learning rates
-            tr = Trainer(cfg, rays, aabb)
-            test_ids = test_all[: 2 if args.quick else (args.eval_views if name == "fast" else args.mlp_eval_views)]
-            curve, spent = [], 0.0
-            for b in budgets:
-                t = time.perf_counter()
-                while spent + (time.perf_counter() - t) < b:
-                    tr.train_step()
-                spent += time.perf_counter() - t
-                scores = []
-                for i in test_ids:
-                    out = render_view(tr.model, cams[i], chunk=4096)
-                    enc = encode(out["rgb"].clamp(0, 1).permute(2, 0, 1), "srgb").clamp(0, 1)
-                    truth = encode(imgs[i].permute(2, 0, 1), "srgb").clamp(0, 1)
-                    scores.append(psnr(torch.round(enc * 255) / 255, torch.round(truth * 255) / 255))
-                curve.append({"seconds": round(spent, 1), "steps": tr.step, "psnr": float(np.mean(scores)),
-                              "views": len(test_ids)})
-                print(name, curve[-1], flush=True)
+            n = 2 if args.quick else (args.eval_views if name == "fast" else args.mlp_eval_views)
+            curve = train_curve(cfg, cams, imgs, aabb, tcams[:n], timgs[:n], budgets,
+                                log=lambda p, name=name: print(name, p, flush=True))
+            curve[-1].pop("model")
             curves[name] = curve
         res["lego"] = curves
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "radiance_bench.json").write_text(json.dumps(res, indent=2))
     lines = [f"# radiance benchmark ({res['date']}, {res['threads']} threads, lego {args.size}px)", "",
              "| field | fwd+bwd points/s |", "|---|---|"]
     lines += [f"| {k} | {v['points_per_s']:.0f} |" for k, v in res["throughput"].items()]
@@ -110,8 +77,7 @@ def main() -> None:
         lines += ["", f"fast reaches the mlp's {budgets[-1]} s PSNR ({target:.2f} dB) "
                   + (f"at {hit['seconds']} s ({hit['psnr']:.2f} dB, {hit['steps']} steps; first budget point)"
                      if hit else "within none of the budgets")]
-    (args.out / "radiance_bench.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_results(args.out, "radiance_bench", res, lines)
 
 
 if __name__ == "__main__":

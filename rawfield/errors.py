@@ -44,6 +44,14 @@ class UnknownMethodError(InvalidInputError, KeyError):
         return Exception.__str__(self)
 
 
+class BurstError(InvalidInputError):
+    """A folder is not a usable burst (empty, mixed cameras/sizes/CFAs, missing exposure data)."""
+
+
+class ImageWriteError(RawfieldError):
+    """OpenImageIO could not write an image (unsupported format, disk full, bad path)."""
+
+
 class ConfigError(RawfieldError):
     """A configuration file or preset is malformed."""
 

@@ -1,6 +1,7 @@
-"""Image files through OpenImageIO: atomic writes of EXR/TIFF/PNG/JPEG, and reads.
+"""Image files through OpenImageIO: atomic writes of EXR/TIFF/PNG/JPEG, and reads; MP4 video.
 
-Arrays are ``(H, W, C)`` numpy: uint8, uint16 or float32 (EXR is stored as half or float).
+Arrays here are ``(H, W, C)`` numpy (the file layout, as OpenImageIO reads and writes them):
+uint8, uint16 or float32 (EXR is stored as half or float). Tensors elsewhere are ``(..., C, H, W)``.
 """
 
 from __future__ import annotations
@@ -12,13 +13,9 @@ import numpy as np
 
 from rawfield import _lazy
 from rawfield._fs import atomic_path
-from rawfield.errors import InvalidInputError, RawfieldError
+from rawfield.errors import ImageWriteError, InvalidInputError
 
 FORMATS = {"exr": ".exr", "tiff": ".tif", "png": ".png", "jpg": ".jpg"}
-
-
-class ImageWriteError(RawfieldError):
-    """OpenImageIO could not write an image."""
 
 
 def write_image(path: str | Path, pixels: np.ndarray, *, attributes: dict[str, Any] | None = None,
@@ -73,7 +70,7 @@ def read_image(path: str | Path, float32: bool = False) -> tuple[np.ndarray, dic
     oiio = _lazy.oiio()
     inp = oiio.ImageInput.open(str(path))
     if inp is None:
-        raise RawfieldError(f"cannot read image: {oiio.geterror()}", path=path)
+        raise InvalidInputError(f"cannot read image: {oiio.geterror()}", path=path)
     try:
         spec = inp.spec()
         pixels = inp.read_image(oiio.FLOAT if float32 else spec.format)
@@ -83,3 +80,24 @@ def read_image(path: str | Path, float32: bool = False) -> tuple[np.ndarray, dic
         inp.close()
     return np.asarray(pixels), attrs
 
+
+def write_video(path: str | Path, frames: list[np.ndarray], fps: int = 24) -> Path:
+    """Write ``(H, W, 3)`` uint8 RGB frames as an MP4 (mp4v, OpenCV's writer), atomically.
+
+    Raises:
+        InvalidInputError: OpenCV is not installed (the ``video`` extra) or there are no frames.
+    """
+    try:
+        import cv2
+    except ImportError:
+        raise InvalidInputError("mp4 output needs OpenCV", path=path,
+                                hint="pip install 'rawfield[video]', or use --format png") from None
+    if not frames:
+        raise InvalidInputError("no frames to write", path=path)
+    h, w = frames[0].shape[:2]
+    with atomic_path(Path(path), ".mp4") as tmp:
+        vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+        for f in frames:
+            vw.write(np.ascontiguousarray(f[..., ::-1]))
+        vw.release()
+    return Path(path)

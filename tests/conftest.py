@@ -30,7 +30,7 @@ def shared():
 
 @pytest.fixture(scope="session")
 def chart():
-    from rawfield.capture.synthetic import reference_chart
+    from rawfield.sim.charts import reference_chart
 
     return reference_chart(120, 180)
 
@@ -38,7 +38,7 @@ def chart():
 @pytest.fixture
 def synthetic_dng(tmp_path, chart):
     """A noise-free synthetic DNG of the chart and the chart itself."""
-    from rawfield.capture.synthetic import write_synthetic_dng
+    from rawfield.sim.charts import write_synthetic_dng
 
     def make(cfa: str = "RGGB", **kw):
         kw.setdefault("read_noise", 0.0)

@@ -10,37 +10,25 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rawfield.bench.data import KODAK, SHARED_DATA, best_of, demosaic_cpsnr, kodak_images
 from rawfield.bench.report import Section, Table, plot_lines, plot_pareto
-
-SHARED = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
-
-
-def best_of(fn, repeats: int = 3) -> float:
-    """Fastest of ``repeats`` wall-clock timings in seconds (the same rule for ours and anchors)."""
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def _kodak(limit: int) -> list[np.ndarray]:
-    from rawfield.imageio import read_image
-
-    files = sorted((SHARED / "demosaic" / "kodak24").glob("kodim*.png"))[:limit]
-    if files:
-        return [read_image(f)[0][..., :3].astype(np.float32) / 255 for f in files]
-    from rawfield.capture.synthetic import reference_chart
+    """Kodak24 images, or the built-in chart where the shared data is absent."""
+    images = kodak_images(limit)
+    if images:
+        return images
     from rawfield.isp.encode import encode
+    from rawfield.sim.charts import reference_chart
 
-    return [encode(reference_chart(256, 384), "srgb").permute(1, 2, 0).numpy()]  # no Kodak here: the chart
+    return [encode(reference_chart(256, 384), "srgb").permute(1, 2, 0).numpy()]
 
 
 def demosaic_methods() -> dict:
     """``name → f(mosaic (H, W) float32 RGGB) → (H, W, 3)`` for ours and every installed anchor."""
     from rawfield.isp import DEMOSAIC_METHODS, demosaic
-    from rawfield.isp import fast as _fast
+    from rawfield.isp import kernels as _fast
 
     def ours(m, method):
         with torch.no_grad():
@@ -99,24 +87,17 @@ def _libraw_methods(tmp: Path) -> dict:
 
 
 def demosaic_section(out: Path, quick: bool) -> Section:
-    from rawfield.isp import mosaic
-
     sec = Section("demosaic", "Demosaic: Kodak24 CPSNR against time")
     images = _kodak(3 if quick else 24)
     with tempfile.TemporaryDirectory() as tmp:
         methods = {**demosaic_methods(), **_libraw_methods(Path(tmp))}
-        scores = {k: [] for k in methods}
-        for img in images:
-            m = mosaic(torch.from_numpy(img).permute(2, 0, 1), "RGGB")[0].numpy()
-            for name, fn in methods.items():
-                err = (np.clip(fn(m), 0, 1) - img)[10:-10, 10:-10]
-                scores[name].append(float(10 * np.log10(1 / np.mean(err**2))))
+        scores = demosaic_cpsnr(methods, images)
         timing = np.random.default_rng(0).uniform(0, 1, (512, 768) if quick else (1536, 2304)).astype(np.float32)
         mp = timing.size / 1e6
         ms = {name: best_of(lambda fn=fn: fn(timing), 1 if quick else 3) / mp * 1e3 for name, fn in methods.items()}
     cpsnr = {k: float(np.mean(v)) for k, v in scores.items()}
     rows = sorted(([k, cpsnr[k], ms[k]] for k in methods), key=lambda r: -r[1])
-    label = f"Kodak24 ({len(images)} images)" if (SHARED / "demosaic" / "kodak24").exists() else "synthetic chart"
+    label = f"Kodak24 ({len(images)} images)" if KODAK.exists() else "synthetic chart"
     sec.tables.append(Table(f"CPSNR on {label} (RGGB re-mosaic, 10 px border crop) and time per megapixel "
                             f"({mp:.1f} MP mosaic, LibRaw includes its DNG decode)",
                             ["method", "CPSNR dB", "ms/MP"], rows))
@@ -130,11 +111,11 @@ def demosaic_section(out: Path, quick: bool) -> Section:
 def develop_section(out: Path, quick: bool) -> Section:
     import rawpy
 
-    from rawfield.batch import develop_batch
     from rawfield.capture import read_raw
-    from rawfield.capture.synthetic import reference_chart, write_synthetic_dng
     from rawfield.isp import develop
     from rawfield.isp.pipeline import get_preset
+    from rawfield.sim.charts import reference_chart, write_synthetic_dng
+    from rawfield.workflows.develop import develop_batch
 
     sec = Section("develop", "Develop: throughput against rawpy, and --jobs scaling")
     h, w = (800, 1200) if quick else (4000, 6000)
@@ -182,13 +163,13 @@ def develop_section(out: Path, quick: bool) -> Section:
 def calibration_section(out: Path, quick: bool) -> Section:
     from rawfield.calibration.colour import CCM_METHODS, calibrate_ccm, colorchecker_xyz
     from rawfield.calibration.noise import fit_burst
-    from rawfield.capture.synthetic import reference_chart
     from rawfield.isp.noise import NoiseModel
-    from rawfield.isp.simulate import Camera, CaptureSettings, Scene, simulate_capture
+    from rawfield.sim.charts import reference_chart
+    from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, simulate_capture
 
     sec = Section("calibration", "Calibration: noise error against frames; CCM ΔE2000 against method")
     truth = NoiseModel(shot=[8e-4] * 3, read=[6.4e-5] * 3)
-    cam = Camera(noise=truth)
+    cam = Sensor(noise=truth)
     scene = Scene(reference_chart(120, 180) if quick else reference_chart(240, 360))
     counts = [4, 8, 16] if quick else [4, 8, 16, 32, 64]
     frames = [np.asarray(simulate_capture(scene, cam, CaptureSettings(seed=s), normalised=True).counts).reshape(
@@ -208,7 +189,7 @@ def calibration_section(out: Path, quick: bool) -> Section:
     sec.plots.append(plot_lines(out / "noise_fit.png", {"shot": (counts, shot_err), "read": (counts, read_err)},
                                 title="Noise calibration error", xlabel="frames", ylabel="mean |error| (%)",
                                 logx=True))
-    sens = SHARED / "spectral"
+    sens = SHARED_DATA / "spectral"
     ccm_rows = []
     cams = sorted(sens.glob("rawtoaces/camera/*.json"))[: 2 if quick else 6] if sens.exists() else []
     if cams:
@@ -226,7 +207,7 @@ def calibration_section(out: Path, quick: bool) -> Section:
                     ccm_rows.append([c.stem.replace("_380_780_5", ""), method, float(rep.delta_e.mean()),
                                      float(rep.delta_e_loo.mean()), (time.perf_counter() - t0) * 1e3])
     if not ccm_rows:  # no spectral data here: the ColorChecker under D65 through the default camera matrix
-        from rawfield.isp.simulate import DEFAULT_XYZ_TO_CAMERA
+        from rawfield.sim.sensor import DEFAULT_XYZ_TO_CAMERA
 
         xyz, white = colorchecker_xyz()
         rng = np.random.default_rng(0)

@@ -10,74 +10,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rawfield.bench.data import KODAK, scene_views, train_curve
 from rawfield.bench.report import Section, Table, plot_lines
-
-SHARED = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
-
-
-def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None):
-    """``(train_cams, train_imgs, test_cams, test_imgs, aabb, name, background)``: a NeRF scene folder
-    (``transforms*.json``; lego by default when present, white background) or the built-in
-    :class:`~rawfield.radiance.synthetic.Tabletop` (black surroundings). Images ``(H, W, 3)`` linear."""
-    from rawfield.radiance.cameras import Camera
-
-    folder = scene or (SHARED / "multiview" / "lego")
-    if folder.exists():
-        from rawfield.capture.scenes import load_scene
-
-        views = load_scene(folder, background=1.0, max_size=size, frames=n_train + n_test)
-        cams = [Camera.from_blender(v.camera_to_world, v.radiance.shape[2], v.radiance.shape[1], v.fov_x)
-                for v in views]
-        imgs = [v.radiance.permute(1, 2, 0).contiguous() for v in views]
-        n_test = min(n_test, max(len(cams) - 3, 1))
-        aabb = torch.tensor([[-1.5] * 3, [1.5] * 3])
-        return cams[:-n_test], imgs[:-n_test], cams[-n_test:], imgs[-n_test:], aabb, folder.name, 1.0
-    from rawfield.radiance.synthetic import Tabletop, arc_cameras, render_truth
-
-    sc = Tabletop()
-    cams = arc_cameras(n_train + n_test, size, size * 3 // 4, arc_deg=100, cfa=None)
-    test_idx = set(np.linspace(1, len(cams) - 2, n_test).round().astype(int).tolist())
-    imgs = [render_truth(sc, c)[0] for c in cams]
-    tr = [i for i in range(len(cams)) if i not in test_idx]
-    te = sorted(test_idx)
-    aabb = torch.tensor([[-1.5, -1.0, -1.5], [1.5, 0.6, 1.5]])
-    return ([cams[i] for i in tr], [imgs[i] for i in tr], [cams[i] for i in te], [imgs[i] for i in te], aabb,
-            "built-in tabletop", 0.0)
-
-
-def srgb_psnr(pred: torch.Tensor, truth: torch.Tensor) -> float:
-    """PSNR of 8-bit sRGB encodings of linear ``(H, W, 3)`` images."""
-    from rawfield.isp.encode import encode
-    from rawfield.radiance.losses import psnr
-
-    def q(x):
-        return torch.round(encode(x.clamp(0, 1).permute(2, 0, 1), "srgb").clamp(0, 1) * 255) / 255
-
-    return float(psnr(q(pred), q(truth)))
-
-
-def train_curve(cfg, cams, imgs, aabb, test_cams, test_imgs, budgets: list[float]) -> list[dict]:
-    """Train for cumulative wall-clock ``budgets`` (s); held-out sRGB PSNR after each."""
-    from rawfield.radiance import RayBatchSource, Trainer, render_view
-
-    tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb)
-    curve, spent = [], 0.0
-    for b in budgets:
-        t = time.perf_counter()
-        while spent + (time.perf_counter() - t) < b and tr.step < cfg.steps:
-            tr.train_step()
-        spent += time.perf_counter() - t
-        t = time.perf_counter()
-        scores = [srgb_psnr(render_view(tr.model, c)["rgb"], im) for c, im in zip(test_cams, test_imgs, strict=True)]
-        curve.append({"seconds": round(spent, 1), "steps": tr.step, "psnr": float(np.mean(scores)),
-                      "render_s": (time.perf_counter() - t) / len(test_cams)})
-    curve[-1]["model"] = tr.model
-    return curve
+from rawfield.metrics import psnr, srgb8_psnr
 
 
 def radiance_section(out: Path, quick: bool, scene: Path | None = None) -> Section:
     from rawfield.radiance import get_preset, render_view
-    from rawfield.radiance.render import autofocus
+    from rawfield.radiance.views import autofocus
 
     size = 32 if quick else 100
     cams, imgs, tcams, timgs, aabb, name, bg = scene_views(size, 20 if quick else 90, 2 if quick else 10, scene)
@@ -125,7 +65,7 @@ def radiance_section(out: Path, quick: bool, scene: Path | None = None) -> Secti
         t = time.perf_counter()
         img = render_view(model, cam, aperture_radius=radius, focus_distance=focus, lens_samples=n)["rgb"]
         dt = time.perf_counter() - t
-        p = srgb_psnr(img, ref)
+        p = srgb8_psnr(img, ref)
         rows.append([n, p, dt])
         xs.append(n)
         ys.append(p)
@@ -142,7 +82,6 @@ def fourier_section(out: Path, quick: bool) -> Section:
     """Regress an image ``f(x, y) → RGB`` with a 4-layer ReLU MLP (Tancik 2020, Fig. 2): trained on
     every other pixel, scored on the others, so σ too small under-fits and too large over-fits."""
     from rawfield.radiance.encodings import FourierFeatures, PositionalEncoding
-    from rawfield.radiance.losses import psnr
 
     sec = Section("fourier", "Fourier features: 2D image regression against the bandwidth σ")
     img = _fourier_image(64 if quick else 128)
@@ -196,14 +135,14 @@ def fourier_section(out: Path, quick: bool) -> Section:
 
 
 def _fourier_image(size: int) -> torch.Tensor:
-    kodak = SHARED / "demosaic" / "kodak24" / "kodim19.png"
+    kodak = KODAK / "kodim19.png"
     if kodak.is_file():
         from rawfield.imageio import read_image
 
         a = read_image(kodak)[0][..., :3].astype(np.float32) / 255
         y0, x0 = (a.shape[0] - size) // 2, (a.shape[1] - size) // 2
         return torch.from_numpy(np.ascontiguousarray(a[y0 : y0 + size, x0 : x0 + size]))
-    from rawfield.capture.synthetic import reference_chart
     from rawfield.isp.encode import encode
+    from rawfield.sim.charts import reference_chart
 
     return encode(reference_chart(size, size), "srgb").clamp(0, 1).permute(1, 2, 0).contiguous()

@@ -26,7 +26,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rawfield.bench.data import scene_views
 from rawfield.bench.report import Section, Table, plot_lines
+from rawfield.metrics import psnr, quantise_srgb8
 
 SHUTTERS = [("∞", None), ("1/7", 0), ("1/15", 1), ("1/30", 2), ("1/60", 3), ("1/120", 4), ("1/240", 5)]
 PAPER = {"noisy input": [None, 23.33, None, None, None, None, 7.18],
@@ -39,8 +41,8 @@ class RawSpace:
     maps them (``raw = M · srgb`` with M the sRGB→camera matrix; white → the camera neutral)."""
 
     def __init__(self, peak: float = 1.0) -> None:
-        from rawfield.isp.simulate import DEFAULT_XYZ_TO_CAMERA
         from rawfield.isp.unprocess import working_to_camera_matrix
+        from rawfield.sim.sensor import DEFAULT_XYZ_TO_CAMERA
 
         m = working_to_camera_matrix(DEFAULT_XYZ_TO_CAMERA, "srgb")
         m = m * (peak / (m @ np.ones(3)).max())  # sRGB white → raw with its largest channel at ``peak``
@@ -48,39 +50,34 @@ class RawSpace:
         self.to_raw = torch.as_tensor(m, dtype=torch.float32)  # linear sRGB → camera raw
         self.to_srgb = torch.linalg.inv(self.to_raw)
 
-    def srgb_to_raw(self, x: torch.Tensor) -> torch.Tensor:  # (..., 3)
-        return x @ self.to_raw.T
+    def srgb_to_raw(self, x: torch.Tensor) -> torch.Tensor:
+        """``(3, ...)`` linear sRGB → camera raw."""
+        return torch.einsum("ij,j...->i...", self.to_raw, x)
 
     def raw_to_srgb(self, x: torch.Tensor) -> torch.Tensor:
-        return x @ self.to_srgb.T
+        """``(3, ...)`` camera raw → linear sRGB."""
+        return torch.einsum("ij,j...->i...", self.to_srgb, x)
 
 
 def _q8(lin: torch.Tensor, gain: float) -> torch.Tensor:
-    from rawfield.isp.encode import encode
-
-    return torch.round(encode((lin * gain).clamp(0, 1), "srgb") * 255) / 255
-
-
-def _psnr8(a: torch.Tensor, b: torch.Tensor) -> float:
-    mse = float(((a - b) ** 2).mean())
-    return 10 * math.log10(1 / max(mse, 1e-12))
+    return quantise_srgb8(lin * gain)
 
 
 def _affine(pred: torch.Tensor, clean: torch.Tensor) -> torch.Tensor:
-    """Per-channel least-squares ``a·pred + b`` matching ``clean`` (``(..., 3)``)."""
-    p, c = pred.reshape(-1, 3).double(), clean.reshape(-1, 3).double()
+    """Per-channel least-squares ``a·pred + b`` matching ``clean`` (``(3, H, W)``)."""
+    p, c = pred.reshape(3, -1).double(), clean.reshape(3, -1).double()
     out = torch.empty_like(p)
     for k in range(3):
-        a = torch.stack([p[:, k], torch.ones_like(p[:, k])], 1)
-        sol = torch.linalg.lstsq(a, c[:, k : k + 1]).solution
-        out[:, k] = (a @ sol)[:, 0]
+        a = torch.stack([p[k], torch.ones_like(p[k])], 1)
+        sol = torch.linalg.lstsq(a, c[k][:, None]).solution
+        out[k] = (a @ sol)[:, 0]
     return out.reshape(pred.shape).float()
 
 
 def _demosaic_rgb(mosaic: torch.Tensor, cfa: str = "RGGB") -> torch.Tensor:
     from rawfield.isp.demosaic import demosaic
 
-    return demosaic(mosaic[None], cfa, "bilinear").permute(1, 2, 0)
+    return demosaic(mosaic, cfa, "bilinear")
 
 
 def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: int | None = None,
@@ -88,7 +85,6 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                     target_db: float = 23.33) -> Section:
     """The experiment of the module doc. ``size`` (longer side, px), ``seconds`` (training per
     cell) and ``views`` (training, held-out) default to tiny values in quick mode."""
-    from rawfield.bench.radiance import scene_views
     from rawfield.isp.cfa import mosaic
     from rawfield.isp.noise import NoiseModel
     from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
@@ -97,17 +93,17 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
     seconds = seconds or (0.8 if quick else 30.0)
     n_train, n_test = views or ((10, 1) if quick else (40, 4))
     cams, imgs, tcams, timgs, aabb, name, bg = scene_views(size, n_train, n_test, scene)
-    peak = max(float(torch.stack([x.reshape(-1, 3).max(0).values for x in imgs]).max()), 1e-6)
+    peak = max(float(torch.stack([x.reshape(3, -1).max(1).values for x in imgs]).max()), 1e-6)
     space = RawSpace(0.9 / peak)  # the brightest scene value reaches 90% of the white level: no clipping
-    raw_train = [space.srgb_to_raw(x) for x in imgs]  # clean raw (H, W, 3)
+    raw_train = [space.srgb_to_raw(x) for x in imgs]  # clean raw (3, H, W)
     raw_test = [space.srgb_to_raw(x) for x in timgs]
     gain = 0.9 / max(float(torch.quantile(torch.cat([t.reshape(-1) for t in timgs]), 0.97)), 1e-6)
     clean8 = [_q8(t, gain) for t in timgs]
     gen = torch.Generator().manual_seed(0)
 
     def capture(raw_rgb: torch.Tensor, noise: NoiseModel | None) -> torch.Tensor:
-        m = mosaic(raw_rgb.permute(2, 0, 1), "RGGB")
-        return m[0] if noise is None else noise.sample(m, "RGGB", generator=gen, exact_poisson=False)[0]
+        m = mosaic(raw_rgb, "RGGB")
+        return m if noise is None else noise.sample(m, "RGGB", generator=gen, exact_poisson=False)
 
     def noisy_input_psnr(noise: NoiseModel) -> float:
         """The noise alone: all three raw channels captured (no mosaic, so no demosaic error at
@@ -115,8 +111,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         g = torch.Generator().manual_seed(1)
         vals = []
         for r, c8 in zip(raw_test, clean8, strict=True):
-            noisy = noise.sample(r.permute(2, 0, 1), None, generator=g, exact_poisson=False).permute(1, 2, 0)
-            vals.append(_psnr8(_q8(space.raw_to_srgb(noisy), gain), c8))
+            noisy = noise.sample(r, None, generator=g, exact_poisson=False)
+            vals.append(psnr(_q8(space.raw_to_srgb(noisy), gain), c8))
         return float(np.mean(vals))
 
     # sensor: read = 0.05·shot (a mid-ISO phone sensor ratio), scaled by bisection to the target at 1/7 s
@@ -146,18 +142,16 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                                            noise or NoiseModel(shot=[1e-6] * 3, read=[1e-8] * 3))}
         for method, (cfg, cc, ims, nm) in runs.items():
             tr = Trainer(cfg, RayBatchSource.from_frames(cc, ims), aabb, noise=nm)
-            t = time.perf_counter()
-            while time.perf_counter() - t < seconds:
-                tr.train_step()
+            tr.train(seconds=seconds, progress=False)
             scores = []
             for cam, r, c8 in zip(tcams, raw_test, clean8, strict=True):
                 pred = render_view(tr.model, _lin_cam(cam))["rgb"]
                 if method == "LDR NeRF":  # sRGB prediction → linear → raw
                     from rawfield.isp.encode import decode
 
-                    pred = space.srgb_to_raw(decode(pred.clamp(0, 1).permute(2, 0, 1), "srgb").permute(1, 2, 0))
+                    pred = space.srgb_to_raw(decode(pred.clamp(0, 1), "srgb"))
                 aligned = _affine(pred, r)
-                scores.append(_psnr8(_q8(space.raw_to_srgb(aligned), gain), c8))
+                scores.append(psnr(_q8(space.raw_to_srgb(aligned), gain), c8))
             rows[method].append(float(np.mean(scores)))
     elapsed = time.perf_counter() - t_all
     sec = Section("shutter", f"RawNeRF shutter-speed experiment on {name} at {size} px")

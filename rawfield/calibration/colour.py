@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from rawfield import _lazy
-from rawfield.errors import CalibrationError, unknown_method
+from rawfield.errors import CalibrationError, InvalidInputError, unknown_method
+from rawfield.metrics import delta_e2000
 
 CCM_METHODS = {"cheung2004": ("Cheung 2004", {"terms": 3}),
                "finlayson2015": ("Finlayson 2015", {"degree": 2, "root_polynomial_expansion": True})}
@@ -45,12 +46,6 @@ def fit_ccm(camera_rgb: np.ndarray, target_xyz: np.ndarray, method: str = "cheun
 def apply_ccm(camera_rgb: np.ndarray, matrix: np.ndarray, method: str = "cheung2004") -> np.ndarray:
     """XYZ ``(..., 3)`` of camera RGB through a fitted matrix."""
     return _expand(np.asarray(camera_rgb, np.float64), method) @ np.asarray(matrix).T
-
-
-def delta_e2000(xyz_a: np.ndarray, xyz_b: np.ndarray, white_xyz: np.ndarray) -> np.ndarray:
-    colour = _lazy.colour()
-    wxy = colour.XYZ_to_xy(white_xyz)
-    return np.asarray(colour.delta_E(colour.XYZ_to_Lab(xyz_a, wxy), colour.XYZ_to_Lab(xyz_b, wxy), method="CIE 2000"))
 
 
 @dataclass
@@ -217,3 +212,51 @@ def detect_patches(raw, working_width: int = 1440) -> np.ndarray:
     if best is None:
         raise CalibrationError("the detected chart is not a 6x4 ColorChecker", path=raw.path)
     return best
+
+
+def parse_grid(grid: str) -> list[tuple[float, float]]:
+    """``'x,y;x,y;x,y;x,y'`` (the centres of the 4 corner patches) → four ``(x, y)`` pairs."""
+    try:
+        corners = [tuple(float(v) for v in c.split(",")) for c in grid.split(";")]
+    except ValueError:
+        corners = []
+    if len(corners) != 4 or any(len(c) != 2 for c in corners):
+        raise InvalidInputError(f"bad --grid {grid!r}", hint="four 'x,y' pairs separated by ';'")
+    return corners
+
+
+def calibrate_raw(raw_file: str | Path, *, patches: str | Path | None = None, grid: str | None = None,
+                  detect: bool = False, method: str = "cheung2004", profile: str | Path | None = None) -> dict:
+    """Fit a colour-correction matrix from a raw capture of a ColorChecker 24.
+
+    The patches are located by exactly one of ``patches`` (a JSON list of 24 ``[x, y]`` centres,
+    row-major), ``grid`` (:func:`parse_grid`, the others interpolated) or ``detect``
+    (:func:`detect_patches`). With ``profile`` the matrix is written into that profile
+    (:func:`rawfield.calibration.profile.add_ccm`). Returns the :meth:`CCMReport.to_json` report
+    with ``file`` added."""
+    from rawfield.capture import read_raw
+
+    if sum([patches is not None, grid is not None, detect]) != 1:
+        raise InvalidInputError("give exactly one of --patches FILE, --grid 'x,y;x,y;x,y;x,y' or --detect")
+    raw = read_raw(raw_file)
+    if detect:
+        centres = detect_patches(raw)
+    elif patches is not None:
+        try:
+            centres = np.asarray(json.loads(Path(patches).read_text()), dtype=float)
+        except (OSError, ValueError) as exc:
+            raise InvalidInputError(f"cannot read the patch centres ({exc})", path=patches,
+                                    hint="a JSON list of 24 [x, y] pairs") from None
+    else:
+        centres = grid_patches(parse_grid(grid))
+    if centres.shape != (24, 2):
+        raise InvalidInputError(f"need 24 patch centres, got {centres.shape}", path=patches)
+    xyz, white = colorchecker_xyz()
+    report = calibrate_ccm(camera_rgb_of_raw(raw, centres), xyz, white, method).to_json()
+    if profile is not None:
+        from rawfield.calibration.profile import add_ccm
+
+        md = raw.metadata
+        add_ccm(profile, method, report["matrix"], " ".join(filter(None, [md.make, md.model])) or "unknown")
+    return {"file": str(raw_file), **report}
+

@@ -83,3 +83,28 @@ def noise_entry(model, iso: float | None, frames: int = 0) -> dict[str, Any]:
     """The profile entry of a NoiseModel."""
     return {"iso": iso, "frames": frames,
             "noise": {c: {"shot": float(model.shot[i]), "read": float(model.read[i])} for i, c in enumerate("RGB")}}
+
+
+def profile_ccm(path: str | Path) -> tuple[tuple[float, ...], ...]:
+    """The calibrated 3x3 (``cheung2004``) colour matrix of a profile, for ``develop --profile``.
+
+    Raises:
+        ConfigError: the profile holds no 3x3 matrix (naming the command that writes one).
+    """
+    from rawfield.errors import ConfigError
+
+    ccm = load_profile(path).get("ccm")
+    if ccm is None or ccm.get("method") != "cheung2004":
+        raise ConfigError("the profile has no 3x3 (cheung2004) ccm", path=path,
+                          hint="rawfield calibrate color RAW --method cheung2004 -o PROFILE")
+    return ccm["matrix"]
+
+
+def add_ccm(path: str | Path, method: str, matrix, camera: str) -> Path:
+    """Write (or extend) the profile at ``path`` with a fitted colour matrix; keeps its noise entries."""
+    path = Path(path)
+    prof = load_profile(path) if path.exists() else {"profiles": []}
+    prof.setdefault("camera", camera)
+    prof["ccm"] = {"method": method, "matrix": [[float(v) for v in row] for row in matrix]}
+    return save_profile(path, prof)
+

@@ -6,9 +6,9 @@ frame is indexed, so a 30-frame 12 MP burst costs one frame of memory at a time 
 per 12 MP mosaic, a quarter of that binned).
 
 Exposure of a frame (ARCHITECTURE conventions): ``shutter [s] × ISO / f-number²``, relative to
-the burst's longest exposure (the reference, exposure 1). Binning averages the four same-colour
-pixels of each 4×4 block, so a Bayer mosaic stays a Bayer mosaic of the same CFA at half the size
-(noise variance ÷ 4, as the sum of four independent samples ÷ 4²).
+the burst's longest exposure (the reference, gain 1): a linear factor, called ``gain``. Binning
+averages the four same-colour pixels of each 4×4 block, so a Bayer mosaic stays a Bayer mosaic of
+the same CFA at half the size (noise variance ÷ 4, as the sum of four independent samples ÷ 4²).
 """
 
 from __future__ import annotations
@@ -23,15 +23,11 @@ import torch
 
 from rawfield.capture.metadata import CameraMetadata
 from rawfield.capture.raw import RawHeader, RawImage, read_raw, read_raw_header
-from rawfield.errors import InvalidInputError
+from rawfield.errors import BurstError, InvalidInputError
 
 RAW_EXTENSIONS = frozenset(
     ".dng .cr2 .cr3 .crw .nef .nrw .arw .srf .sr2 .raf .orf .rw2 .pef .srw .kdc .dcr .mrw .3fr .erf "
     ".mef .mos .raw .x3f .gpr .iiq .rwl".split())
-
-
-class BurstError(InvalidInputError):
-    """A folder is not a usable burst (empty, mixed cameras/sizes/CFAs, missing exposure data)."""
 
 
 def collect_inputs(inputs: Iterable[str | Path], recursive: bool = False) -> list[Path]:
@@ -74,14 +70,15 @@ def bin2x2(x: torch.Tensor, cfa: str | None) -> torch.Tensor:
 
 @dataclass
 class Frame:
-    """One frame's header: file, size (after binning), CFA, metadata and relative exposure."""
+    """One frame's header: file, size (after binning), CFA, metadata and ``gain``, its exposure
+    relative to the burst's reference (a linear factor, 1 for the longest exposure)."""
 
     path: Path
     width: int
     height: int
     cfa: str | None
     metadata: CameraMetadata
-    exposure: float = 1.0
+    gain: float = 1.0
 
     @property
     def name(self) -> str:
@@ -175,9 +172,9 @@ class Burst:
         return [f.name for f in self.frames]
 
     @property
-    def exposures(self) -> np.ndarray:
-        """Relative exposure per frame ``(N,)``, 1 for the longest."""
-        return np.array([f.exposure for f in self.frames])
+    def gains(self) -> np.ndarray:
+        """Relative exposure per frame ``(N,)`` as linear gains, 1 for the longest."""
+        return np.array([f.gain for f in self.frames])
 
     @property
     def camera(self) -> str:

@@ -22,9 +22,9 @@ def noise_cli(
 ) -> None:
     """Shot and read noise per CFA channel and ISO, from bursts of a static scene (frames grouped
     by ISO; at least 2 per ISO, 8+ recommended)."""
-    from rawfield.batch import collect_inputs
     from rawfield.calibration.noise import calibrate_files
     from rawfield.calibration.profile import save_profile
+    from rawfield.capture.burst import collect_inputs
 
     profile = calibrate_files(collect_inputs(inputs))
     if output is not None:
@@ -60,43 +60,11 @@ def color_cli(
 
     Patches are located by --patches, --grid or --detect (colour-checker-detection's segmentation).
     """
-    import numpy as np
+    from rawfield.calibration.colour import calibrate_raw
 
-    from rawfield.calibration.colour import calibrate_ccm, camera_rgb_of_raw, colorchecker_xyz, grid_patches
-    from rawfield.capture import read_raw
-    from rawfield.errors import InvalidInputError
-
-    if sum([patches is not None, grid is not None, detect]) != 1:
-        raise InvalidInputError("give exactly one of --patches FILE, --grid 'x,y;x,y;x,y;x,y' or --detect")
-    raw = read_raw(raw_file)
-    if detect:
-        from rawfield.calibration.colour import detect_patches
-
-        centres = detect_patches(raw)
-    elif patches is not None:
-        centres = np.asarray(json.loads(patches.read_text()), dtype=float)
-    else:
-        try:
-            corners = [tuple(map(float, c.split(","))) for c in grid.split(";")]
-            assert len(corners) == 4 and all(len(c) == 2 for c in corners)
-        except (ValueError, AssertionError):
-            raise InvalidInputError(f"bad --grid {grid!r}", hint="four 'x,y' pairs separated by ';'") from None
-        centres = grid_patches(corners)
-    if centres.shape != (24, 2):
-        raise InvalidInputError(f"need 24 patch centres, got {centres.shape}", path=patches)
-    rgb = camera_rgb_of_raw(raw, centres)
-    xyz, white = colorchecker_xyz()
-    report = calibrate_ccm(rgb, xyz, white, method).to_json()
-    if output is not None:
-        from rawfield.calibration.profile import load_profile, save_profile
-
-        prof = load_profile(output) if output.exists() else {"profiles": []}
-        md = raw.metadata
-        prof.setdefault("camera", " ".join(filter(None, [md.make, md.model])) or "unknown")
-        prof["ccm"] = {"method": method, "matrix": report["matrix"]}
-        save_profile(output, prof)
+    report = calibrate_raw(raw_file, patches=patches, grid=grid, detect=detect, method=method, profile=output)
     if json_out:
-        typer.echo(json.dumps({"file": str(raw_file), **report}, indent=2))
+        typer.echo(json.dumps(report, indent=2))
         return
     console.print(f"{method}: mean ΔE2000 {report['mean_delta_e2000']:.2f} (max {report['max_delta_e2000']:.2f}), "
                   f"leave-one-out mean {report['loo_mean_delta_e2000']:.2f}")

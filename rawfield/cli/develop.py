@@ -39,24 +39,10 @@ def develop_cli(
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from rawfield.batch import collect_inputs, develop_batch
-    from rawfield.isp.pipeline import PipelineConfig, get_preset
+    from rawfield.workflows.develop import collect_inputs, develop_batch, develop_config
 
-    cfg = PipelineConfig.from_toml(config, preset) if config else get_preset(preset)
-    overrides = {k: v for k, v in dict(demosaic=demosaic, wb=wb, ev=ev, tonemap=tonemap, space=space,
-                                       view=view).items() if v is not None}
-    if view is not None:
-        overrides["display"] = display
-    if profile is not None:
-        from rawfield.calibration.profile import load_profile
-        from rawfield.errors import ConfigError
-
-        ccm = load_profile(profile).get("ccm")
-        if ccm is None or ccm.get("method") != "cheung2004":
-            raise ConfigError("the profile has no 3x3 (cheung2004) ccm", path=profile,
-                              hint="rawfield calibrate color RAW --method cheung2004 -o PROFILE")
-        overrides["ccm"] = ccm["matrix"]
-    cfg = cfg.replace(**overrides)
+    cfg = develop_config(preset, config=config, profile=profile, demosaic=demosaic, wb=wb, ev=ev, tonemap=tonemap,
+                         space=space, view=view, display=display)
     files = collect_inputs(inputs, recursive)
     if not files:
         err_console.print("no raw files found in the inputs")

@@ -1,6 +1,6 @@
 """``rawfield poses | train | render | refocus | reexpose``: a folder of raws → a run folder → views.
 
-Thin over :mod:`rawfield.radiance.run`; each command can be re-run, and ``train --resume``
+Thin over :mod:`rawfield.workflows.radiance`; each command can be re-run, and ``train --resume``
 continues from the run's last checkpoint.
 """
 
@@ -31,7 +31,7 @@ def poses_cli(
     max_size: MaxSize = 1000,
 ) -> None:
     """Estimate camera poses from the raws themselves (ISP previews → pycolmap), or import them."""
-    from rawfield.radiance.run import Run, poses_for
+    from rawfield.workflows.radiance import Run, poses_for
 
     r = Run(run or _default_run(folder))
     _, poses = poses_for(folder, r, poses_from=poses_from, max_size=max_size, recompute=True,
@@ -58,7 +58,7 @@ def train_cli(
     max_size: MaxSize = 1000,
 ) -> None:
     """Train a radiance field on the linear raw burst (poses estimated first when missing)."""
-    from rawfield.radiance.run import train
+    from rawfield.workflows.radiance import train
 
     settings = {"loss": loss} if loss else None
     summary = train(folder, run, preset=preset, steps=steps, resume=resume, binning=binning, poses_from=poses_from,
@@ -93,28 +93,6 @@ def _parse_px(value: str | None) -> tuple[int, int] | None:
         raise InvalidInputError(f"--at {value!r}", hint="give the pixel as X,Y") from None
 
 
-def _aperture(run: Path, f_number: float | None, radius: float | None) -> float:
-    """Aperture radius in scene units: ``--aperture-radius``, or from an f-number with the
-    frames' focal length (EXIF, mm) and the poses' scale (source units taken as metres)."""
-    if radius is not None:
-        return radius
-    if f_number is None:
-        return 0.0
-    import json
-
-    from rawfield.errors import InvalidInputError
-    from rawfield.radiance.render import aperture_radius
-    from rawfield.radiance.run import Run
-
-    r = Run(run)
-    focal_mm = r.info().get("focal_length_mm")
-    if not focal_mm:
-        raise InvalidInputError("the frames record no focal length", path=r.info_path,
-                                hint="give --aperture-radius in scene units instead")
-    scale = json.loads(r.poses_path.read_text())["scale"]
-    return aperture_radius(f_number, focal_mm / 1000.0) * scale
-
-
 @report_errors
 def render_cli(
     run: Annotated[Path, typer.Argument(help="A trained run folder.")],
@@ -131,10 +109,10 @@ def render_cli(
     scale: Annotated[float, typer.Option(help="Resolution relative to the training frames.")] = 1.0,
 ) -> None:
     """Render novel views: linear EXR (with depth), tonemapped PNG, MP4; refocus and re-expose."""
-    from rawfield.radiance.run import render
+    from rawfield.workflows.radiance import aperture_radius_for, render
 
     files = render(run, path=path, frames=frames, evs=tuple(ev or [0.0]), focus=_focus(focus),
-                   focus_pixel=_parse_px(at), aperture_radius=_aperture(run, aperture, aperture_radius),
+                   focus_pixel=_parse_px(at), aperture_radius=aperture_radius_for(run, aperture, aperture_radius),
                    lens_samples=lens_samples, tonemap=tonemap, formats=tuple(fmt or ["exr", "png"]), scale=scale)
     _report(files)
 
@@ -152,9 +130,9 @@ def refocus_cli(
 ) -> None:
     """Post-capture refocus of a view through a thin lens (EXR + PNG)."""
     from rawfield.errors import InvalidInputError
-    from rawfield.radiance.run import render
+    from rawfield.workflows.radiance import aperture_radius_for, render
 
-    radius = _aperture(run, aperture, aperture_radius)
+    radius = aperture_radius_for(run, aperture, aperture_radius)
     if radius <= 0:
         raise InvalidInputError("refocus needs an aperture", hint="give --aperture F or --aperture-radius R")
     _report(render(run, path=f"frame:{frame}", focus=_focus(focus), focus_pixel=_parse_px(at), aperture_radius=radius,
@@ -169,7 +147,7 @@ def reexpose_cli(
     tonemap: Annotated[str, typer.Option(help="Tonemap for the PNGs.")] = "agx",
 ) -> None:
     """HDR re-exposure: one linear render, then a PNG per EV (2^EV in linear light, no re-render)."""
-    from rawfield.radiance.run import render
+    from rawfield.workflows.radiance import render
 
     _report(render(run, path=f"frame:{frame}", evs=tuple(ev), tonemap=tonemap, formats=("exr", "png"),
                    name=f"frame{frame}_reexpose"))

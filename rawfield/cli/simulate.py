@@ -30,24 +30,12 @@ def simulate_cli(
     The scene's linear value 1.0 reaches the white level at 1/100 s and ISO 100; other shutter
     speeds and ISOs scale the light and the noise accordingly.
     """
-    from rawfield.calibration.profile import load_profile, noise_entry, noise_model
-    from rawfield.capture.scenes import load_scene
-    from rawfield.capture.synthetic import simulate_burst
-    from rawfield.isp.simulate import Camera, CaptureSettings, Scene, noise_at_iso, plan
+    from rawfield.workflows.simulate import simulate
 
-    views = load_scene(source, frames=None if frames == 0 else frames, background=background,
-                       max_size=max_size or None)
-    cam = Camera(cfa=cfa)
-    if profile is not None:
-        cam = Camera(cfa=cfa, noise=noise_model(load_profile(profile), 100.0))
-    settings = CaptureSettings(shutter=shutter, iso=iso, seed=seed)
-    paths = simulate_burst(views, output, cam, settings, frames=max(frames, 1))
-    used = noise_at_iso(cam, settings)
-    record = {"camera": f"{cam.make} {cam.model}", "profiles": [noise_entry(used, iso, len(paths))],
-              "plan": plan(Scene(views[0].radiance), cam, settings), "shutter": shutter,
-              "files": [str(p) for p in paths]}
+    record = simulate(source, output, frames=frames, shutter=shutter, iso=iso, seed=seed, cfa=cfa, profile=profile,
+                      max_size=max_size or None, background=background)
     if json_out:
         typer.echo(json.dumps(record, indent=2))
     else:
-        console.print(f"wrote {len(paths)} DNG(s) to [bold]{output}[/] "
+        console.print(f"wrote {len(record['files'])} DNG(s) to [bold]{output}[/] "
                       f"(ISO {iso:g}, {shutter:g} s; effects: {', '.join(record['plan'])})")

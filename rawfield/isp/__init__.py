@@ -14,12 +14,13 @@ from rawfield.isp.colour import (
     camera_to_working_matrix,
     xyz_d50_to_working_matrix,
 )
+from rawfield.isp.config import PRESETS, PipelineConfig, get_preset
 from rawfield.isp.defects import DefectRepair, detect_defects, repair_defects
 from rawfield.isp.demosaic import DEMOSAIC_METHODS, Demosaic, demosaic
 from rawfield.isp.encode import ENCODINGS, Encode, decode, encode, quantise
 from rawfield.isp.exposure import Exposure, exposure
 from rawfield.isp.levels import Levels, levels, saturation_mask
-from rawfield.isp.pipeline import PRESETS, Pipeline, PipelineConfig, develop, get_preset
+from rawfield.isp.pipeline import Pipeline, develop
 from rawfield.isp.shading import LensShading, lens_shading
 from rawfield.isp.tonemap import TONEMAPS, Tonemap, tonemap
 from rawfield.isp.white_balance import (

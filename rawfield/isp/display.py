@@ -2,7 +2,7 @@
 
 A view (e.g. ``"ACES 2.0 - SDR 100 nits (Rec.709)"`` on ``"sRGB - Display"``) maps scene-linear
 working-space RGB ``(H, W, 3)`` to display-encoded values in [0, 1]. OCIO's CPU path is slow
-(~500 ms/MP for ACES 2.0 on these machines), so two ways are offered:
+(hundreds of ms/MP for ACES 2.0 on a laptop CPU), so two ways are offered:
 
 - ``exact``: OCIO's CPU processor, run over row tiles in threads (OCIO releases the GIL);
 - baked (default): the view sampled once on a 65³ lattice over a log2 shaper
@@ -18,6 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
 import numpy as np
+from numba import njit, prange
 
 from rawfield.errors import unknown_method
 
@@ -86,7 +87,6 @@ def apply_view(img: np.ndarray, view: str, display: str = DEFAULT_DISPLAY, space
                bits: int = 8, exact: bool = False) -> np.ndarray:
     """Render scene-linear ``img (H, W, 3)`` through an OCIO view → uint8/uint16 (``bits`` 8/16) or
     float32 display values (``bits`` 32)."""
-    from rawfield.isp.fast import apply_lut3d
 
     if exact:
         out = apply_view_exact(img, view, display, space)
@@ -102,3 +102,37 @@ def apply_view(img: np.ndarray, view: str, display: str = DEFAULT_DISPLAY, space
     if negative.any():  # out of gamut: OCIO itself
         out[negative] = apply_view(img[negative][None], view, display, space, bits=bits, exact=True)[0]
     return out
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def apply_lut3d(img, lut, lo, hi, top, out):
+    """Trilinear 3D LUT on a log2 shaper: ``s = (log2(max(v, 2^lo)) - lo) / (hi - lo)`` per channel.
+
+    ``img (H, W, 3)`` float32 linear; ``lut (N, N, N, 3)`` indexed [r, g, b]; writes ``out`` quantised to
+    ``top`` (255 or 65535), or unquantised when ``top == 0`` (float output)."""
+    h, w, _ = img.shape
+    n = lut.shape[0] - 1
+    floor = 2.0**lo
+    for y in prange(h):
+        for x in range(w):
+            idx = np.empty(3, np.int64)
+            frac = np.empty(3, np.float32)
+            for c in range(3):
+                s = (np.log2(max(img[y, x, c], floor)) - lo) / (hi - lo)
+                t = min(max(s, 0.0), 1.0) * n
+                i = min(int(t), n - 1)
+                idx[c] = i
+                frac[c] = t - i
+            for k in range(3):
+                acc = 0.0
+                for dr in range(2):
+                    wr = frac[0] if dr else 1.0 - frac[0]
+                    for dg in range(2):
+                        wg = frac[1] if dg else 1.0 - frac[1]
+                        for db in range(2):
+                            wb = frac[2] if db else 1.0 - frac[2]
+                            acc += wr * wg * wb * lut[idx[0] + dr, idx[1] + dg, idx[2] + db, k]
+                if top > 0:
+                    out[y, x, k] = min(max(acc * top + 0.5, 0.0), top)
+                else:
+                    out[y, x, k] = acc

@@ -269,3 +269,13 @@ def inverse_anscombe(d: torch.Tensor, gain: float = 1.0, sigma: float = 0.0) -> 
     x = np.where(dn > ed[-1], algebraic, x)
     x = np.where(dn < ed[0], 0.0, x)
     return torch.as_tensor(x, dtype=d.dtype, device=d.device)
+
+
+def noise_sigma(img) -> float:
+    """Noise standard deviation of an image ``(C, H, W)`` (Immerkær 1996: mean absolute response
+    of a Laplacian-difference mask, × √(π/2) / 6), averaged over channels."""
+    import torch.nn.functional as F
+
+    k = torch.tensor([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]]).reshape(1, 1, 3, 3)
+    r = F.conv2d(img[:, None].float(), k)
+    return float(r.abs().mean()) * math.sqrt(math.pi / 2) / 6

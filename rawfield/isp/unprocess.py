@@ -4,7 +4,7 @@ display or linear RGB → the raw a camera would record.
 Steps, each the inverse of a develop stage: inverse tone curve (Brooks' smoothstep) → decode the
 display encoding (sRGB/Rec.709) → exposure → working space → white-balanced camera RGB (inverse
 colour matrix) → inverse white balance, optionally with Brooks' highlight protection → mosaic.
-Levels, bit depth and noise are applied by the capture simulator (:mod:`rawfield.isp.simulate`).
+Levels, bit depth and noise are applied by the capture simulator (:mod:`rawfield.sim.sensor`).
 Images are ``(..., 3, H, W)``.
 """
 

@@ -1,18 +1,25 @@
 """The RawNeRF radiance backend (Mildenhall et al. 2022, "NeRF in the Dark").
 
-Cameras and rays (:mod:`cameras`), samplers (:mod:`samplers`), encodings (:mod:`encodings`),
-fields (:mod:`fields`), volume rendering (:mod:`rendering`), losses (:mod:`losses`), the model
-and presets (:mod:`model`), training (:mod:`train`) and rendering with refocus and
-re-exposure (:mod:`render`). Public entry points::
+Cameras and rays (:mod:`.cameras`), samplers and occupancy (:mod:`.samplers`), encodings
+(:mod:`.encodings`), fields behind one protocol and a registry (:mod:`.fields`), volume rendering
+maths (:mod:`.volrend`), losses (:mod:`.losses`), the model and presets (:mod:`.model`), training
+(:mod:`.train`), views with refocus and re-exposure (:mod:`.views`), camera paths
+(:mod:`.camera_paths`) and posed bursts as training data (:mod:`.dataset`).
 
-    from rawfield.radiance import volume_render, rawnerf_loss, Trainer, RayBatchSource, get_preset
+Conventions: images ``(C, H, W)``, rays / points / directions ``(..., 3)``; EV in stops, a linear
+exposure factor is a ``gain``. Run folders (poses → train → render) are a workflow:
+:mod:`rawfield.workflows.radiance`. Public entry points::
+
+    from rawfield.radiance import volume_render, rawnerf_loss, Trainer, RayBatchSource, get_preset, render_view
 """
 
-from rawfield.radiance.losses import ldr_l2_loss, noise_nll_loss, rawnerf_loss
+from rawfield.radiance.fields import FIELDS, make_field
+from rawfield.radiance.losses import LOSSES, ldr_l2_loss, noise_nll_loss, rawnerf_loss
 from rawfield.radiance.model import PRESETS, RadianceConfig, RadianceModel, get_preset
-from rawfield.radiance.render import autofocus, reexpose, render_view
-from rawfield.radiance.rendering import volume_render
 from rawfield.radiance.train import RayBatchSource, Trainer
+from rawfield.radiance.views import autofocus, reexpose, render_view
+from rawfield.radiance.volrend import volume_render
 
-__all__ = ["PRESETS", "RadianceConfig", "RadianceModel", "RayBatchSource", "Trainer", "autofocus", "get_preset",
-           "ldr_l2_loss", "noise_nll_loss", "rawnerf_loss", "reexpose", "render_view", "volume_render"]
+__all__ = ["FIELDS", "LOSSES", "PRESETS", "RadianceConfig", "RadianceModel", "RayBatchSource", "Trainer", "autofocus",
+           "get_preset", "ldr_l2_loss", "make_field", "noise_nll_loss", "rawnerf_loss", "reexpose", "render_view",
+           "volume_render"]

@@ -9,12 +9,11 @@ through the point the pinhole ray reaches at ``focus_distance`` along the optica
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from rawfield.capture.poses import OPENGL_TO_OPENCV
 from rawfield.isp.cfa import cfa_masks
 
 
@@ -31,19 +30,20 @@ class Camera:
     c2w: np.ndarray
     distortion: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     cfa: str | None = None
-    exposure: float = 1.0
-    meta: dict = field(default_factory=dict)
+    gain: float = 1.0
+    """Linear exposure of this view relative to the reference frame (1 for the reference)."""
 
     @classmethod
-    def from_blender(cls, transform_matrix, width: int, height: int, camera_angle_x: float, **kw) -> Camera:
-        """From a NeRF-synthetic / instant-ngp frame (OpenGL axes) and horizontal field of view."""
-        c2w = np.asarray(transform_matrix, dtype=np.float64) @ OPENGL_TO_OPENCV
-        f = 0.5 * width / np.tan(0.5 * camera_angle_x)
-        return cls(width, height, f, f, width / 2, height / 2, c2w[:3], **kw)
+    def from_dict(cls, c: dict, *, cfa: str | None = None, gain: float = 1.0) -> Camera:
+        """From a camera dict (``width height fx fy cx cy c2w distortion``, as
+        :meth:`rawfield.capture.poses.Poses.camera` returns)."""
+        return cls(int(c["width"]), int(c["height"]), float(c["fx"]), float(c["fy"]), float(c["cx"]), float(c["cy"]),
+                   np.asarray(c["c2w"], dtype=np.float64), tuple(c.get("distortion", (0.0,) * 4)), cfa, gain)
 
     def scaled(self, s: float) -> Camera:
+        """The same view at ``s`` times the resolution (intrinsics scaled)."""
         return Camera(max(1, round(self.width * s)), max(1, round(self.height * s)), self.fx * s, self.fy * s,
-                      self.cx * s, self.cy * s, self.c2w, self.distortion, self.cfa, self.exposure, dict(self.meta))
+                      self.cx * s, self.cy * s, self.c2w, self.distortion, self.cfa, self.gain)
 
 
 def _undistort(xd: torch.Tensor, yd: torch.Tensor, dist, iterations: int = 10) -> tuple[torch.Tensor, torch.Tensor]:

@@ -2,8 +2,8 @@
 
 Each frame keeps its raw mosaic in linear sensor units (``levels``: 0 = black, 1 = white; noisy,
 negative values kept) and its CFA, so the loss sees only the measured colour at each pixel
-(Mildenhall 2022 §3.1); LinearRaw frames (Apple ProRAW) keep all three channels. The exposure of
-each camera is the frame's relative exposure (shutter × ISO / N², 1 for the longest).
+(Mildenhall 2022 §3.1); LinearRaw frames (Apple ProRAW) keep all three channels. Each camera's
+``gain`` is the frame's relative exposure (shutter × ISO / N², 1 for the longest), a linear factor.
 """
 
 from __future__ import annotations
@@ -16,15 +16,13 @@ from rawfield.radiance.cameras import Camera
 
 def camera_from_pose(poses, i: int, frame) -> Camera:
     """Pose ``i`` of :class:`~rawfield.capture.poses.Poses` as a radiance :class:`Camera` at
-    the size of ``frame`` (a :class:`~rawfield.capture.burst.Frame`), with its CFA and exposure."""
-    c = poses.camera(i, frame.width, frame.height)
-    return Camera(c["width"], c["height"], c["fx"], c["fy"], c["cx"], c["cy"], c["c2w"], c["distortion"],
-                  cfa=frame.cfa, exposure=frame.exposure, meta={"name": frame.name})
+    the size of ``frame`` (a :class:`~rawfield.capture.burst.Frame`), with its CFA and gain."""
+    return Camera.from_dict(poses.camera(i, frame.width, frame.height), cfa=frame.cfa, gain=frame.gain)
 
 
 def burst_frames(burst, poses, names: list[str] | None = None) -> tuple[list[Camera], list[torch.Tensor]]:
     """Cameras and images for the posed frames of ``burst`` (or only ``names``): images are
-    ``(H, W)`` normalised mosaics, or ``(H, W, 3)`` for LinearRaw frames.
+    ``(1, H, W)`` normalised mosaics, or ``(3, H, W)`` for LinearRaw frames.
 
     Raises:
         PoseEstimationError: no frame of the burst has a pose.
@@ -38,6 +36,5 @@ def burst_frames(burst, poses, names: list[str] | None = None) -> tuple[list[Cam
         k = burst.names.index(n)
         raw = burst[k]
         cams.append(camera_from_pose(poses, poses.index(n), burst.frames[k]))
-        x = raw.normalised()
-        images.append(x[0] if raw.cfa is not None else x.permute(1, 2, 0).contiguous())
+        images.append(raw.normalised())
     return cams, images

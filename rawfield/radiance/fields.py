@@ -1,9 +1,20 @@
-"""Radiance fields: callables ``field(points (P, 3), dirs (P, 3)) -> (sigma (P,), rgb (P, 3))``.
+"""Radiance fields behind one protocol, and their registry :data:`FIELDS`.
 
-- :class:`NeRFMLP`: the paper's MLP (Mildenhall 2020 Fig. 7): 8×256 ReLU layers with a skip
-  connection at layer 5, density head, and a 128-wide view-direction branch.
-- :class:`FastField`: a CPU-friendly field — TensoRF plane/line features (or a hash grid) and a
-  tiny MLP; on 2-core CPUs 2D ``grid_sample`` features run tens of times faster than the MLP.
+Protocol (:class:`RadianceField`), points and directions ``(P, 3)`` in world units:
+
+- ``density(pts) -> (sigma (P,), h (P, F) | None)``: density (1 / scene units, ≥ 0) and the
+  geometry feature the colour needs (None when the colour branch reads its own features);
+- ``appearance(pts, dirs, h) -> rgb (P, 3)``: linear HDR colour, for a subset of the points
+  ``density`` saw (``h`` indexed the same way) — so renderers query the colour only where a sample
+  matters;
+- ``forward(pts, dirs) -> (sigma, rgb)`` both at once; ``grids()`` the modules whose parameters
+  take the grid learning rate; ``set_box`` / ``upsample`` re-grid (no-ops for the MLP).
+
+Fields (names say what they are): ``mlp`` — :class:`NeRFMLP`, the paper's MLP (Mildenhall 2020
+Fig. 7): 8×256 ReLU layers, skip at layer 5, density head and a 128-wide view branch;
+``planes`` — :class:`PlanesField`, TensoRF VM plane/line grids (Chen et al. 2022) for density and
+appearance with tiny MLPs; ``hash`` — :class:`HashField`, a multiresolution hash grid (Müller et
+al. 2022) and an MLP.
 
 Colour uses RawNeRF's exp(x − 5) activation (linear HDR output, Mildenhall 2022 §3.3) with the
 exponent clamped (no overflow); density is softplus. Points are normalised to ``[-1, 1]³`` by the
@@ -18,6 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from rawfield.errors import unknown_method
 from rawfield.radiance.encodings import HashGrid, PlaneLineGrid, PositionalEncoding
 
 _EXP_CLAMP = 15.0
@@ -38,9 +50,34 @@ class _Normalise(nn.Module):
         return ((p - self.lo) / (self.hi - self.lo) * 2 - 1).clamp(-1, 1)
 
 
-class NeRFMLP(nn.Module):
+class RadianceField(nn.Module):
+    """Base of the fields: ``forward`` from ``density`` + ``appearance``; no grids, no re-gridding."""
+
+    def density(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        raise NotImplementedError
+
+    def appearance(self, pts: torch.Tensor, dirs: torch.Tensor, h: torch.Tensor | None) -> torch.Tensor:
+        raise NotImplementedError
+
+    def forward(self, pts: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        sigma, h = self.density(pts)
+        return sigma, self.appearance(pts, dirs, h)
+
+    def grids(self) -> list[nn.Module]:
+        return []
+
+    def set_box(self, lo: torch.Tensor, hi: torch.Tensor, opt_state: dict | None = None) -> None:
+        """Re-grid onto the world box ``[lo, hi]`` (bounding-box shrinking); default: nothing to do."""
+
+    def upsample(self, resolution: int, opt_state: dict | None = None) -> None:
+        """Raise the grid resolution (coarse-to-fine); default: nothing to do."""
+
+
+class NeRFMLP(RadianceField):
+    """The paper's MLP; ``h`` is the trunk's last layer, shared by density and colour."""
+
     def __init__(self, aabb: torch.Tensor, depth: int = 8, width: int = 256, skip: int = 4, pos_levels: int = 10,
-                 dir_levels: int = 4) -> None:
+                 dir_levels: int = 4, **_: object) -> None:
         super().__init__()
         self.norm = _Normalise(aabb)
         self.pe, self.de = PositionalEncoding(3, pos_levels), PositionalEncoding(3, dir_levels)
@@ -55,92 +92,113 @@ class NeRFMLP(nn.Module):
         self.view = nn.Linear(width + self.de.out_dim, width // 2)
         self.rgb = nn.Linear(width // 2, 3)
 
-    def forward(self, pts: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def density(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         e = self.pe(self.norm(pts))
         h = e
         for i, layer in enumerate(self.layers):
             if i == self.skip:
                 h = torch.cat([h, e], -1)
             h = F.relu(layer(h))
-        sigma = F.softplus(self.sigma(h)[..., 0] - 1.0)
+        return F.softplus(self.sigma(h)[..., 0] - 1.0), h
+
+    def appearance(self, pts: torch.Tensor, dirs: torch.Tensor, h: torch.Tensor | None) -> torch.Tensor:
         v = F.relu(self.view(torch.cat([self.feature(h), self.de(dirs)], -1)))
-        return sigma, hdr_activation(self.rgb(v))
+        return hdr_activation(self.rgb(v))
 
 
-class FastField(nn.Module):
-    """Grid features and tiny MLPs, split as in TensoRF so that rendering can query the density
-    alone (occupancy updates, every sample) and the colour only where a sample's weight matters.
+class _GridField(RadianceField):
+    """Shared by the grid fields: box normalisation, the density activation
+    ``σ = softplus(raw + shift) · scale`` and the colour MLP on (feature, encoded direction), which
+    starts mid-grey and nearly transparent (no opaque fog to dig out of)."""
 
-    ``planes``: two TensoRF VM grids (Chen et al. 2022) — density ``σ = softplus(Σ f_σ + shift)·scale``
-    straight from the summed density features, colour from appearance features through a linear
-    basis and a small MLP with the view direction. ``hash``: one multiresolution hash grid
-    (Müller et al. 2022) and an MLP for both. ``set_box`` re-grids the features onto a sub-box
-    (bounding-box shrinking); ``upsample`` raises the resolution (coarse-to-fine).
-    """
-
-    def __init__(self, aabb: torch.Tensor, encoding: str = "planes", resolution: int = 96, components: int = 12,
-                 hidden: int = 64, dir_levels: int = 2, density_components: int | None = None,
-                 app_dim: int = 27, density_shift: float = -5.0, density_scale: float = 10.0) -> None:
+    def __init__(self, aabb: torch.Tensor, dir_levels: int, density_shift: float, density_scale: float) -> None:
         super().__init__()
         self.norm = _Normalise(aabb)
-        self.encoding = encoding
         self.shift, self.scale = density_shift, density_scale
         self.de = PositionalEncoding(3, dir_levels)
-        if encoding == "planes":
-            self.sigma_grid = PlaneLineGrid(resolution, density_components or components)
-            self.app_grid = PlaneLineGrid(resolution, components)
-            self.basis = nn.Linear(self.app_grid.out_dim, app_dim, bias=False)
-            width = app_dim
-        else:
-            self.enc = HashGrid(levels=8, features=2, log2_size=15, base=8, finest=resolution * 2)
-            self.density_mlp = nn.Sequential(nn.Linear(self.enc.out_dim, hidden), nn.ReLU(),
-                                             nn.Linear(hidden, 1 + hidden))
-            width = hidden
-        self.colour = nn.Sequential(nn.Linear(width + self.de.out_dim, hidden), nn.ReLU(), nn.Linear(hidden, 3))
-        with torch.no_grad():  # start mid-grey and nearly transparent: no opaque fog to dig out of
-            self.colour[-1].bias.fill_(5.0 + math.log(0.3))
 
-    def grids(self) -> list[nn.Module]:
-        return [self.sigma_grid, self.app_grid] if self.encoding == "planes" else [self.enc]
+    def _make_colour(self, width: int, hidden: int) -> None:
+        """The colour MLP (created after the grids, so a seed gives the same start as before)."""
+        self.colour = nn.Sequential(nn.Linear(width + self.de.out_dim, hidden), nn.ReLU(), nn.Linear(hidden, 3))
+        with torch.no_grad():
+            self.colour[-1].bias.fill_(5.0 + math.log(0.3))
 
     def _sigma(self, raw: torch.Tensor) -> torch.Tensor:
         return F.softplus(raw + self.shift) * self.scale
 
-    def density(self, pts: torch.Tensor) -> torch.Tensor:
-        x = self.norm(pts)
-        if self.encoding == "planes":
-            return self._sigma(self.sigma_grid(x).sum(-1))
-        return self._sigma(self.density_mlp(self.enc(x))[..., 0])
-
-    def appearance(self, pts: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
-        x = self.norm(pts)
-        if self.encoding == "planes":
-            h = self.basis(self.app_grid(x))
-        else:
-            h = F.relu(self.density_mlp(self.enc(x))[..., 1:])
+    def _colour(self, h: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
         return hdr_activation(self.colour(torch.cat([h, self.de(dirs)], -1)))
 
-    def forward(self, pts: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        if self.encoding == "planes":
-            return self.density(pts), self.appearance(pts, dirs)
-        h = self.density_mlp(self.enc(self.norm(pts)))
-        rgb = hdr_activation(self.colour(torch.cat([F.relu(h[..., 1:]), self.de(dirs)], -1)))
-        return self._sigma(h[..., 0]), rgb
+
+class PlanesField(_GridField):
+    """Two TensoRF VM grids (Chen et al. 2022): density straight from the summed density features,
+    colour from appearance features through a linear basis and a small MLP with the view
+    direction. ``set_box`` re-grids onto a sub-box (with the Adam moments), ``upsample`` raises the
+    resolution (coarse-to-fine)."""
+
+    def __init__(self, aabb: torch.Tensor, resolution: int = 96, components: int = 12, hidden: int = 64,
+                 dir_levels: int = 2, density_components: int | None = None, app_dim: int = 27,
+                 density_shift: float = -5.0, density_scale: float = 10.0) -> None:
+        super().__init__(aabb, dir_levels, density_shift, density_scale)
+        self.sigma_grid = PlaneLineGrid(resolution, density_components or components)
+        self.app_grid = PlaneLineGrid(resolution, components)
+        self.basis = nn.Linear(self.app_grid.out_dim, app_dim, bias=False)
+        self._make_colour(app_dim, hidden)
+
+    def grids(self) -> list[nn.Module]:
+        return [self.sigma_grid, self.app_grid]
+
+    def density(self, pts: torch.Tensor) -> tuple[torch.Tensor, None]:
+        return self._sigma(self.sigma_grid(self.norm(pts)).sum(-1)), None
+
+    def appearance(self, pts: torch.Tensor, dirs: torch.Tensor, h: torch.Tensor | None) -> torch.Tensor:
+        return self._colour(self.basis(self.app_grid(self.norm(pts))), dirs)
 
     @torch.no_grad()
-    def set_box(self, lo: torch.Tensor, hi: torch.Tensor, resolution: int | None = None,
-                opt_state: dict | None = None) -> None:
-        """Re-grid the plane/line features (and their Adam moments) onto the world box ``[lo, hi]``."""
-        if self.encoding != "planes":
-            return
+    def set_box(self, lo: torch.Tensor, hi: torch.Tensor, opt_state: dict | None = None) -> None:
         a, b = self.norm.lo, self.norm.hi
         nlo, nhi = (lo.to(a) - a) / (b - a) * 2 - 1, (hi.to(a) - a) / (b - a) * 2 - 1
         for g in self.grids():
-            g.resample(resolution or g.resolution, nlo, nhi, opt_state)
+            g.resample(g.resolution, nlo, nhi, opt_state)
         self.norm.lo.copy_(lo)
         self.norm.hi.copy_(hi)
 
     def upsample(self, resolution: int, opt_state: dict | None = None) -> None:
-        if self.encoding == "planes":
-            for g in self.grids():
-                g.resample(resolution, opt_state=opt_state)
+        for g in self.grids():
+            g.resample(resolution, opt_state=opt_state)
+
+
+class HashField(_GridField):
+    """One multiresolution hash grid (Müller et al. 2022) and an MLP whose first output is the
+    density and the rest the feature ``h`` the colour MLP reads."""
+
+    def __init__(self, aabb: torch.Tensor, resolution: int = 96, hidden: int = 64, dir_levels: int = 2,
+                 density_shift: float = -5.0, density_scale: float = 10.0, **_: object) -> None:
+        super().__init__(aabb, dir_levels, density_shift, density_scale)
+        self.enc = HashGrid(levels=8, features=2, log2_size=15, base=8, finest=resolution * 2)
+        self.density_mlp = nn.Sequential(nn.Linear(self.enc.out_dim, hidden), nn.ReLU(), nn.Linear(hidden, 1 + hidden))
+        self._make_colour(hidden, hidden)
+
+    def grids(self) -> list[nn.Module]:
+        return [self.enc]
+
+    def density(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.density_mlp(self.enc(self.norm(pts)))
+        return self._sigma(out[..., 0]), F.relu(out[..., 1:])
+
+    def appearance(self, pts: torch.Tensor, dirs: torch.Tensor, h: torch.Tensor | None) -> torch.Tensor:
+        return self._colour(h, dirs)
+
+
+FIELDS: dict[str, type[RadianceField]] = {"planes": PlanesField, "hash": HashField, "mlp": NeRFMLP}
+"""Field name → class; every class takes ``(aabb, **settings)``."""
+
+_OLD_NAMES = {"fast": "planes"}  # run folders written before 0.2 store field="fast"
+
+
+def make_field(name: str, aabb: torch.Tensor, **settings) -> RadianceField:
+    """A field of :data:`FIELDS` by name (unknown names raise, listing the valid ones)."""
+    name = _OLD_NAMES.get(name, name)
+    if name not in FIELDS:
+        raise unknown_method("field", name, list(FIELDS))
+    return FIELDS[name](aabb, **settings)

@@ -43,6 +43,18 @@ def ldr_l2_loss(pred_ldr: torch.Tensor, target_ldr: torch.Tensor, mask: torch.Te
     return _masked_mean((pred_ldr - target_ldr) ** 2, mask)
 
 
-def psnr(pred: torch.Tensor, target: torch.Tensor, peak: float = 1.0) -> float:
-    mse = float(((pred - target) ** 2).mean())
-    return float("inf") if mse == 0 else 10.0 * torch.log10(torch.tensor(peak**2 / mse)).item()
+def _rawnerf(pred, target, mask, noise):
+    return rawnerf_loss(pred, target, mask)
+
+
+def _nll(pred, target, mask, noise):
+    return noise_nll_loss(pred, target, noise, mask)
+
+
+def _l2(pred, target, mask, noise):
+    return ldr_l2_loss(pred.clamp(0, 1), target, mask)
+
+
+LOSSES = {"rawnerf": _rawnerf, "nll": _nll, "l2": _l2}
+"""Loss name → ``f(pred (R, 3), target (R, 3), mask (R, 3), noise) -> scalar``; ``nll`` needs the
+noise model (:class:`rawfield.isp.noise.NoiseModel`), ``l2`` clips the render to [0, 1] (LDR)."""

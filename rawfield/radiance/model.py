@@ -1,11 +1,15 @@
-"""Configs, the model (field + sampler + exposure), and ray rendering.
+"""Configs, the model (field + sampler + exposure gains), and ray rendering.
 
-Presets (:data:`PRESETS`): ``paper`` — the seed's MLP with 64 coarse + 128 fine samples
-(hierarchical, two fields as in NeRF); ``fast`` — TensoRF-style plane/line fields (Chen et al.
-2022) with one pass of 64 stratified samples, an occupancy grid (instant-ngp, Müller et al. 2022)
-that skips empty space after a short warm-up, the box shrunk to the occupied cells at step 300
-(TensoRF), colour evaluated only where density is, and small batches while the field is still fog.
-Lego at 100 px, one busy CPU thread: 23.9 dB after 24 s, 28.7 dB after 120 s, 29.9 dB after 240 s.
+Presets (:data:`PRESETS`): ``paper`` — the paper's MLP with 64 coarse + 128 fine samples
+(hierarchical, two fields as in NeRF); ``fast`` — the ``planes`` field (TensoRF plane/line grids,
+Chen et al. 2022) with one pass of 64 stratified samples, an occupancy grid (instant-ngp, Müller et
+al. 2022) that skips empty space after a short warm-up, the box shrunk to the occupied cells at
+step 300 (TensoRF), colour evaluated only where density is, and small batches while the field is
+still fog. Measured accuracy against time: ``benchmarks/results/``.
+
+Rays: origins and unit directions ``(R, 3)``; ``t`` interval endpoints ``(R, N+1)`` (see
+:mod:`.volrend`). Exposure: the model renders radiance at the reference exposure; a frame's
+linear ``gain`` (its relative exposure) and the learned per-exposure ``gains`` scale it.
 """
 
 from __future__ import annotations
@@ -17,17 +21,18 @@ import torch
 from torch import nn
 
 from rawfield.errors import unknown_method
-from rawfield.radiance.fields import FastField, NeRFMLP
-from rawfield.radiance.rendering import compute_weights, volume_render
-from rawfield.radiance.samplers import OccupancyGrid, query, query_skipping, sample_pdf, stratified
+from rawfield.radiance.fields import RadianceField, make_field
+from rawfield.radiance.samplers import OccupancyGrid, sample_pdf, stratified
+from rawfield.radiance.volrend import compute_weights, volume_render
 
 
 @dataclass
 class RadianceConfig:
     """Everything that defines a model and its training; a docstring per field."""
 
-    field: str = "fast"
-    """``fast`` (plane/line grid + tiny MLP), ``hash`` (hash grid + tiny MLP) or ``mlp`` (the paper's)."""
+    field: str = "planes"
+    """A name of :data:`rawfield.radiance.fields.FIELDS`: ``planes`` (plane/line grids + tiny MLPs),
+    ``hash`` (hash grid + tiny MLP) or ``mlp`` (the paper's)."""
     coarse_samples: int = 64
     """Stratified samples per ray."""
     fine_samples: int = 0
@@ -100,16 +105,13 @@ def get_preset(name: str) -> RadianceConfig:
     return dataclasses.replace(PRESETS[name])
 
 
-def make_field(cfg: RadianceConfig, aabb: torch.Tensor) -> nn.Module:
-    if cfg.field in ("fast", "hash"):
-        res = cfg.grid_resolution
-        if cfg.grid_start and cfg.field == "fast":
-            res = min(cfg.grid_start, res)
-        return FastField(aabb, "planes" if cfg.field == "fast" else "hash", resolution=res, components=cfg.components,
-                         hidden=cfg.hidden, density_components=cfg.density_components)
-    if cfg.field == "mlp":
-        return NeRFMLP(aabb)
-    raise unknown_method("field", cfg.field, ["fast", "hash", "mlp"])
+def field_for(cfg: RadianceConfig, aabb: torch.Tensor) -> RadianceField:
+    """The field a config names, with its grid settings."""
+    res = cfg.grid_resolution
+    if cfg.grid_start and cfg.field in ("planes", "fast"):
+        res = min(cfg.grid_start, res)
+    return make_field(cfg.field, aabb, resolution=res, components=cfg.components, hidden=cfg.hidden,
+                      density_components=cfg.density_components)
 
 
 class RadianceModel(nn.Module):
@@ -120,8 +122,8 @@ class RadianceModel(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.register_buffer("aabb", aabb.float())
-        self.field = make_field(cfg, aabb)
-        self.coarse = make_field(cfg, aabb) if cfg.separate_coarse else None
+        self.field = field_for(cfg, aabb)
+        self.coarse = field_for(cfg, aabb) if cfg.separate_coarse else None
         self.register_buffer("box", aabb.float().clone())
         self.grid = OccupancyGrid(aabb, cfg.occupancy_resolution, cfg.occupancy_threshold) if cfg.occupancy else None
         # log-gains per exposure group and channel; group 0 (the reference) is not learned
@@ -164,57 +166,73 @@ class RadianceModel(nn.Module):
         lo, hi = self.aabb[0] + lo_i.to(size) / r * size, self.aabb[0] + hi_i.to(size) / r * size
         self.box.copy_(torch.stack([torch.maximum(lo, self.box[0]), torch.minimum(hi, self.box[1])]))
         for f in self.fields():
-            if hasattr(f, "set_box"):
-                f.set_box(self.box[0], self.box[1], opt_state=opt_state)
+            f.set_box(self.box[0], self.box[1], opt_state=opt_state)
 
-    def match_state(self, state: dict[str, torch.Tensor]) -> None:
-        """Resize re-gridded parameters to a checkpoint's shapes before ``load_state_dict``."""
-        for name, p in self.named_parameters():
-            if name in state and state[name].shape != p.shape:
-                p.data = torch.empty_like(state[name], device=p.device)
+    def load_checkpoint_state(self, state: dict[str, torch.Tensor], grid=None) -> None:
+        """``load_state_dict`` that first adopts the checkpoint's shapes for parameters and buffers
+        that changed during training (re-gridded, coarse-to-fine), and restores the occupancy grid
+        ``(density, occupied)``. The one loader of checkpoints (training resume and rendering)."""
+        params, buffers = dict(self.named_parameters()), dict(self.named_buffers())
+        for name, value in state.items():
+            if name in params and params[name].shape != value.shape:
+                params[name].data = torch.empty_like(value, device=params[name].device)  # same object: the
+                # optimiser's references stay valid
+            elif name in buffers and buffers[name].shape != value.shape:
+                mod_name, _, attr = name.rpartition(".")
+                mod = self.get_submodule(mod_name) if mod_name else self
+                mod.register_buffer(attr, torch.empty_like(value, device=buffers[name].device))
+        self.load_state_dict(state)
+        if grid is not None and self.grid is not None:
+            self.grid.density, self.grid.occupied = grid
 
-    def _query(self, field, origins, dirs, t):
-        cfg = self.cfg
-        self._samples = getattr(self, "_samples", 0) + t.shape[0] * (t.shape[-1] - 1)
-        if not hasattr(field, "density"):
-            if self.grid is not None:
-                return query_skipping(field, self.grid, origins, dirs, t)
-            return query(field, origins, dirs, t)
+    def _query(self, field: RadianceField, origins: torch.Tensor, dirs: torch.Tensor,
+               t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, int]:
+        """``(sigma (R, N), rgb (R, N, 3), samples)`` at the interval midpoints of ``t``: density
+        only in occupied cells (all without a grid), colour only where a sample matters (weight
+        above ``colour_threshold``, or any density); ``samples`` counts the density queries."""
         mid = 0.5 * (t[..., 1:] + t[..., :-1])
         pts = (origins[..., None, :] + dirs[..., None, :] * mid[..., None]).reshape(-1, 3)
+        keep = self.grid.mask(pts).nonzero()[:, 0] if self.grid is not None else None
         sigma = pts.new_zeros(pts.shape[0])
         rgb = pts.new_zeros(pts.shape[0], 3)
-        if self.grid is not None:
-            keep = self.grid.mask(pts).nonzero()[:, 0]
-            self._samples += keep.numel() - pts.shape[0]
-            if keep.numel():
-                sigma = sigma.index_put((keep,), field.density(pts[keep]).to(sigma.dtype))
+        p_keep = pts if keep is None else pts[keep]
+        if p_keep.shape[0]:
+            s, h = field.density(p_keep)
+            sigma = s.to(sigma.dtype) if keep is None else sigma.index_put((keep,), s.to(sigma.dtype))
         else:
-            sigma = field.density(pts).to(sigma.dtype)
+            h = None
         sigma = sigma.reshape(mid.shape)
-        if cfg.colour_threshold > 0:
-            w, _ = compute_weights(sigma.detach(), t)
-            sel = (w > cfg.colour_threshold).reshape(-1).nonzero()[:, 0]
+        if self.cfg.colour_threshold > 0:
+            sel = compute_weights(sigma.detach(), t)[0] > self.cfg.colour_threshold
         else:
-            sel = (sigma.detach() > 0).reshape(-1).nonzero()[:, 0]
-        if sel.numel():
+            sel = sigma.detach() > 0
+        sel = sel.reshape(-1) if keep is None else sel.reshape(-1)[keep]
+        idx = sel.nonzero()[:, 0]  # into the queried points
+        if idx.numel():
+            flat = idx if keep is None else keep[idx]
             d = dirs[..., None, :].expand(*mid.shape, 3).reshape(-1, 3)
-            rgb = rgb.index_put((sel,), field.appearance(pts[sel], d[sel]).to(rgb.dtype))
-        return sigma, rgb.reshape(*mid.shape, 3)
+            c = field.appearance(pts[flat], d[flat], None if h is None else h[idx])
+            rgb = rgb.index_put((flat,), c.to(rgb.dtype))
+        return sigma, rgb.reshape(*mid.shape, 3), p_keep.shape[0]
 
     def render_rays(self, origins: torch.Tensor, dirs: torch.Tensor, *, randomized: bool = False,
                     generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Render rays ``(R, 3)`` → ``rgb (R, 3)`` linear HDR at the reference exposure, ``depth (R,)``,
+        ``acc (R,)``, ``weights``, ``coarse_rgb`` (two-pass configs) and ``samples`` (an int: field
+        density queries, for batch sizing)."""
         cfg = self.cfg
         near, far = self.near_far(origins, dirs)
         t = stratified(near, far, cfg.coarse_samples, randomized=randomized, generator=generator)
         coarse_field = self.coarse if self.coarse is not None else self.field
-        sigma, rgb = self._query(coarse_field, origins, dirs, t)
+        sigma, rgb, n = self._query(coarse_field, origins, dirs, t)
         out = volume_render(sigma, rgb, t, cfg.background)
         if cfg.fine_samples > 0:
             tf = sample_pdf(t, out["weights"], cfg.fine_samples, randomized=randomized, generator=generator)
             t_all = torch.sort(torch.cat([t, tf], -1), -1).values if self.coarse is None else tf
-            sigma_f, rgb_f = self._query(self.field, origins, dirs, t_all)
+            sigma_f, rgb_f, n_f = self._query(self.field, origins, dirs, t_all)
             fine = volume_render(sigma_f, rgb_f, t_all, cfg.background)
             fine["coarse_rgb"] = out["rgb"]
+            fine["samples"] = n + n_f
             return fine
+        out["samples"] = n
         return out

@@ -1,16 +1,13 @@
 """Samplers along rays, taking the field as a callable (inversion of control, as in nerfacc).
 
-``t`` are interval endpoints ``(..., N+1)``; ``w`` weights ``(..., N)`` (see :mod:`rendering`).
-A field is any callable ``field(points (..., 3), dirs (..., 3)) -> (sigma (...), rgb (..., 3))``.
+``t`` are interval endpoints ``(..., N+1)``; ``w`` weights ``(..., N)`` (see :mod:`.volrend`).
+Fields follow the protocol of :mod:`.fields` (``density(pts) -> (sigma, h)``); the one query path
+that evaluates them at samples is :meth:`rawfield.radiance.model.RadianceModel._query`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import torch
-
-Field = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
 def stratified(near: torch.Tensor, far: torch.Tensor, n: int, *, randomized: bool = True,
@@ -51,16 +48,6 @@ def sample_pdf(t: torch.Tensor, w: torch.Tensor, n: int, *, randomized: bool = T
     return torch.sort(t0 + frac * (t1 - t0), dim=-1).values.detach()
 
 
-def query(field: Field, origins: torch.Tensor, dirs: torch.Tensor,
-          t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Evaluate ``field`` at the interval midpoints of ``t`` → ``(sigma (R, N), rgb (R, N, 3))``."""
-    mid = 0.5 * (t[..., 1:] + t[..., :-1])
-    pts = origins[..., None, :] + dirs[..., None, :] * mid[..., None]
-    d = dirs[..., None, :].expand_as(pts)
-    sigma, rgb = field(pts.reshape(-1, 3), d.reshape(-1, 3))
-    return sigma.reshape(mid.shape), rgb.reshape(*mid.shape, 3)
-
-
 class OccupancyGrid:
     """A coarse boolean grid over the scene box marking where the density exceeds ``threshold``
     (updated every few steps from the field); samples in empty cells get zero density without
@@ -81,13 +68,13 @@ class OccupancyGrid:
         return idx, inside
 
     @torch.no_grad()
-    def update(self, field: Field, decay: float = 0.95, generator: torch.Generator | None = None) -> None:
+    def update(self, field, decay: float = 0.95, generator: torch.Generator | None = None) -> None:
         r = self.resolution
         g = torch.stack(torch.meshgrid(*[torch.arange(r)] * 3, indexing="ij"), -1).reshape(-1, 3).float()
         jitter = torch.rand(g.shape, generator=generator)
         lo, hi = self.aabb
         pts = lo + (g + jitter) / r * (hi - lo)
-        sigma = field.density(pts) if hasattr(field, "density") else field(pts, torch.zeros_like(pts))[0]
+        sigma = field.density(pts)[0]
         self.density = torch.maximum(self.density * decay, sigma.reshape((r,) * 3).float())
         self.occupied = self.density > min(self.threshold, float(self.density.mean()))
 
@@ -95,20 +82,3 @@ class OccupancyGrid:
         idx, inside = self._cells(pts)
         occ = self.occupied[idx[..., 0], idx[..., 1], idx[..., 2]]
         return occ & inside
-
-
-def query_skipping(field: Field, grid: OccupancyGrid, origins: torch.Tensor, dirs: torch.Tensor,
-                   t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Like :func:`query`, but only occupied samples are sent to the field."""
-    mid = 0.5 * (t[..., 1:] + t[..., :-1])
-    pts = origins[..., None, :] + dirs[..., None, :] * mid[..., None]
-    flat = pts.reshape(-1, 3)
-    keep = grid.mask(flat)
-    sigma = torch.zeros(flat.shape[0], dtype=pts.dtype, device=pts.device)
-    rgb = torch.zeros(flat.shape[0], 3, dtype=pts.dtype, device=pts.device)
-    if bool(keep.any()):
-        d = dirs[..., None, :].expand_as(pts).reshape(-1, 3)
-        s, c = field(flat[keep], d[keep])
-        sigma = sigma.index_put((keep.nonzero()[:, 0],), s.to(sigma.dtype))
-        rgb = rgb.index_put((keep.nonzero()[:, 0],), c.to(rgb.dtype))
-    return sigma.reshape(mid.shape), rgb.reshape(*mid.shape, 3)

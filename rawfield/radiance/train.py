@@ -1,9 +1,11 @@
 """Training: rays from posed (Bayer) frames → RawNeRF loss → Adam with a log-linear learning-rate
 schedule and warm-up, gradient clipping, seeding, rich progress, checkpoints and exact resume.
+:meth:`Trainer.train` is the one training loop (to a step count, a wall-clock budget, or both).
 
-A frame contributes every pixel's ray with its measured channel mask (Bayer) and its exposure
-(shutter × ISO gain relative to the reference frame); the render is scaled by that exposure and
-by the learned per-exposure gain before the loss (Mildenhall 2022 §3.4).
+A frame contributes every pixel's ray with its measured channel mask (Bayer) and its ``gain``, the
+linear exposure factor relative to the reference frame (shutter × ISO gain / N²); the render is
+scaled by that gain and by the learned per-exposure gains before the loss (Mildenhall 2022 §3.4).
+Images are ``(C, H, W)``: ``C = 1`` for a Bayer mosaic, 3 for linear RGB; rays ``(R, 3)``.
 """
 
 from __future__ import annotations
@@ -15,41 +17,46 @@ from pathlib import Path
 
 import torch
 
-from rawfield.errors import ConfigError, InvalidInputError
+from rawfield.errors import ConfigError, InvalidInputError, unknown_method
+from rawfield.metrics import psnr
 from rawfield.radiance.cameras import Camera, bayer_mask, pixel_rays
-from rawfield.radiance.losses import ldr_l2_loss, noise_nll_loss, psnr, rawnerf_loss
+from rawfield.radiance.losses import LOSSES
 from rawfield.radiance.model import RadianceConfig, RadianceModel
 
 
 @dataclass
 class RayBatchSource:
     """All training rays: origins/dirs ``(R, 3)``, targets ``(R, 3)`` (measured channel only is
-    meaningful), masks ``(R, 3)``, exposure factor ``(R,)`` and exposure group ``(R,)``."""
+    meaningful), masks ``(R, 3)``, linear exposure ``gain (R,)`` and exposure group ``(R,)``."""
 
     origins: torch.Tensor
     dirs: torch.Tensor
     targets: torch.Tensor
     masks: torch.Tensor
-    exposure: torch.Tensor
+    gain: torch.Tensor
     group: torch.Tensor
 
     @classmethod
     def from_frames(cls, cameras: list[Camera], images: list[torch.Tensor]) -> RayBatchSource:
-        """``images[i]`` is ``(H, W, 3)`` linear (a Bayer frame: the measured channel at each pixel,
-        others ignored via the mask) or ``(H, W)`` mosaic values (spread to the masked channel)."""
+        """``images[i]`` is ``(3, H, W)`` linear RGB (for a Bayer camera only the measured channel
+        at each pixel counts, the others are masked) or ``(1, H, W)`` mosaic values (spread to the
+        measured channel)."""
         if len(cameras) != len(images) or not cameras:
             raise InvalidInputError("need one image per camera, at least one")
-        exposures = sorted({c.exposure for c in cameras}, reverse=True)
+        gains = sorted({c.gain for c in cameras}, reverse=True)
         parts = []
         for cam, img in zip(cameras, images, strict=True):
+            if img.ndim != 3 or img.shape[0] not in (1, 3) or tuple(img.shape[1:]) != (cam.height, cam.width):
+                raise InvalidInputError(f"image of shape {tuple(img.shape)} for a {cam.width}x{cam.height} camera",
+                                        hint="images are (1, H, W) mosaics or (3, H, W) RGB at the camera's size")
             ys, xs = torch.meshgrid(torch.arange(cam.height), torch.arange(cam.width), indexing="ij")
             ys, xs = ys.reshape(-1), xs.reshape(-1)
             o, d = pixel_rays(cam, ys, xs)
             m = bayer_mask(cam, ys, xs)
-            tgt = img.reshape(-1, 3) if img.ndim == 3 else img.reshape(-1, 1) * m
+            tgt = img.reshape(3, -1).T if img.shape[0] == 3 else img.reshape(-1, 1) * m
             n = o.shape[0]
-            parts.append((o, d, tgt.float(), m, torch.full((n,), float(cam.exposure)),
-                          torch.full((n,), exposures.index(cam.exposure), dtype=torch.long)))
+            parts.append((o, d, tgt.float(), m, torch.full((n,), float(cam.gain)),
+                          torch.full((n,), gains.index(cam.gain), dtype=torch.long)))
         return cls(*(torch.cat([p[i] for p in parts]) for i in range(6)))
 
     def __len__(self) -> int:
@@ -69,8 +76,8 @@ class Trainer:
 
     def __init__(self, cfg: RadianceConfig, rays: RayBatchSource, aabb: torch.Tensor, *, noise=None,
                  device: str | None = None) -> None:
-        if cfg.loss not in ("rawnerf", "nll", "l2"):
-            raise ConfigError(f"unknown loss {cfg.loss!r}", hint="use rawnerf, nll or l2")
+        if cfg.loss not in LOSSES:
+            raise unknown_method("loss", cfg.loss, list(LOSSES))
         if cfg.loss == "nll" and noise is None:
             raise ConfigError("the nll loss needs the sensor noise model", hint="pass noise=NoiseModel(...)")
         self.cfg, self.rays, self.noise = cfg, rays, noise
@@ -78,7 +85,7 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         n_groups = int(rays.group.max()) + 1
         self.model = RadianceModel(cfg, aabb, n_groups).to(self.device)
-        grid = [p for f in self.model.fields() if hasattr(f, "grids") for g in f.grids() for p in g.parameters()]
+        grid = [p for f in self.model.fields() for g in f.grids() for p in g.parameters()]
         self.grid_params = grid
         ids = {id(p) for p in grid}
         rest = [p for p in self.model.parameters() if p.requires_grad and id(p) not in ids]
@@ -101,11 +108,7 @@ class Trainer:
         return int(min(max(n, cfg.batch_rays // 8), cfg.batch_rays))
 
     def _loss(self, pred, target, mask):
-        if self.cfg.loss == "rawnerf":
-            return rawnerf_loss(pred, target, mask)
-        if self.cfg.loss == "nll":
-            return noise_nll_loss(pred, target, self.noise, mask)
-        return ldr_l2_loss(pred.clamp(0, 1), target, mask)
+        return LOSSES[self.cfg.loss](pred, target, mask, self.noise)
 
     def train_step(self) -> dict:
         cfg, r, model = self.cfg, self.rays, self.model
@@ -116,15 +119,13 @@ class Trainer:
         res = model.upsample_resolution(self.step)
         if res is not None:
             for f in model.fields():
-                if hasattr(f, "upsample"):
-                    f.upsample(res, self.opt.state)
+                f.upsample(res, self.opt.state)
         n = self.batch_size()
         idx = torch.randint(0, len(r), (n,), generator=self.gen)
         o, d = r.origins[idx].to(self.device), r.dirs[idx].to(self.device)
-        model._samples = 0
         out = self.model.render_rays(o, d, randomized=True, generator=self.gen)
-        self.samples_per_ray = 0.9 * self.samples_per_ray + 0.1 * model._samples / n
-        scale = (r.exposure[idx].to(self.device)[:, None]) * self.model.gains(r.group[idx].to(self.device))
+        self.samples_per_ray = 0.9 * self.samples_per_ray + 0.1 * out["samples"] / n
+        scale = (r.gain[idx].to(self.device)[:, None]) * self.model.gains(r.group[idx].to(self.device))
         pred = out["rgb"] * scale
         tgt, m = r.targets[idx].to(self.device), r.masks[idx].to(self.device)
         loss = self._loss(pred, tgt, m)
@@ -141,26 +142,32 @@ class Trainer:
             p = psnr((pred.clamp(0, 1) * m), (tgt.clamp(0, 1) * m))
         return {"step": self.step, "loss": float(loss.detach()), "psnr": p}
 
-    def train(self, until: int | None = None, *, checkpoint: Path | None = None, progress: bool = True) -> list[dict]:
-        """Train to step ``until`` (default ``cfg.steps``), with a rich progress bar."""
+    def train(self, until: int | None = None, *, seconds: float | None = None, checkpoint: Path | None = None,
+              progress: bool = True) -> list[dict]:
+        """Train to step ``until`` (default ``cfg.steps``), stopping early after ``seconds`` of wall
+        clock when given, with a rich progress bar; checkpoints every ``cfg.checkpoint_every``
+        steps and at the end. Returns the whole history."""
         end = min(until or self.cfg.steps, self.cfg.steps)
         t0, start = time.perf_counter(), self.step
         bar = None
         if progress:
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-            bar = Progress(TextColumn("step {task.completed}/{task.total}"), BarColumn(),
+            bar = Progress(TextColumn("step {task.fields[step]}/{task.fields[end]}"), BarColumn(),
                            TextColumn("loss {task.fields[loss]:.4g}  PSNR {task.fields[psnr]:.2f}  "
                                       "{task.fields[rate]:.0f} rays/s"), TimeRemainingColumn(), transient=True)
             bar.start()
-            task = bar.add_task("train", total=end, completed=self.step, loss=0.0, psnr=0.0, rate=0.0)
+            total, done = (seconds, 0.0) if seconds is not None else (end, self.step)
+            task = bar.add_task("train", total=total, completed=done, step=self.step, end=end, loss=0.0, psnr=0.0,
+                                rate=0.0)
         try:
-            while self.step < end:
+            while self.step < end and (seconds is None or time.perf_counter() - t0 < seconds):
                 rec = self.train_step()
                 self.history.append(rec)
                 if bar is not None and (self.step % 10 == 0 or self.step == end):
-                    rate = (self.step - start) * self.cfg.batch_rays / max(time.perf_counter() - t0, 1e-9)
-                    bar.update(task, completed=self.step, loss=rec["loss"], psnr=rec["psnr"], rate=rate)
+                    el = max(time.perf_counter() - t0, 1e-9)
+                    bar.update(task, completed=el if seconds is not None else self.step, step=self.step,
+                               loss=rec["loss"], psnr=rec["psnr"], rate=(self.step - start) * self.cfg.batch_rays / el)
                 if checkpoint is not None and self.step % self.cfg.checkpoint_every == 0:
                     self.save(checkpoint)
         finally:
@@ -185,13 +192,10 @@ class Trainer:
 
     def load(self, path: Path) -> None:
         state = torch.load(Path(path), weights_only=False)
-        self.model.match_state(state["model"])
-        self.model.load_state_dict(state["model"])
+        self.model.load_checkpoint_state(state["model"], state.get("grid"))
         self.opt.load_state_dict(state["opt"])
         self.gen.set_state(state["rng"])
         torch.set_rng_state(state["torch_rng"])
         self.step = state["step"]
         self.samples_per_ray = state.get("samples_per_ray", self.samples_per_ray)
         self.history = state["history"]
-        if state["grid"] is not None and self.model.grid is not None:
-            self.model.grid.density, self.model.grid.occupied = state["grid"]

@@ -22,7 +22,7 @@ from rawfield.capture import read_raw
 from rawfield.errors import CalibrationError, UnknownMethodError
 from rawfield.isp import lens_shading
 from rawfield.isp.noise import NoiseModel
-from rawfield.isp.simulate import Camera, CaptureSettings, Scene, simulate_capture
+from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, simulate_capture
 
 CAMERAS = ["canon_eos_5d_mark_ii", "nikon_d5100", "sony_ilce-7rm2", "nikon_d7000", "arri_d21"]
 
@@ -87,7 +87,7 @@ def test_dark_frames_black_level_and_hot_pixels(rng):
 
 
 def test_flat_fields_recover_lens_shading_and_dead_pixels():
-    cam = Camera(noise=NoiseModel(shot=[2e-4] * 3, read=[1e-5] * 3), vignetting=(-0.4, 0.0))
+    cam = Sensor(noise=NoiseModel(shot=[2e-4] * 3, read=[1e-5] * 3), vignetting=(-0.4, 0.0))
     flats = []
     for i in range(4):
         c = simulate_capture(Scene(torch.full((3, 120, 180), 0.6)), cam, CaptureSettings(seed=i))

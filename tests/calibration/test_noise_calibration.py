@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 
 from rawfield.calibration.noise import fit_burst, fit_flat_pairs
-from rawfield.capture.synthetic import reference_chart
 from rawfield.errors import CalibrationError
 from rawfield.isp.noise import NoiseModel
-from rawfield.isp.simulate import Camera, CaptureSettings, Scene, simulate_capture
+from rawfield.sim.charts import reference_chart
+from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, simulate_capture
 
 TRUE_SHOT, TRUE_READ = [3e-4, 2e-4, 4e-4], [2e-5, 1e-5, 3e-5]
 
 
-def burst(n: int, scene: Scene, iso: float = 100.0) -> tuple[np.ndarray, Camera]:
-    cam = Camera(noise=NoiseModel(shot=TRUE_SHOT, read=TRUE_READ))
+def burst(n: int, scene: Scene, iso: float = 100.0) -> tuple[np.ndarray, Sensor]:
+    cam = Sensor(noise=NoiseModel(shot=TRUE_SHOT, read=TRUE_READ))
     frames = []
     for i in range(n):
         c = simulate_capture(scene, cam, CaptureSettings(iso=iso, seed=i))
@@ -35,7 +35,7 @@ def test_burst_of_a_static_scene_recovers_noise_within_5_percent(iso):
 
 
 def test_flat_field_pairs_cancel_fixed_pattern():
-    cam = Camera(noise=NoiseModel(shot=TRUE_SHOT, read=TRUE_READ, prnu=0.02))
+    cam = Sensor(noise=NoiseModel(shot=TRUE_SHOT, read=TRUE_READ, prnu=0.02))
     pairs = []
     import torch
 

@@ -110,7 +110,7 @@ def test_burst_order_exposure_and_lazy_frames(tmp_path):
     burst = Burst.from_folder(tmp_path)
     assert burst.names == ["a", "b", "c"]  # no timestamps: file order
     # shutter × ISO relative to the longest: a = 1, b = 4, c = 2 → / 4
-    np.testing.assert_allclose(burst.exposures, [0.25, 1.0, 0.5])
+    np.testing.assert_allclose(burst.gains, [0.25, 1.0, 0.5])
     assert not hasattr(burst.frames[0], "data")  # headers only until indexed
     raw = burst[1]
     assert raw.data.shape == (1, H, W) and raw.cfa == "RGGB"
@@ -169,7 +169,7 @@ def test_linear_raw_burst_trains_on_all_channels(tmp_path):
     poses = Poses(burst.names, c2w, np.array([[W, H]] * 3), np.array([[50.0, 50.0, W / 2, H / 2]] * 3),
                   np.zeros((3, 4)))
     cams, imgs = burst_frames(burst, poses)
-    assert all(c.cfa is None for c in cams) and imgs[0].shape == (H, W, 3)
-    np.testing.assert_allclose(imgs[2][0, 0].numpy(), np.array([6000, 8000, 6000]) / 65535, rtol=1e-5)
+    assert all(c.cfa is None for c in cams) and imgs[0].shape == (3, H, W)
+    np.testing.assert_allclose(imgs[2][:, 0, 0].numpy(), np.array([6000, 8000, 6000]) / 65535, rtol=1e-5)
     rays = RayBatchSource.from_frames(cams, imgs)
     assert bool((rays.masks == 1).all()) and len(rays) == 3 * H * W

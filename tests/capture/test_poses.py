@@ -40,7 +40,7 @@ def test_sacre_coeur_registers_with_subpixel_error(shared, tmp_path):
 
 @pytest.fixture(scope="module")
 def simulated_burst(tmp_path_factory):
-    from rawfield.radiance.synthetic import write_tabletop_burst
+    from rawfield.sim.scenes import write_tabletop_burst
 
     folder = tmp_path_factory.mktemp("burst")
     _, cams, _ = write_tabletop_burst(folder, frames=10, width=320, height=240, iso=400)
@@ -148,11 +148,11 @@ def test_bracketed_burst_previews_match_and_register(tmp_path):
     shutter/ISO, previews are exposure-normalised (same brightness), and every frame registers."""
     from rawfield.capture.poses import make_previews
     from rawfield.imageio import read_image
-    from rawfield.radiance.synthetic import write_tabletop_burst
+    from rawfield.sim.scenes import write_tabletop_burst
 
     write_tabletop_burst(tmp_path / "raws", frames=8, iso=400, bracket=True)
     burst = Burst.from_folder(tmp_path / "raws")
-    np.testing.assert_allclose(burst.exposures, [1.0, 0.5] * 4, rtol=1e-3)
+    np.testing.assert_allclose(burst.gains, [1.0, 0.5] * 4, rtol=1e-3)
     previews = make_previews(burst, tmp_path / "prev")
     means = [read_image(p)[0].mean() for p in previews]
     assert max(means) / min(means) < 1.1  # without the normalisation every other frame is a stop darker

@@ -17,8 +17,8 @@ runner = CliRunner()
 
 @pytest.fixture
 def image(tmp_path):
-    from rawfield.capture.synthetic import reference_chart
     from rawfield.isp import encode, quantise
+    from rawfield.sim.charts import reference_chart
 
     path = tmp_path / "chart.png"
     write_image(path, quantise(encode(reference_chart(160, 240), "srgb"), 8).transpose(1, 2, 0))

@@ -11,8 +11,10 @@ import torch
 from rawfield.radiance import rawnerf_loss, volume_render
 from rawfield.radiance.cameras import Camera, bayer_mask, concentric_disc, pixel_rays, thin_lens
 from rawfield.radiance.encodings import FourierFeatures, HashGrid, PlaneLineGrid, PositionalEncoding
-from rawfield.radiance.fields import FastField, NeRFMLP
-from rawfield.radiance.samplers import OccupancyGrid, query, query_skipping, sample_pdf, stratified
+from rawfield.errors import UnknownMethodError
+from rawfield.radiance.fields import FIELDS, HashField, NeRFMLP, PlanesField, RadianceField, make_field
+from rawfield.radiance.model import RadianceModel, get_preset
+from rawfield.radiance.samplers import sample_pdf, stratified
 
 
 def test_volume_render_against_hand_computation():
@@ -51,25 +53,53 @@ def test_inverse_cdf_resampling_properties():
     assert float(r.min()) >= 0 and float(r.max()) <= 1
 
 
-def test_stratified_and_field_as_callable():
+class HalfSpace(RadianceField):
+    """Dense (σ = 10) for x < 0, empty elsewhere; records the points each branch sees."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: dict[str, list[int]] = {"density": [], "appearance": []}
+
+    def density(self, p):
+        self.seen["density"].append(p.shape[0])
+        return (p[:, 0] < 0).float() * 10, p[:, :1]  # the feature: x
+
+    def appearance(self, p, d, h):
+        self.seen["appearance"].append(p.shape[0])
+        assert h.shape == (p.shape[0], 1) and torch.equal(h[:, 0], p[:, 0])  # h follows its points
+        return torch.ones_like(p)
+
+
+def test_one_query_path_skips_empty_space_and_colours_only_dense_samples():
     near, far = torch.full((5,), 1.0), torch.full((5,), 3.0)
     t = stratified(near, far, 16, generator=torch.Generator().manual_seed(0))
     assert t.shape == (5, 17) and bool((t[:, 1:] >= t[:, :-1]).all()) and float(t.min()) >= 1 and float(t.max()) <= 3
-    calls = []
-
-    def field(p, d):  # any callable works
-        calls.append(p.shape)
-        return (p[:, 0] < 0).float() * 10, torch.ones_like(p)  # dense half-space, on grid-cell boundaries
-
+    aabb = torch.tensor([[-3.0] * 3, [3.0] * 3])
+    model = RadianceModel(get_preset("fast").replace(occupancy_resolution=16, occupancy_threshold=0.01), aabb)
+    field = HalfSpace()
     o = torch.tensor([[-2.0, 0.1, 0.1]]).expand(5, 3)
     d = torch.tensor([[1.0, 0, 0]]).expand(5, 3)
-    sigma, rgb = query(field, o, d, t)
-    assert sigma.shape == (5, 16) and calls == [(80, 3)]
-    grid = OccupancyGrid(torch.tensor([[-3.0] * 3, [3.0] * 3]), 16)
+    grid, model.grid = model.grid, None
+    sigma, rgb, n_all = model._query(field, o, d, t)
+    assert sigma.shape == (5, 16) and rgb.shape == (5, 16, 3) and n_all == 80 and field.seen["density"] == [80]
+    dense = int((sigma > 0).sum())
+    assert 0 < dense < 80 and field.seen["appearance"] == [dense]  # colour only where there is density
+    assert bool((rgb[sigma == 0] == 0).all())
+    model.grid = grid
     grid.update(field)
-    s2, _ = query_skipping(field, grid, o, d, t)
+    s2, rgb2, n_skip = model._query(field, o, d, t)
     torch.testing.assert_close(s2, sigma)  # skipping empty cells changes nothing
-    assert calls[-1][0] < 80  # and queries fewer points
+    torch.testing.assert_close(rgb2, rgb)
+    assert n_skip < 80 and field.seen["density"][-1] == n_skip  # and queries fewer points
+
+
+def test_field_registry_and_unknown_name():
+    aabb = torch.tensor([[-1.0] * 3, [1.0] * 3])
+    assert set(FIELDS) == {"planes", "hash", "mlp"}
+    assert isinstance(make_field("planes", aabb, resolution=8), PlanesField)
+    assert isinstance(make_field("fast", aabb, resolution=8), PlanesField)  # run folders of 0.1
+    with pytest.raises(UnknownMethodError, match="hash, mlp, planes"):
+        make_field("nerfacto", aabb)
 
 
 def test_rawnerf_loss_reference_and_mask():
@@ -90,10 +120,15 @@ def test_encodings_and_fields_shapes(rng):
     assert HashGrid(levels=4, features=2, log2_size=10, base=4, finest=32)(x).shape == (50, 8)
     assert PlaneLineGrid(16, 4)(x).shape == (50, 12)
     aabb = torch.tensor([[-1.0] * 3, [1.0] * 3])
-    for f in (FastField(aabb, resolution=16), FastField(aabb, "hash", resolution=16), NeRFMLP(aabb, depth=4, width=32)):
+    for f in (PlanesField(aabb, resolution=16), HashField(aabb, resolution=16), NeRFMLP(aabb, depth=4, width=32)):
+        dirs = torch.nn.functional.normalize(x, dim=-1)
         with torch.no_grad():
-            s, c = f(x, torch.nn.functional.normalize(x, dim=-1))
+            s, c = f(x, dirs)
+            s2, h = f.density(x)
+            c2 = f.appearance(x[:7], dirs[:7], None if h is None else h[:7])  # a subset, as renderers ask
         assert s.shape == (50,) and c.shape == (50, 3) and float(s.min()) >= 0 and float(c.min()) > 0
+        torch.testing.assert_close(s2, s)
+        torch.testing.assert_close(c2, c[:7])
 
 
 def test_plane_line_resample_keeps_the_function():

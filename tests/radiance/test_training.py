@@ -10,9 +10,10 @@ from torch import nn
 
 from rawfield.isp.noise import NoiseModel
 from rawfield.radiance import RayBatchSource, Trainer, get_preset, reexpose, render_view
-from rawfield.radiance.losses import psnr
-from rawfield.radiance.render import autofocus
-from rawfield.radiance.synthetic import Spheres, orbit_cameras, render_truth
+from rawfield.metrics import psnr
+from rawfield.radiance.views import autofocus
+from rawfield.sim.scenes import render_truth
+from spheres import Spheres, orbit_cameras
 
 SCENE = Spheres()
 
@@ -21,8 +22,7 @@ def noisy_frames(n: int, size: int, cfa: str | None = "RGGB", seed: int = 0):
     cams = orbit_cameras(n, size=size, cfa=cfa)
     noise = NoiseModel(shot=[1e-4] * 3, read=[1e-6] * 3)
     g = torch.Generator().manual_seed(seed)
-    imgs = [noise.sample(render_truth(SCENE, c)[0].permute(2, 0, 1).contiguous(), generator=g).permute(1, 2, 0)
-            for c in cams]
+    imgs = [noise.sample(render_truth(SCENE, c)[0], generator=g) for c in cams]
     return cams, imgs
 
 
@@ -70,14 +70,14 @@ class AnalyticModel(nn.Module):
         self.dummy = nn.Parameter(torch.zeros(1))
 
     def render_rays(self, o, d, **kw):
-        c, t = SCENE.trace(o, d)
+        c, t = SCENE.trace(o, d)  # (R, 3) colours along the rays
         return {"rgb": c, "depth": torch.where(torch.isfinite(t), t, torch.full_like(t, 10.0)),
                 "acc": torch.isfinite(t).float()}
 
 
 def _edge_energy(img: torch.Tensor, region: tuple[slice, slice]) -> float:
     """Sum of squared horizontal differences: blur spreads an edge, which lowers this."""
-    g = img[..., 1]
+    g = img[1]  # green, (H, W)
     gx = (g[:, 1:] - g[:, :-1])[region[0], region[1]]
     return float((gx**2).sum())
 
@@ -98,12 +98,12 @@ def test_refocus_keeps_the_focus_plane_sharp_and_blurs_the_rest():
     assert _edge_energy(near["rgb"], centre) > 1.5 * _edge_energy(far["rgb"], centre)
     # on the sphere's face near the focus point, the refocused render matches the sharp one
     face = (slice(28, 36), slice(28, 36))
-    err_near = float((near["rgb"] - pinhole["rgb"])[face].abs().mean())
-    err_far = float((far["rgb"] - pinhole["rgb"])[face].abs().mean())
+    err_near = float((near["rgb"] - pinhole["rgb"])[:, face[0], face[1]].abs().mean())
+    err_far = float((far["rgb"] - pinhole["rgb"])[:, face[0], face[1]].abs().mean())
     assert err_near < err_far / 3
 
 
 def test_reexposure_is_linear():
-    x = torch.rand(4, 4, 3)
+    x = torch.rand(3, 4, 4)
     torch.testing.assert_close(reexpose(x, 1.0), 2 * x)
     torch.testing.assert_close(reexpose(reexpose(x, 1.5), -1.5), x)

@@ -11,7 +11,7 @@ from rawfield.calibration.noise import calibrate_files, fit_burst
 from rawfield.capture import write_dng
 from rawfield.errors import CalibrationError, InvalidInputError
 from rawfield.isp.noise import NoiseModel, anscombe, inverse_anscombe
-from rawfield.isp.simulate import Camera, CaptureSettings, Scene, simulate_capture
+from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, simulate_capture
 
 MODEL = NoiseModel(shot=[1e-3] * 3, read=[1e-6] * 3, row=1e-7, prnu=0.01, dsnu=1e-4, bits=12)
 
@@ -46,7 +46,7 @@ def test_anscombe_extremes():
 
 def test_simulator_on_black_and_blinding_scenes():
     for level in (0.0, 1e3):
-        cap = simulate_capture(Scene(torch.full((3, 16, 16), level)), Camera(), CaptureSettings(iso=6400))
+        cap = simulate_capture(Scene(torch.full((3, 16, 16), level)), Sensor(), CaptureSettings(iso=6400))
         assert cap.counts.dtype == np.uint16 and cap.counts.max() <= 16383
     with pytest.raises(InvalidInputError, match="NaN"):
         simulate_capture(Scene(torch.full((3, 4, 4), float("inf"))))

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from rawfield.radiance import noise_nll_loss, rawnerf_loss, volume_render
-from rawfield.radiance.fields import FastField, hdr_activation
+from rawfield.radiance.fields import PlanesField, hdr_activation
 from rawfield.radiance.samplers import sample_pdf
 
 
@@ -52,7 +52,7 @@ def test_losses_on_black_saturated_and_zero_targets(target):
 
 @pytest.mark.parametrize("dtype", [torch.bfloat16, torch.float16])
 def test_field_under_autocast(dtype):
-    f = FastField(torch.tensor([[-1.0] * 3, [1.0] * 3]), resolution=16)
+    f = PlanesField(torch.tensor([[-1.0] * 3, [1.0] * 3]), resolution=16)
     x = torch.rand(64, 3) * 2 - 1
     with torch.autocast("cpu", dtype=dtype):
         sigma, rgb = f(x, torch.nn.functional.normalize(x, dim=-1))

@@ -1,4 +1,7 @@
-"""Rendering trained models: novel views (linear HDR + depth), re-exposure, thin-lens refocus.
+"""Views of a trained model: novel views (linear HDR + depth), re-exposure, thin-lens refocus.
+
+Images are ``(3, H, W)`` linear (camera raw space of the training data), depth and coverage
+``(H, W)``; EV is in stops (``reexpose``), a linear factor is a gain.
 
 Re-exposure is exact in linear light and needs no re-render: ``img · 2^EV``. Refocus traces N
 lens samples per pixel (concentric-disc stratified) through a thin lens of ``aperture_radius``
@@ -16,7 +19,9 @@ from rawfield.radiance.cameras import Camera, concentric_disc, pixel_rays, thin_
 @torch.no_grad()
 def render_view(model, cam: Camera, *, aperture_radius: float = 0.0, focus_distance: float | None = None,
                 lens_samples: int = 8, chunk: int = 8192, seed: int = 0) -> dict[str, torch.Tensor]:
-    """``rgb (H, W, 3)`` linear HDR, ``depth (H, W)`` (along the ray), ``acc (H, W)``."""
+    """Render camera ``cam`` → ``rgb (3, H, W)`` linear HDR, ``depth (H, W)`` (along the ray),
+    ``acc (H, W)``; ``aperture_radius`` > 0 averages ``lens_samples`` thin-lens passes focused at
+    ``focus_distance`` (scene units along the optical axis)."""
     model.eval()
     ys, xs = torch.meshgrid(torch.arange(cam.height), torch.arange(cam.width), indexing="ij")
     ys, xs = ys.reshape(-1), xs.reshape(-1)
@@ -37,7 +42,7 @@ def render_view(model, cam: Camera, *, aperture_radius: float = 0.0, focus_dista
             depth[s : s + chunk] += out["depth"].cpu() / passes
             acc[s : s + chunk] += out["acc"].cpu() / passes
     h, w = cam.height, cam.width
-    return {"rgb": acc_rgb.reshape(h, w, 3), "depth": depth.reshape(h, w), "acc": acc.reshape(h, w)}
+    return {"rgb": acc_rgb.T.reshape(3, h, w).contiguous(), "depth": depth.reshape(h, w), "acc": acc.reshape(h, w)}
 
 
 def aperture_radius(f_number: float, focal_length: float) -> float:
@@ -63,12 +68,13 @@ def autofocus(depth: torch.Tensor, cam: Camera, pixel: tuple[int, int], window: 
 
 
 def write_exr(path, rgb: torch.Tensor, depth: torch.Tensor | None = None):
-    """Linear float EXR (RGB, plus a Z channel when ``depth`` is given), atomic."""
+    """Linear float EXR of ``rgb (3, H, W)`` in Rec.709/sRGB primaries (plus a Z channel from
+    ``depth (H, W)``), atomic."""
     import numpy as np
 
     from rawfield.imageio import write_image
 
-    img = rgb.numpy().astype(np.float32)
+    img = rgb.permute(1, 2, 0).numpy().astype(np.float32)
     if depth is not None:
         img = np.concatenate([img, depth.numpy()[..., None].astype(np.float32)], -1)
     return write_image(path, img, attributes={"chromaticities": [0.64, 0.33, 0.3, 0.6, 0.15, 0.06, 0.3127, 0.329]})

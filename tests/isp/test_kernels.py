@@ -7,8 +7,7 @@ import pytest
 
 from rawfield.capture import read_bayer_array, read_raw
 from rawfield.errors import ConfigError, UnknownMethodError
-from rawfield.isp import develop, get_preset
-from rawfield.isp import fast as fast_mod
+from rawfield.isp import develop, get_preset, kernels
 from rawfield.isp.display import apply_view, list_views
 
 ACES = "ACES 2.0 - SDR 100 nits (Rec.709)"
@@ -53,13 +52,13 @@ def test_numba_menon_matches_torch_menon(shared, cfa, refining):
 
     cfa_img = read_image(shared("demosaic", "lighthouse", f"Lighthouse_CFA_{cfa}.exr"), float32=True)[0][..., 0]
     ref = menon2007(torch.from_numpy(np.ascontiguousarray(cfa_img))[None], cfa, refining=refining).numpy()
-    ours = np.stack(fast_mod.menon_planes(cfa_img, cfa, refining))
+    ours = np.stack(kernels.menon_planes(cfa_img, cfa, refining))
     assert np.abs(ours - ref).max() < 1e-4
 
 
 def test_fast_path_only_where_it_is_exact(synthetic_dng, monkeypatch):
     calls = []
-    monkeypatch.setattr(fast_mod, "fused_bilinear", lambda *a, **k: calls.append(1) or (_ for _ in ()).throw(
+    monkeypatch.setitem(kernels.KERNELS, "bilinear", lambda *a, **k: calls.append(1) or (_ for _ in ()).throw(
         AssertionError("fused path must not run")))
     raw = read_raw(synthetic_dng())
     develop(raw, demosaic="malvar2004")

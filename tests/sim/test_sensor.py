@@ -8,10 +8,10 @@ import rawpy
 import torch
 
 from rawfield.capture import read_raw
-from rawfield.capture.synthetic import reference_chart, write_capture
-from rawfield.isp import simulate as sim
 from rawfield.isp.noise import NoiseModel
-from rawfield.isp.simulate import Camera, CaptureSettings, Scene, plan, simulate_capture
+from rawfield.sim import sensor as sim
+from rawfield.sim.charts import reference_chart
+from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, plan, simulate_capture, write_capture
 
 QUIET = NoiseModel(shot=[0.0] * 3, read=[0.0] * 3)
 
@@ -22,7 +22,7 @@ def chart_scene():
 
 
 def test_flat_pinhole_still_scene_plans_the_minimum(chart_scene):
-    cam = Camera(noise=QUIET)
+    cam = Sensor(noise=QUIET)
     assert plan(chart_scene, cam, CaptureSettings()) == ["camera_colour", "mosaic", "noise:clip", "quantise"]
     flat_in_focus = Scene(chart_scene.radiance, depth=torch.full((60, 90), 2.0))
     st = CaptureSettings(f_number=2.0, focus_distance=2.0)
@@ -36,14 +36,14 @@ def test_skipped_effects_are_never_called(chart_scene, monkeypatch):
     for name in list(sim.EFFECTS):
         fn = sim.EFFECTS[name]
         monkeypatch.setitem(sim.EFFECTS, name, (lambda n, f: lambda x, ctx: called.append(n) or f(x, ctx))(name, fn))
-    simulate_capture(chart_scene, Camera(noise=QUIET), CaptureSettings())
+    simulate_capture(chart_scene, Sensor(noise=QUIET), CaptureSettings())
     assert called == ["camera_colour", "mosaic", "noise:clip"]
     for skipped in ("exposure", "defocus", "motion_blur", "vignetting", "noise:shot", "noise:read", "noise:row"):
         assert skipped not in called
 
 
 EVERY = dict(
-    camera=Camera(noise=NoiseModel(shot=[2e-4] * 3, read=[1e-5] * 3, row=1e-6, prnu=0.01, dsnu=1e-4),
+    camera=Sensor(noise=NoiseModel(shot=[2e-4] * 3, read=[1e-5] * 3, row=1e-6, prnu=0.01, dsnu=1e-4),
                   vignetting=(-0.3, 0.0), focal_length_mm=10.0),
     settings=CaptureSettings(shutter=1 / 50, iso=200, f_number=1.4, focus_distance=1.0, motion=(3.0, 1.0), seed=4),
 )
@@ -68,7 +68,7 @@ def test_defocus_blurs_off_the_focus_plane(chart_scene):
     near, far = torch.full((60, 45), 1.0), torch.full((60, 45), 6.0)
     scene = Scene(chart_scene.radiance, depth=torch.cat([near, far], 1))
     st = CaptureSettings(f_number=1.4, focus_distance=1.0)
-    cam = Camera(noise=QUIET, focal_length_mm=10.0)  # blur circle of the far half: ~10 px
+    cam = Sensor(noise=QUIET, focal_length_mm=10.0)  # blur circle of the far half: ~10 px
     assert float(sim.circle_of_confusion_px(torch.tensor([6.0]), cam, st)) == pytest.approx(10.0, rel=0.05)
     sharp = simulate_capture(Scene(chart_scene.radiance), cam, CaptureSettings(), normalised=True)
     out = simulate_capture(scene, cam, st, normalised=True)
@@ -77,14 +77,14 @@ def test_defocus_blurs_off_the_focus_plane(chart_scene):
 
 
 def test_exposure_iso_and_noise_scaling():
-    cam = Camera(noise=NoiseModel(shot=[1e-4] * 3, read=[1e-6] * 3))
+    cam = Sensor(noise=NoiseModel(shot=[1e-4] * 3, read=[1e-6] * 3))
     m = sim.noise_at_iso(cam, CaptureSettings(iso=400))
     assert m.shot == pytest.approx((4e-4,) * 3) and m.read == pytest.approx((1.6e-5,) * 3)
     assert sim.exposure_gain(cam, CaptureSettings(shutter=1 / 50, iso=200)) == pytest.approx(4.0)
 
 
 def test_dng_burst_reads_back_with_rawpy(tmp_path, chart_scene):
-    cam = Camera(cfa="GRBG", black_level=256, white_level=4095, noise=NoiseModel(shot=[3e-4] * 3, read=[2e-5] * 3))
+    cam = Sensor(cfa="GRBG", black_level=256, white_level=4095, noise=NoiseModel(shot=[3e-4] * 3, read=[2e-5] * 3))
     files = []
     for i in range(3):
         st = CaptureSettings(shutter=1 / 30, iso=800, seed=i)

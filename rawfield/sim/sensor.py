@@ -1,8 +1,10 @@
-"""Capture simulation that computes only the effects a scene calls for.
+"""The sensor capture model: scene radiance → the raw a camera records, computing only the effects
+a scene calls for.
 
-``simulate_capture(scene, camera, settings)`` turns linear scene radiance into the raw a camera
-records. :func:`plan` lists the effects that will run; an effect whose parameters make it a no-op
-is left out of the plan and its function (in :data:`EFFECTS`) is never called:
+``simulate_capture(scene, sensor, settings)`` turns linear scene radiance into the raw a
+:class:`Sensor` records (:func:`write_capture` stores it as a DNG). :func:`plan` lists the effects
+that will run; an effect whose parameters make it a no-op is left out of the plan and its function
+(in :data:`EFFECTS`) is never called:
 
 ==============  ======================================================  ============================
 effect          runs when                                               model
@@ -34,7 +36,6 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from rawfield.errors import InvalidInputError
 from rawfield.isp.cfa import check_cfa, mosaic
@@ -66,8 +67,9 @@ class Scene:
 
 
 @dataclass
-class Camera:
-    """The simulated sensor and lens. ``noise`` is at base ISO, normalised units."""
+class Sensor:
+    """The simulated sensor and lens (a :class:`rawfield.radiance.cameras.Camera` is a pose, this is
+    the hardware). ``noise`` is at base ISO, normalised units."""
 
     xyz_to_camera: np.ndarray = field(default_factory=lambda: DEFAULT_XYZ_TO_CAMERA.copy())
     cfa: str | None = "RGGB"
@@ -125,11 +127,11 @@ class Capture:
     plan: list[str]
 
 
-def exposure_gain(camera: Camera, settings: CaptureSettings) -> float:
+def exposure_gain(camera: Sensor, settings: CaptureSettings) -> float:
     return settings.shutter / settings.reference_shutter * settings.iso / camera.base_iso
 
 
-def circle_of_confusion_px(depth: torch.Tensor, camera: Camera, settings: CaptureSettings) -> torch.Tensor:
+def circle_of_confusion_px(depth: torch.Tensor, camera: Sensor, settings: CaptureSettings) -> torch.Tensor:
     """Thin-lens blur-circle diameter in pixels for each depth (metres); 0 for a pinhole."""
     if settings.f_number is None:
         return torch.zeros_like(depth)
@@ -142,7 +144,7 @@ def circle_of_confusion_px(depth: torch.Tensor, camera: Camera, settings: Captur
     return c / (camera.pixel_pitch_um * 1e-6)
 
 
-def plan(scene: Scene, camera: Camera, settings: CaptureSettings) -> list[str]:
+def plan(scene: Scene, camera: Sensor, settings: CaptureSettings) -> list[str]:
     """The effects :func:`simulate_capture` will run, in order (see module doc)."""
     out: list[str] = []
     if abs(exposure_gain(camera, settings) - 1.0) > 1e-12:
@@ -163,7 +165,7 @@ def plan(scene: Scene, camera: Camera, settings: CaptureSettings) -> list[str]:
     return out
 
 
-def noise_at_iso(camera: Camera, settings: CaptureSettings) -> NoiseModel:
+def noise_at_iso(camera: Sensor, settings: CaptureSettings) -> NoiseModel:
     """The camera's noise after the ISO gain (:meth:`NoiseModel.scaled`)."""
     return camera.noise.scaled(settings.iso / camera.base_iso)
 
@@ -183,11 +185,13 @@ def _disc(diameter: float) -> torch.Tensor:
 
 
 def _blur(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """``(C, H, W)`` convolved with the normalised kernel ``k (kh, kw)`` (kornia ``filter2d``,
+    mirrored borders; replicated where the kernel outgrows the image)."""
+    import kornia
+
     ph, pw = k.shape[0] // 2, k.shape[1] // 2
-    c = x.shape[0]
     mode = "reflect" if ph < x.shape[-2] and pw < x.shape[-1] else "replicate"
-    xp = F.pad(x[None], (pw, pw, ph, ph), mode=mode)
-    return F.conv2d(xp, k.to(x)[None, None].expand(c, 1, *k.shape), groups=c)[0]
+    return kornia.filters.filter2d(x[None], k.to(x)[None], border_type=mode)[0]
 
 
 def _defocus(x: torch.Tensor, ctx: dict[str, Any]) -> torch.Tensor:
@@ -266,14 +270,14 @@ EFFECTS: dict[str, Callable[[torch.Tensor, dict[str, Any]], torch.Tensor]] = {
 }
 
 
-def simulate_capture(scene: Scene, camera: Camera | None = None, settings: CaptureSettings | None = None,
+def simulate_capture(scene: Scene, camera: Sensor | None = None, settings: CaptureSettings | None = None,
                      *, normalised: bool = False) -> Capture:
     """Simulate one raw frame of ``scene`` (see module doc); only :func:`plan`'s effects run.
 
     Returns a :class:`Capture` whose ``counts`` are uint16 raw counts (``black + x·(white − black)``,
     clipped), or, with ``normalised=True``, the float normalised raw before quantisation to counts.
     """
-    camera = camera or Camera()
+    camera = camera or Sensor()
     settings = settings or CaptureSettings()
     if scene.radiance.ndim != 3 or scene.radiance.shape[0] != 3:
         raise InvalidInputError(f"scene radiance must be (3, H, W), got {tuple(scene.radiance.shape)}")
@@ -293,3 +297,18 @@ def simulate_capture(scene: Scene, camera: Camera | None = None, settings: Captu
         c = torch.round(c).clamp(0, 65535).to(torch.int32).numpy().astype(np.uint16)
         counts = c[0] if camera.cfa is not None else np.ascontiguousarray(c.transpose(1, 2, 0))
     return Capture(counts=counts, neutral=ctx["neutral"], noise=noise, settings=settings, plan=steps)
+
+
+def write_capture(path, capture: Capture, sensor: Sensor, **dng_kw):
+    """Write a :class:`Capture` as a DNG with the tags a reader needs: CFA, black/white level,
+    AsShotNeutral, D65 ColorMatrix, NoiseProfile (the noise at this ISO), exposure time, ISO and
+    f-number (:func:`rawfield.capture.dng.write_dng`). Returns the path."""
+    from rawfield.capture.dng import write_dng
+
+    st = capture.settings
+    return write_dng(path, capture.counts, cfa=sensor.cfa, black_level=sensor.black_level,
+                     white_level=sensor.white_level, as_shot_neutral=capture.neutral,
+                     color_matrix=sensor.xyz_to_camera, calibration_illuminant=21,
+                     noise_profile=list(zip(capture.noise.shot, capture.noise.read, strict=True)),
+                     exposure_time=st.shutter, iso=st.iso, f_number=st.f_number,
+                     focal_length=sensor.focal_length_mm, make=sensor.make, model=sensor.model, **dng_kw)

@@ -1,5 +1,7 @@
-"""A tiny analytic scene for tests and demos: emissive coloured spheres in front of a backdrop,
-rendered exactly by ray–sphere intersection (so renders have a ground truth, depth included)."""
+"""Analytic scenes rendered exactly by ray intersection (so renders have a ground truth, depth
+included): :class:`Tabletop`, the demo's textured still life, its handheld :func:`arc_cameras`, and
+:func:`write_tabletop_burst`, a simulated raw burst of it. A scene is anything with
+``trace(origins (R, 3), dirs (R, 3)) -> (colour (R, 3), depth (R,))``; :func:`render_truth` images it."""
 
 from __future__ import annotations
 
@@ -12,60 +14,12 @@ import torch.nn.functional as F
 from rawfield.radiance.cameras import Camera, pixel_rays
 
 
-@dataclass
-class Spheres:
-    centres: list[tuple[float, float, float]] = field(default_factory=lambda: [(0.0, 0.0, 0.0), (0.7, 0.2, -0.3),
-                                                                              (-0.6, -0.2, 0.4)])
-    radii: list[float] = field(default_factory=lambda: [0.5, 0.3, 0.3])
-    colours: list[tuple[float, float, float]] = field(default_factory=lambda: [(0.8, 0.3, 0.1), (0.1, 0.6, 0.2),
-                                                                              (0.15, 0.25, 0.9)])
-    background: tuple[float, float, float] = (0.05, 0.05, 0.05)
-
-    @property
-    def aabb(self) -> torch.Tensor:
-        return torch.tensor([[-1.2, -1.2, -1.2], [1.2, 1.2, 1.2]])
-
-    def trace(self, origins: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Colour ``(R, 3)`` and depth ``(R,)`` (inf for the backdrop) along unit rays. Sphere
-        shading: colour × (0.6 + 0.4·cos(normal, −dir)) so that shapes read in the images."""
-        best = torch.full(origins.shape[:1], float("inf"))
-        colour = torch.tensor(self.background).expand(origins.shape[0], 3).clone()
-        for c, r, col in zip(self.centres, self.radii, self.colours, strict=True):
-            oc = origins - torch.tensor(c)
-            b = (oc * dirs).sum(-1)
-            disc = b * b - ((oc * oc).sum(-1) - r * r)
-            t = -b - torch.sqrt(disc.clamp_min(0))
-            hit = (disc > 0) & (t > 0) & (t < best)
-            n = (oc + dirs * t[:, None]) / r
-            shade = 0.6 + 0.4 * (-(n * dirs).sum(-1)).clamp(0, 1)
-            colour = torch.where(hit[:, None], torch.tensor(col) * shade[:, None], colour)
-            best = torch.where(hit, t, best)
-        return colour, best
-
-
-def orbit_cameras(n: int, size: int = 32, radius: float = 3.0, fov_deg: float = 45.0, elevation: float = 0.3,
-                  cfa: str | None = "RGGB", seed: int = 0) -> list[Camera]:
-    """``n`` cameras on a circle around the origin, looking at it (OpenCV convention)."""
-    cams = []
-    f = 0.5 * size / np.tan(np.radians(fov_deg) / 2)
-    for i in range(n):
-        a = 2 * np.pi * i / n + 0.1 * seed
-        pos = np.array([radius * np.cos(a), elevation * radius * np.sin(2 * a) * 0.3 + elevation, radius * np.sin(a)])
-        fwd = -pos / np.linalg.norm(pos)
-        right = np.cross(fwd, [0.0, -1.0, 0.0])
-        right /= np.linalg.norm(right)
-        down = np.cross(fwd, right)
-        c2w = np.stack([right, down, fwd, pos], 1)
-        cams.append(Camera(size, size, f, f, size / 2, size / 2, c2w, cfa=cfa))
-    return cams
-
-
-def render_truth(scene: Spheres, cam: Camera) -> tuple[torch.Tensor, torch.Tensor]:
-    """Exact image ``(H, W, 3)`` and depth ``(H, W)`` of a camera."""
+def render_truth(scene, cam: Camera) -> tuple[torch.Tensor, torch.Tensor]:
+    """Exact linear image ``(3, H, W)`` and depth ``(H, W)`` (inf where nothing is hit) of a camera."""
     ys, xs = torch.meshgrid(torch.arange(cam.height), torch.arange(cam.width), indexing="ij")
     o, d = pixel_rays(cam, ys.reshape(-1), xs.reshape(-1))
     c, t = scene.trace(o, d)
-    return c.reshape(cam.height, cam.width, 3), t.reshape(cam.height, cam.width)
+    return c.T.reshape(3, cam.height, cam.width).contiguous(), t.reshape(cam.height, cam.width)
 
 
 @dataclass
@@ -147,23 +101,21 @@ def write_tabletop_burst(outdir, *, frames: int = 16, width: int = 320, height: 
     most 100° in all) and write it as
     DNGs ``outdir/frame_NNN.dng`` (the project's noise model at ``iso``; ``shutter`` default keeps
     the scene at the reference brightness, ``bracket`` alternates it with one stop less).
-    Returns ``(paths, cameras, clean)`` — the true cameras and clean linear renders ``(H, W, 3)``."""
+    Returns ``(paths, cameras, clean)`` — the true cameras and clean linear renders ``(3, H, W)``."""
     from pathlib import Path
 
-    from rawfield.capture.synthetic import write_capture
-    from rawfield.isp.simulate import Camera as SensorCamera
-    from rawfield.isp.simulate import CaptureSettings, Scene, simulate_capture
+    from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, simulate_capture, write_capture
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     scene, cams = Tabletop(seed=seed), arc_cameras(frames, width, height, arc_deg=min(100.0, 6.0 * frames))
-    sensor = SensorCamera()
+    sensor = Sensor()
     base = shutter or (1 / 100) * sensor.base_iso / iso
     paths, clean = [], []
     for i, cam in enumerate(cams):
         img, _ = render_truth(scene, cam)
         st = CaptureSettings(shutter=base / (2 if bracket and i % 2 else 1), iso=iso, seed=seed * 1000 + i)
-        cap = simulate_capture(Scene(img.permute(2, 0, 1).contiguous()), sensor, st)
+        cap = simulate_capture(Scene(img), sensor, st)
         paths.append(write_capture(outdir / f"frame_{i:03d}.dng", cap, sensor,
                                    datetime=f"2026:01:01 12:00:{i:02d}" if i < 60 else None))
         clean.append(img)

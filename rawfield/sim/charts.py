@@ -1,4 +1,4 @@
-"""Synthetic captures the project makes itself: a test chart scene and DNGs of it.
+"""Charts the project makes itself: a ColorChecker + ramp + zone-plate scene and DNGs of it.
 
 Used by ``rawfield demo`` and by the tests, so that everything runs on a machine without
 ``../shared/data``. The chart holds the 24 ColorChecker patches (colour-science's
@@ -14,8 +14,7 @@ import numpy as np
 import torch
 
 from rawfield import _lazy
-from rawfield.capture.dng import write_dng
-from rawfield.isp.simulate import DEFAULT_XYZ_TO_CAMERA
+from rawfield.sim.sensor import DEFAULT_XYZ_TO_CAMERA, CaptureSettings, Scene, Sensor, simulate_capture, write_capture
 
 
 def colorchecker_linear_srgb() -> np.ndarray:
@@ -47,19 +46,6 @@ def reference_chart(height: int = 400, width: int = 600) -> torch.Tensor:
     return img
 
 
-def write_capture(path: str | Path, capture, camera, **dng_kw) -> Path:
-    """Write a :class:`rawfield.isp.simulate.Capture` as a DNG with the tags a reader needs:
-    CFA, black/white level, AsShotNeutral, D65 ColorMatrix, NoiseProfile (the noise at this ISO),
-    exposure time, ISO and f-number."""
-    st = capture.settings
-    return write_dng(path, capture.counts, cfa=camera.cfa, black_level=camera.black_level,
-                     white_level=camera.white_level, as_shot_neutral=capture.neutral,
-                     color_matrix=camera.xyz_to_camera, calibration_illuminant=21,
-                     noise_profile=list(zip(capture.noise.shot, capture.noise.read, strict=True)),
-                     exposure_time=st.shutter, iso=st.iso, f_number=st.f_number,
-                     focal_length=camera.focal_length_mm, make=camera.make, model=camera.model, **dng_kw)
-
-
 def write_synthetic_dng(path: str | Path, scene: torch.Tensor | None = None, *, cfa: str = "RGGB",
                         xyz_to_camera: np.ndarray = DEFAULT_XYZ_TO_CAMERA, ev: float = -0.5,
                         black_level: int = 512, white_level: int = 16383, read_noise: float = 2e-5,
@@ -68,30 +54,10 @@ def write_synthetic_dng(path: str | Path, scene: torch.Tensor | None = None, *, 
     stops under the reference exposure, with Poisson-Gaussian noise (variance ``shot·x + read``,
     Foi 2008), and write it as a 14-bit DNG whose as-shot develop reproduces the scene."""
     from rawfield.isp.noise import NoiseModel
-    from rawfield.isp.simulate import Camera, CaptureSettings, Scene, simulate_capture
 
     scene = reference_chart() if scene is None else scene
-    camera = Camera(xyz_to_camera=xyz_to_camera, cfa=cfa, black_level=black_level, white_level=white_level,
+    camera = Sensor(xyz_to_camera=xyz_to_camera, cfa=cfa, black_level=black_level, white_level=white_level,
                     noise=NoiseModel(shot=[shot_noise] * 3, read=[read_noise] * 3), base_iso=iso,
                     make=dng_kw.pop("make", "rawfield"), model=dng_kw.pop("model", "Synthetic"))
     settings = CaptureSettings(shutter=2.0**ev / 100, iso=iso, reference_shutter=1 / 100, seed=seed)
     return write_capture(path, simulate_capture(Scene(scene), camera, settings), camera, **dng_kw)
-
-
-def simulate_burst(views, outdir: str | Path, camera, settings, *, frames: int = 1) -> list[Path]:
-    """Write DNGs of scene ``views`` (:class:`rawfield.capture.scenes.SceneView`): one frame per view
-    of a multi-view set, or ``frames`` frames (new noise each, seeds ``settings.seed + i``) of a
-    single view. Files are ``outdir/<view>_<i>.dng`` in capture order."""
-    import dataclasses
-
-    from rawfield.isp.simulate import Scene, simulate_capture
-
-    outdir = Path(outdir)
-    jobs = [(v, i) for v in views for i in range(frames if len(views) == 1 else 1)]
-    paths = []
-    for n, (view, i) in enumerate(jobs):
-        st = dataclasses.replace(settings, seed=settings.seed + n)
-        cap = simulate_capture(Scene(view.radiance), camera, st)
-        name = f"{view.name}_{i:03d}.dng" if len(views) == 1 else f"{n:03d}_{view.name}.dng"
-        paths.append(write_capture(outdir / name, cap, camera))
-    return paths

@@ -1,4 +1,5 @@
-"""Scenes to simulate captures of: a single image, or a multi-view set (NeRF ``transforms_*.json``).
+"""Sources for ``rawfield simulate``: a single image, or a multi-view set (NeRF ``transforms_*.json``),
+and :func:`simulate_burst`, which writes DNG bursts of them.
 
 Images are read with OpenImageIO; 8/16-bit files are taken as sRGB-encoded and decoded to linear,
 float files (EXR) as linear. RGBA images are alpha-composited over ``background`` in linear light.
@@ -6,7 +7,7 @@ float files (EXR) as linear. RGBA images are alpha-composited over ``background`
 
 from __future__ import annotations
 
-import json
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,17 +16,18 @@ import torch
 import torch.nn.functional as F
 
 from rawfield.errors import InvalidInputError
+from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, simulate_capture, write_capture
 
 
 @dataclass
 class SceneView:
-    """One view: linear sRGB radiance ``(3, H, W)``, its name, and (multi-view sets) the
-    camera-to-world matrix and horizontal field of view from the transforms file."""
+    """One view: linear sRGB radiance ``(3, H, W)``, its name, and (multi-view sets) its camera
+    from the transforms file: ``width height fx fy cx cy`` (pixels, at ``radiance``'s size),
+    ``c2w (3, 4)`` OpenCV and ``distortion``, as :meth:`rawfield.capture.poses.Poses.camera` gives."""
 
     name: str
     radiance: torch.Tensor
-    camera_to_world: np.ndarray | None = None
-    fov_x: float | None = None
+    camera: dict | None = None
 
 
 def load_image(path: str | Path, *, background: float = 1.0, max_size: int | None = None) -> torch.Tensor:
@@ -58,26 +60,39 @@ def load_image(path: str | Path, *, background: float = 1.0, max_size: int | Non
 def load_scene(path: str | Path, *, frames: int | None = None, background: float = 1.0,
                max_size: int | None = None) -> list[SceneView]:
     """An image file → one view; a folder with ``transforms*.json`` (or that file) → its views in
-    order (missing images are skipped); at most ``frames`` views."""
+    order (missing images skipped; parsed by :func:`rawfield.capture.poses.read_transforms`), at
+    most ``frames`` views."""
+    from rawfield.capture.poses.formats import read_transforms
+
     path = Path(path)
     if path.is_file() and path.suffix.lower() != ".json":
         return [SceneView(path.stem, load_image(path, background=background, max_size=max_size))]
-    tf = path if path.is_file() else next(iter(sorted(path.glob("transforms*.json"))), None)
-    if tf is None:
+    if path.is_dir() and not list(path.glob("transforms*.json")):
         raise InvalidInputError("not an image and no transforms*.json in the folder", path=path,
                                 hint="give an image file or a NeRF-style scene folder")
-    meta = json.loads(tf.read_text())
+    _, records = read_transforms(path)
     views = []
-    for fr in meta.get("frames", []):
-        img = (tf.parent / fr["file_path"])
-        if img.suffix == "":
-            img = img.with_suffix(".png")
-        if not img.is_file():
-            continue
-        views.append(SceneView(img.stem, load_image(img, background=background, max_size=max_size),
-                               np.asarray(fr.get("transform_matrix"), dtype=np.float64), meta.get("camera_angle_x")))
-        if frames is not None and len(views) >= frames:
-            break
-    if not views:
-        raise InvalidInputError("the transforms file lists no existing images", path=tf)
+    for fr in records[:frames]:
+        img = load_image(fr["image"], background=background, max_size=max_size)
+        h, w = img.shape[-2:]
+        sx, sy = w / fr["width"], h / fr["height"]
+        cam = {"width": w, "height": h, "fx": fr["fx"] * sx, "fy": fr["fy"] * sy, "cx": fr["cx"] * sx,
+               "cy": fr["cy"] * sy, "c2w": fr["c2w"], "distortion": fr["distortion"]}
+        views.append(SceneView(fr["image"].stem, img, cam))
     return views
+
+
+def simulate_burst(views: list[SceneView], outdir: str | Path, sensor: Sensor, settings: CaptureSettings, *,
+                   frames: int = 1) -> list[Path]:
+    """Write DNGs of scene ``views``: one frame per view of a multi-view set, or ``frames`` frames
+    (new noise each, seeds ``settings.seed + i``) of a single view. Files are
+    ``outdir/<view>_<i>.dng`` (one view) or ``outdir/<n>_<view>.dng`` (a set), in capture order."""
+    outdir = Path(outdir)
+    jobs = [(v, i) for v in views for i in range(frames if len(views) == 1 else 1)]
+    paths = []
+    for n, (view, i) in enumerate(jobs):
+        st = dataclasses.replace(settings, seed=settings.seed + n)
+        cap = simulate_capture(Scene(view.radiance), sensor, st)
+        name = f"{view.name}_{i:03d}.dng" if len(views) == 1 else f"{n:03d}_{view.name}.dng"
+        paths.append(write_capture(outdir / name, cap, sensor))
+    return paths

@@ -1,4 +1,6 @@
-"""Batch development of raw files: inputs → ``OUTDIR/<stem>.<ext>`` + ``<stem>.json`` sidecars.
+"""The develop workflow: settings from preset + TOML + options + profile (:func:`develop_config`), and
+batch development of raw files: inputs → ``OUTDIR/<stem>.<ext>`` + ``<stem>.json`` sidecars, in
+threads or on a Dask cluster.
 
 Safe by construction: outputs are written atomically (temporary file, then rename), an existing
 output is skipped unless ``overwrite=True``, inputs are only read, and a bad file is reported
@@ -20,7 +22,24 @@ from rawfield._fs import atomic_path
 from rawfield.capture.burst import RAW_EXTENSIONS, collect_inputs  # noqa: F401 (re-exported)
 from rawfield.errors import InvalidInputError, RawfieldError
 from rawfield.imageio import FORMATS, write_image
-from rawfield.isp.pipeline import PipelineConfig, develop
+from rawfield.isp.config import PipelineConfig, get_preset
+from rawfield.isp.pipeline import develop
+
+
+def develop_config(preset: str = "default", *, config: str | Path | None = None, profile: str | Path | None = None,
+                   **settings: Any) -> PipelineConfig:
+    """The settings of a develop: ``preset``, then the TOML file ``config``, then the ``settings``
+    that are not None (``view`` brings its ``display``), then a calibrated colour matrix from the
+    camera ``profile``. Unknown names and values raise :class:`~rawfield.errors.ConfigError`."""
+    cfg = PipelineConfig.from_toml(config, preset) if config else get_preset(preset)
+    overrides = {k: v for k, v in settings.items() if v is not None}
+    if overrides.get("view") is None:
+        overrides.pop("display", None)
+    if profile is not None:
+        from rawfield.calibration.profile import profile_ccm
+
+        overrides["ccm"] = profile_ccm(profile)
+    return cfg.replace(**overrides)
 
 
 def config_for_format(config: PipelineConfig, fmt: str) -> PipelineConfig:

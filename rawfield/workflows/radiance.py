@@ -1,4 +1,5 @@
-"""Run folders: from a folder of raws to poses, a trained field and renders, re-runnable and resumable.
+"""The radiance workflow: run folders from a folder of raws to poses, a trained field and renders,
+re-runnable and resumable (``rawfield poses / train / render / refocus / reexpose``).
 
 Layout of a run folder ``RUN``::
 
@@ -17,7 +18,6 @@ matrix of the reference frame, then (PNG/MP4) exposure, a tonemap and sRGB encod
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -26,7 +26,6 @@ import numpy as np
 import torch
 
 from rawfield.errors import ConfigError, InvalidInputError
-from rawfield.radiance.cameras import Camera
 
 
 class Run:
@@ -105,9 +104,10 @@ def poses_for(folder: str | Path, run: Run, *, binning: int = 1, poses_from: str
 
 def _colour(burst) -> dict:
     """White balance and camera→linear-sRGB matrix of the reference (longest-exposure) frame."""
-    from rawfield.isp.pipeline import Pipeline, get_preset
+    from rawfield.isp.config import get_preset
+    from rawfield.isp.pipeline import Pipeline
 
-    ref = int(np.argmax(burst.exposures))
+    ref = int(np.argmax(burst.gains))
     p = Pipeline(get_preset("default")).resolve(burst[ref])
     return {"reference": burst.names[ref], "wb": p.wb_gains.tolist(), "matrix": p.matrix.tolist(),
             "space": "srgb", "notes": p.notes}
@@ -155,7 +155,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
     if not resume:
         run.write_info({"input": str(Path(folder).resolve()), "binning": binning, "preset": preset,
                         "config": asdict(cfg), "aabb": aabb.tolist(), "frames": burst.names,
-                        "exposures": burst.exposures.tolist(), "camera": burst.camera,
+                        "gains": burst.gains.tolist(), "camera": burst.camera,
                         "focal_length_mm": burst.frames[0].metadata.focal_length, "colour": _colour(burst),
                         "train_size": [cams[0].width, cams[0].height], "near": poses.near,
                         "far": poses.far, "pose_stats": poses.stats,
@@ -169,20 +169,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
         trainer.load(run.checkpoint)
     t0 = time.perf_counter()
     start = trainer.step
-    if seconds is None:
-        history = trainer.train(checkpoint=run.checkpoint, progress=progress)
-    else:  # a wall-clock budget, with a progress bar in seconds
-        from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-        with Progress(TextColumn("train {task.fields[step]} steps  PSNR {task.fields[psnr]:.2f}"), BarColumn(),
-                      TimeRemainingColumn(), transient=True, disable=not progress) as bar:
-            task = bar.add_task("train", total=seconds, step=trainer.step, psnr=0.0)
-            while trainer.step < cfg.steps and time.perf_counter() - t0 < seconds:
-                trainer.train(until=min(trainer.step + 10, cfg.steps), progress=False)
-                bar.update(task, completed=time.perf_counter() - t0, step=trainer.step,
-                           psnr=trainer.history[-1]["psnr"])
-        trainer.save(run.checkpoint)
-        history = trainer.history
+    history = trainer.train(seconds=seconds, checkpoint=run.checkpoint, progress=progress)
     run.log.parent.mkdir(parents=True, exist_ok=True)
     with open(run.log, "a") as f:
         for rec in history[start:]:
@@ -194,9 +181,8 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
 
 def load_model(run_dir: str | Path | Run):
     """The trained model of a run (eval mode), its training cameras and ``run.json``."""
-    from rawfield.capture.burst import Frame
     from rawfield.capture.poses import Poses
-    from rawfield.radiance.dataset import camera_from_pose
+    from rawfield.radiance.cameras import Camera
     from rawfield.radiance.model import RadianceConfig, RadianceModel
 
     run = run_dir if isinstance(run_dir, Run) else Run(run_dir)
@@ -205,92 +191,35 @@ def load_model(run_dir: str | Path | Run):
         raise InvalidInputError("the run has no checkpoint", path=run.root, hint="train it: rawfield train ... -o RUN")
     state = torch.load(run.checkpoint, weights_only=False)
     cfg = RadianceConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in state["config"].items()})
-    n_groups = state["model"]["log_gain"].shape[0]
-    model = RadianceModel(cfg, torch.tensor(info["aabb"]), n_groups)
-    _load_resized(model, state["model"])
-    if state.get("grid") is not None and model.grid is not None:
-        model.grid.density, model.grid.occupied = state["grid"]
+    model = RadianceModel(cfg, torch.tensor(info["aabb"]), state["model"]["log_gain"].shape[0])
+    model.load_checkpoint_state(state["model"], state.get("grid"))
     model.eval()
     poses = Poses.load(run.poses_path)
     cams = []
-    for i, n in enumerate(poses.names):
+    for i in range(len(poses)):
         w, h = info.get("train_size") or [int(v) for v in poses.sizes[i]]
-        cams.append(camera_from_pose(poses, i, Frame(Path(n), w, h, None, None)))
+        cams.append(Camera.from_dict(poses.camera(i, w, h)))
     return model, cams, info
 
 
-def _load_resized(model: torch.nn.Module, state: dict) -> None:
-    """``load_state_dict`` that adopts the checkpoint's shape for parameters/buffers that grew
-    during training (coarse-to-fine grids)."""
-    own = dict(model.named_parameters()) | dict(model.named_buffers())
-    for name, value in state.items():
-        if name in own and own[name].shape != value.shape:
-            mod_name, _, attr = name.rpartition(".")
-            mod = model.get_submodule(mod_name) if mod_name else model
-            if isinstance(own[name], torch.nn.Parameter):
-                setattr(mod, attr, torch.nn.Parameter(torch.empty_like(value), requires_grad=own[name].requires_grad))
-            else:
-                mod.register_buffer(attr, torch.empty_like(value))
-    model.load_state_dict(state)
+def aperture_radius_for(run_dir: str | Path, f_number: float | None, radius: float | None = None) -> float:
+    """Thin-lens aperture radius in scene units: ``radius`` as given, or from an f-number with the
+    frames' focal length (EXIF, mm) and the poses' scale (source units taken as metres); 0 when
+    neither is given (a pinhole)."""
+    from rawfield.radiance.views import aperture_radius
 
+    if radius is not None:
+        return radius
+    if f_number is None:
+        return 0.0
+    run = Run(run_dir)
+    focal_mm = run.info().get("focal_length_mm")
+    if not focal_mm:
+        raise InvalidInputError("the frames record no focal length", path=run.info_path,
+                                hint="give --aperture-radius in scene units instead")
+    from rawfield.capture.poses import Poses
 
-# ------------------------------------------------------------------------------------------ paths
-
-
-def _slerp_c2w(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
-    from scipy.spatial.transform import Rotation, Slerp
-
-    rots = Rotation.from_matrix(np.stack([a[:, :3], b[:, :3]]))
-    r = Slerp([0, 1], rots)(t).as_matrix()
-    return np.concatenate([r, ((1 - t) * a[:, 3] + t * b[:, 3])[:, None]], 1)
-
-
-def camera_path(cams: list[Camera], path: str, frames: int = 30) -> list[Camera]:
-    """``frame:I`` (training camera I), ``between:I`` (the novel view halfway between cameras I
-    and I+1), ``interpolate`` (``frames`` views along the training
-    cameras in order, rotations slerped) or ``spiral`` (around the mean pose, LLFF-style, radius
-    from the cameras' spread, looking at the point they all look at)."""
-    from rawfield.capture.poses import look_at_centre
-
-    def like(c: Camera, c2w: np.ndarray) -> Camera:
-        return Camera(c.width, c.height, c.fx, c.fy, c.cx, c.cy, c2w, c.distortion, None, 1.0)
-
-    if path.startswith("frame:"):
-        try:
-            i = int(path.split(":", 1)[1])
-            return [like(cams[i], cams[i].c2w)]
-        except (ValueError, IndexError):
-            raise InvalidInputError(f"bad path {path!r}", hint=f"frame:I with 0 <= I < {len(cams)}") from None
-    if path.startswith("between:"):
-        try:
-            i = int(path.split(":", 1)[1])
-            return [like(cams[i], _slerp_c2w(cams[i].c2w, cams[i + 1].c2w, 0.5))]
-        except (ValueError, IndexError):
-            raise InvalidInputError(f"bad path {path!r}", hint=f"between:I with 0 <= I < {len(cams) - 1}") from None
-    if path == "interpolate":
-        out = []
-        for k in range(frames):
-            u = k / max(frames - 1, 1) * (len(cams) - 1)
-            i = min(int(u), len(cams) - 2) if len(cams) > 1 else 0
-            c2w = _slerp_c2w(cams[i].c2w, cams[min(i + 1, len(cams) - 1)].c2w, u - i)
-            out.append(like(cams[i], c2w))
-        return out
-    if path == "spiral":
-        c2ws = np.stack([c.c2w for c in cams])
-        centre = c2ws[:, :, 3].mean(0)
-        target = look_at_centre(c2ws)
-        spread = np.percentile(np.abs(c2ws[:, :, 3] - centre), 70, 0)
-        down = c2ws[:, :, 1].mean(0)
-        out = []
-        for k in range(frames):
-            a = 2 * math.pi * k / frames
-            pos = centre + spread * np.array([math.cos(a), math.sin(a) * 0.5, math.sin(a)])
-            fwd = (target - pos) / np.linalg.norm(target - pos)
-            right = np.cross(down, fwd)
-            right /= np.linalg.norm(right)
-            out.append(like(cams[0], np.stack([right, np.cross(fwd, right), fwd, pos], 1)))
-        return out
-    raise InvalidInputError(f"unknown path {path!r}", hint="use spiral, interpolate, frame:I or between:I")
+    return aperture_radius(f_number, focal_mm / 1000.0) * Poses.load(run.poses_path).scale
 
 
 # --------------------------------------------------------------------------------------- rendering
@@ -298,15 +227,16 @@ def camera_path(cams: list[Camera], path: str, frames: int = 30) -> list[Camera]
 
 def to_display(rgb_raw: torch.Tensor, colour: dict, *, ev: float = 0.0, tonemap: str = "agx",
                linear: bool = False) -> torch.Tensor:
-    """Raw-space render ``(H, W, 3)`` → ``(3, H, W)``: white balance and camera→sRGB matrix, then
-    (``linear`` False) exposure ``ev``, ``tonemap`` and sRGB encoding; linear keeps scene values."""
-    from rawfield.isp.pipeline import Pipeline, get_preset
+    """Raw-space render ``(3, H, W)`` → ``(3, H, W)``: white balance and camera→sRGB matrix of the
+    run's ``colour``, then (``linear`` False) exposure ``ev`` (stops), ``tonemap`` and sRGB
+    encoding; ``linear`` keeps scene values (for EXR)."""
+    from rawfield.isp.config import get_preset
+    from rawfield.isp.pipeline import Pipeline
 
     cfg = get_preset("linear" if linear else "default").replace(tonemap="none" if linear else tonemap,
                                                                clip_highlights=False)
-    x = rgb_raw.permute(2, 0, 1).contiguous()
     with torch.no_grad():
-        return Pipeline(cfg).render(x, None, torch.tensor(colour["wb"]), torch.tensor(colour["matrix"]),
+        return Pipeline(cfg).render(rgb_raw, None, torch.tensor(colour["wb"]), torch.tensor(colour["matrix"]),
                                     0.0 if linear else ev)
 
 
@@ -322,9 +252,10 @@ def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs:
     rendered depth at ``focus_pixel``, default the centre) with ``aperture_radius`` > 0 refocuses
     through a thin lens with ``lens_samples`` rays per pixel. ``formats``: exr (linear, depth in Z),
     png (tonemapped sRGB, one per EV), mp4 (one video per EV, needs OpenCV). Returns the files."""
-    from rawfield.imageio import write_image
+    from rawfield.imageio import write_image, write_video
     from rawfield.isp.encode import quantise
-    from rawfield.radiance.render import autofocus, render_view, write_exr
+    from rawfield.radiance.camera_paths import camera_path
+    from rawfield.radiance.views import autofocus, render_view, write_exr
 
     bad = set(formats) - {"exr", "png", "mp4"}
     if bad:
@@ -356,7 +287,7 @@ def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs:
         out = render_view(model, cam, aperture_radius=aperture_radius, focus_distance=f, lens_samples=lens_samples)
         stem = f"{k:03d}" if len(views) > 1 else "view"
         if "exr" in formats:
-            lin = to_display(out["rgb"], info["colour"], linear=True).permute(1, 2, 0)
+            lin = to_display(out["rgb"], info["colour"], linear=True)
             written.append(write_exr(out_dir / f"{stem}.exr", lin, out["depth"]))
         for ev in evs:
             if "png" in formats or "mp4" in formats:
@@ -369,7 +300,7 @@ def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs:
     bar.stop()
     for ev, imgs in videos.items():
         if imgs:
-            written.append(_write_mp4(out_dir / f"video_ev{ev:+g}.mp4", imgs))
+            written.append(write_video(out_dir / f"video_ev{ev:+g}.mp4", imgs))
     meta = {"path": path, "views": len(views), "evs": list(evs), "focus": focus, "focus_used": f,
             "aperture_radius": aperture_radius, "lens_samples": lens_samples, "tonemap": tonemap,
             "formats": list(formats), "files": [p.name for p in written]}
@@ -382,20 +313,3 @@ def _render_name(path: str, focus, aperture_radius: float) -> str:
     if aperture_radius > 0:
         base += f"_focus{focus if isinstance(focus, str) or focus is None else f'{focus:g}'}_ap{aperture_radius:g}"
     return base
-
-
-def _write_mp4(path: Path, frames: list[np.ndarray], fps: int = 24) -> Path:
-    try:
-        import cv2
-    except ImportError:
-        raise InvalidInputError("mp4 output needs OpenCV", hint="pip install opencv-python-headless, "
-                                "or use --format png") from None
-    from rawfield._fs import atomic_path
-
-    h, w = frames[0].shape[:2]
-    with atomic_path(path, ".mp4") as tmp:
-        vw = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-        for f in frames:
-            vw.write(np.ascontiguousarray(f[..., ::-1]))
-        vw.release()
-    return path

@@ -1,0 +1,110 @@
+"""What the benchmark sections (and the scripts in ``benchmarks/``) measure on, defined once: the
+shared-data folder, the Kodak set and its CPSNR loop, multi-view scenes as cameras + images, budgeted
+radiance training with a held-out score, and the timing rule.
+
+Images are ``(3, H, W)`` tensors for the radiance scenes; Kodak images are ``(H, W, 3)`` float32
+numpy, the layout the demosaic anchors (colour-demosaicing, OpenCV, LibRaw) take and return.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+SHARED_DATA = Path(os.environ.get("RAWFIELD_SHARED_DATA",
+                                  Path(__file__).resolve().parents[2].parent / "shared" / "data")).resolve()
+"""``../shared/data`` beside the checkout (override with ``RAWFIELD_SHARED_DATA``); may not exist."""
+
+KODAK = SHARED_DATA / "demosaic" / "kodak24"
+LEGO = SHARED_DATA / "multiview" / "lego"
+
+
+def best_of(fn: Callable[[], object], repeats: int = 3) -> float:
+    """Fastest of ``repeats`` wall-clock timings in seconds (the same rule for ours and anchors)."""
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def kodak_images(limit: int = 24) -> list[np.ndarray]:
+    """The first ``limit`` Kodak24 images as ``(H, W, 3)`` float32 in [0, 1] (empty without the data)."""
+    from rawfield.imageio import read_image
+
+    return [read_image(f)[0][..., :3].astype(np.float32) / 255 for f in sorted(KODAK.glob("kodim*.png"))[:limit]]
+
+
+def demosaic_cpsnr(methods: dict[str, Callable[[np.ndarray], np.ndarray]], images: list[np.ndarray],
+                   cfa: str = "RGGB") -> dict[str, list[float]]:
+    """CPSNR (:func:`rawfield.metrics.cpsnr`, 10 px crop) per image of each demosaic ``method``
+    (``f(mosaic (H, W) float32) -> (H, W, 3)``) on the ``cfa`` re-mosaic of ``images``."""
+    from rawfield.isp.cfa import mosaic
+    from rawfield.metrics import cpsnr
+
+    scores: dict[str, list[float]] = {k: [] for k in methods}
+    for img in images:
+        m = mosaic(torch.from_numpy(img).permute(2, 0, 1), cfa)[0].numpy()
+        for name, fn in methods.items():
+            scores[name].append(cpsnr(fn(m), img, channels_last=True))
+    return scores
+
+
+def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None):
+    """``(train_cams, train_imgs, test_cams, test_imgs, aabb, name, background)``: a NeRF scene folder
+    (``transforms*.json``; lego by default when present, white background; the last ``n_test``
+    views held out) or the built-in :class:`~rawfield.sim.scenes.Tabletop` (black surroundings).
+    Images ``(3, H, W)`` linear, cameras :class:`~rawfield.radiance.cameras.Camera` without a CFA."""
+    from rawfield.radiance.cameras import Camera
+
+    folder = scene or LEGO
+    if folder.exists():
+        from rawfield.sim.sources import load_scene
+
+        views = load_scene(folder, background=1.0, max_size=size, frames=n_train + n_test)
+        cams = [Camera.from_dict(v.camera) for v in views]
+        imgs = [v.radiance for v in views]
+        n_test = min(n_test, max(len(cams) - 3, 1))
+        aabb = torch.tensor([[-1.5] * 3, [1.5] * 3])
+        return cams[:-n_test], imgs[:-n_test], cams[-n_test:], imgs[-n_test:], aabb, folder.name, 1.0
+    from rawfield.sim.scenes import Tabletop, arc_cameras, render_truth
+
+    sc = Tabletop()
+    cams = arc_cameras(n_train + n_test, size, size * 3 // 4, arc_deg=100, cfa=None)
+    test_idx = set(np.linspace(1, len(cams) - 2, n_test).round().astype(int).tolist())
+    imgs = [render_truth(sc, c)[0] for c in cams]
+    tr = [i for i in range(len(cams)) if i not in test_idx]
+    te = sorted(test_idx)
+    aabb = torch.tensor([[-1.5, -1.0, -1.5], [1.5, 0.6, 1.5]])
+    return ([cams[i] for i in tr], [imgs[i] for i in tr], [cams[i] for i in te], [imgs[i] for i in te], aabb,
+            "built-in tabletop", 0.0)
+
+
+def train_curve(cfg, cams, imgs, aabb, test_cams, test_imgs, budgets: list[float], *,
+                log: Callable[[dict], None] | None = None) -> list[dict]:
+    """Train one field (``cfg``) for cumulative wall-clock ``budgets`` (s); after each, the held-out
+    8-bit sRGB PSNR (:func:`rawfield.metrics.srgb8_psnr`) over ``test_cams``, the steps done and the
+    render time per view. The last point also holds the trained ``model``."""
+    from rawfield.metrics import srgb8_psnr
+    from rawfield.radiance import RayBatchSource, Trainer, render_view
+
+    tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb)
+    curve, spent = [], 0.0
+    for b in budgets:
+        t = time.perf_counter()
+        tr.train(seconds=b - spent, progress=False)
+        spent += time.perf_counter() - t
+        t = time.perf_counter()
+        scores = [srgb8_psnr(render_view(tr.model, c)["rgb"], im) for c, im in zip(test_cams, test_imgs, strict=True)]
+        curve.append({"seconds": round(spent, 1), "steps": tr.step, "psnr": float(np.mean(scores)),
+                      "views": len(test_cams), "render_s": (time.perf_counter() - t) / len(test_cams)})
+        if log:
+            log(curve[-1])
+    curve[-1]["model"] = tr.model
+    return curve

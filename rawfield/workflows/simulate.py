@@ -1,0 +1,27 @@
+"""The simulate workflow (``rawfield simulate``): an image or a multi-view scene → a DNG burst with
+the sensor's noise (the default :class:`~rawfield.sim.sensor.Sensor`, or a calibrated profile's)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def simulate(source: str | Path, output: str | Path, *, frames: int = 8, shutter: float = 1 / 100,
+             iso: float = 100.0, seed: int = 0, cfa: str = "RGGB", profile: str | Path | None = None,
+             max_size: int | None = None, background: float = 1.0) -> dict:
+    """Write DNGs of ``source`` into ``output``: ``frames`` noisy frames of an image, or one frame per
+    view of a scene folder (the first ``frames`` views; 0 = all). The scene's linear 1.0 reaches
+    the white level at 1/100 s and ISO 100. Returns a record: camera, noise at the ISO, the
+    effects that ran (:func:`rawfield.sim.sensor.plan`), shutter and files."""
+    from rawfield.calibration.profile import load_profile, noise_entry, noise_model
+    from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, noise_at_iso, plan
+    from rawfield.sim.sources import load_scene, simulate_burst
+
+    views = load_scene(source, frames=None if frames == 0 else frames, background=background, max_size=max_size)
+    sensor = Sensor(cfa=cfa) if profile is None else Sensor(cfa=cfa, noise=noise_model(load_profile(profile), 100.0))
+    settings = CaptureSettings(shutter=shutter, iso=iso, seed=seed)
+    paths = simulate_burst(views, output, sensor, settings, frames=max(frames, 1))
+    return {"camera": f"{sensor.make} {sensor.model}",
+            "profiles": [noise_entry(noise_at_iso(sensor, settings), iso, len(paths))],
+            "plan": plan(Scene(views[0].radiance), sensor, settings), "shutter": shutter,
+            "files": [str(p) for p in paths]}
