@@ -30,6 +30,7 @@ ACES = "ACES 2.0 - SDR 100 nits (Rec.709)"
 def speed_table(path: Path, repeats: int) -> dict[str, float]:
     import rawpy
 
+    from rawfield.bench.data import rawpy_postprocess
     from rawfield.capture import read_raw
     from rawfield.isp import develop
 
@@ -48,9 +49,8 @@ def speed_table(path: Path, repeats: int) -> dict[str, float]:
             t[f"rawpy postprocess {alg}"] = best_of(lambda r=r, a=algo: r.postprocess(
                 demosaic_algorithm=a, user_wb=wb, output_bps=8, no_auto_bright=True), repeats)
 
-    def rawpy_file(alg=rawpy.DemosaicAlgorithm.AHD):
-        with rawpy.imread(str(path)) as r:
-            r.postprocess(demosaic_algorithm=alg, user_wb=wb, output_bps=8, no_auto_bright=True)
+    def rawpy_file():
+        rawpy_postprocess(path, "AHD", wb)
 
     t["file→8-bit: rawfield read_raw + fused bilinear"] = best_of(lambda: develop(read_raw(path), demosaic="bilinear"),
                                                                repeats)

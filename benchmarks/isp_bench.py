@@ -25,6 +25,7 @@ def main() -> None:
     args = ap.parse_args()
     import rawpy
 
+    from rawfield.bench.data import rawpy_postprocess
     from rawfield.capture import read_raw
     from rawfield.isp import DEMOSAIC_METHODS, demosaic, develop
     from rawfield.sim.charts import reference_chart, write_synthetic_dng
@@ -51,13 +52,12 @@ def main() -> None:
         wb = list(raw.metadata.as_shot_wb) + [raw.metadata.as_shot_wb[1]]
 
         def libraw(alg):
-            with rawpy.imread(str(dng)) as r:
-                r.postprocess(demosaic_algorithm=alg, user_wb=wb, output_bps=8, no_auto_bright=True)
+            rawpy_postprocess(dng, alg, wb)
 
         speed["anchor: rawpy postprocess AHD (8-bit sRGB)"] = best_of(
-            lambda: libraw(rawpy.DemosaicAlgorithm.AHD), repeats) / mp * 1e3
+            lambda: libraw("AHD"), repeats) / mp * 1e3
         speed["anchor: rawpy postprocess LINEAR (8-bit sRGB)"] = best_of(
-            lambda: libraw(rawpy.DemosaicAlgorithm.LINEAR), repeats) / mp * 1e3
+            lambda: libraw("LINEAR"), repeats) / mp * 1e3
     results["ms_per_mp"] = speed
     ahd = speed["anchor: rawpy postprocess AHD (8-bit sRGB)"]
     results["ratio_vs_rawpy_ahd"] = {k: ahd / v for k, v in speed.items() if k.startswith("develop")}

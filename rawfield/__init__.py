@@ -1,3 +1,3 @@
 """rawfield: camera ISP and RawNeRF toolkit."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rawfield.bench.data import SHARED_DATA as SHARED  # the one definition of ../shared/data
+
 warnings.filterwarnings("ignore", message=".*Matplotlib.*")
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = (ROOT / ".." / "shared" / "data").resolve()
 
 
 def shared_path(*parts: str) -> Path:

@@ -37,8 +37,13 @@ def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None
     ``merge`` keeps the other sections of an existing ``out/bench.json`` (same mode), replacing
     the ones run now; each section states the date of the run that measured it. ``shutter``:
     keyword arguments of the shutter section (``size``, ``seconds``, ``views``)."""
-    from rawfield.errors import unknown_method
+    import importlib.util
 
+    from rawfield.errors import ConfigError, unknown_method
+
+    if importlib.util.find_spec("matplotlib") is None:
+        raise ConfigError("the benchmark report draws its plots with matplotlib, which is not installed",
+                          hint="pip install 'rawfield[bench]'")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     table = _sections()

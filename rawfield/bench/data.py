@@ -34,6 +34,18 @@ def best_of(fn: Callable[[], object], repeats: int = 3) -> float:
     return min(times)
 
 
+def rawpy_postprocess(path: str | Path, algorithm: str = "AHD", wb: list[float] | None = None) -> np.ndarray:
+    """The LibRaw anchor as its users call it: ``rawpy.imread(path).postprocess``, 8-bit sRGB, no
+    auto-brightening, demosaic ``algorithm`` (AHD, LINEAR, ...), white balance ``wb`` (R, G, B, G;
+    default the file's as-shot multipliers)."""
+    import rawpy
+
+    with rawpy.imread(str(path)) as r:
+        wb = list(r.camera_whitebalance) if wb is None else wb
+        return r.postprocess(demosaic_algorithm=getattr(rawpy.DemosaicAlgorithm, algorithm), user_wb=wb,
+                             output_bps=8, no_auto_bright=True)
+
+
 def kodak_images(limit: int = 24) -> list[np.ndarray]:
     """The first ``limit`` Kodak24 images as ``(H, W, 3)`` float32 in [0, 1] (empty without the data)."""
     from rawfield.imageio import read_image

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rawfield.bench.data import KODAK, SHARED_DATA, best_of, demosaic_cpsnr, kodak_images
+from rawfield.bench.data import KODAK, SHARED_DATA, best_of, demosaic_cpsnr, kodak_images, rawpy_postprocess
 from rawfield.bench.report import Section, Table, plot_lines, plot_pareto
 
 
@@ -109,7 +109,6 @@ def demosaic_section(out: Path, quick: bool) -> Section:
 
 
 def develop_section(out: Path, quick: bool) -> Section:
-    import rawpy
 
     from rawfield.capture import read_raw
     from rawfield.isp import develop
@@ -127,8 +126,7 @@ def develop_section(out: Path, quick: bool) -> Section:
         wb = list(raw.metadata.as_shot_wb) + [raw.metadata.as_shot_wb[1]]
 
         def libraw(alg):
-            with rawpy.imread(str(dng)) as r:
-                r.postprocess(demosaic_algorithm=alg, user_wb=wb, output_bps=8, no_auto_bright=True)
+            rawpy_postprocess(dng, alg, wb)
 
         t = {"rawfield fused bilinear (file → 8-bit sRGB)": best_of(
                  lambda: develop(read_raw(dng), demosaic="bilinear"), reps),
@@ -136,8 +134,8 @@ def develop_section(out: Path, quick: bool) -> Section:
                  lambda: develop(read_raw(dng), demosaic="menon2007"), reps),
              "rawfield staged torch bilinear": best_of(
                  lambda: develop(read_raw(dng), demosaic="bilinear", fast=False), reps),
-             "rawpy postprocess AHD": best_of(lambda: libraw(rawpy.DemosaicAlgorithm.AHD), reps),
-             "rawpy postprocess LINEAR": best_of(lambda: libraw(rawpy.DemosaicAlgorithm.LINEAR), reps)}
+             "rawpy postprocess AHD": best_of(lambda: libraw("AHD"), reps),
+             "rawpy postprocess LINEAR": best_of(lambda: libraw("LINEAR"), reps)}
         ahd = t["rawpy postprocess AHD"]
         sec.tables.append(Table(f"One {mp:.1f} MP raw, decode included (best of {reps})",
                                 ["what", "ms/MP", "rawpy AHD time / this"],

@@ -281,3 +281,33 @@ def read_bayer_array(array: np.ndarray | torch.Tensor, *, cfa: str, black: float
         md.calibration = ColourCalibration((np.asarray(xyz_to_camera, dtype=np.float64),), (6504.0,), source="user")
     return RawImage(data=a[None], black=bmap, white=torch.full((1, 1, 1), float(white)), cfa=name,
                     metadata=md, path=Path(path) if path is not None else None)
+
+
+def describe(path: str | Path) -> dict:
+    """The record ``rawfield inspect`` prints for one raw file: camera, size, CFA, black/white level,
+    as-shot WB, exposure, orientation, colour calibration and noise profile (JSON-ready)."""
+    raw = read_raw(path)
+    md = raw.metadata.to_dict()
+    return {
+        "path": str(path),
+        "make": md["make"],
+        "model": md["model"],
+        "width": raw.width,
+        "height": raw.height,
+        "cfa": raw.cfa,
+        "black_level": raw.black_level_2x2(),
+        "white_level": raw.white_level_max(),
+        "as_shot_wb": md["as_shot_wb"],
+        "iso": md["iso"],
+        "exposure_time": md["exposure_time"],
+        "f_number": md["f_number"],
+        "focal_length": md["focal_length"],
+        "timestamp": md["timestamp"],
+        "orientation": md["orientation"],
+        "linear_raw": raw.is_linear,
+        "dng": md["is_dng"],
+        "colour_source": md["colour_source"],
+        "camera_to_xyz": md["camera_to_xyz"],
+        "noise_profile": md["noise_profile"],
+        "baseline_exposure": md["baseline_exposure"],
+    }

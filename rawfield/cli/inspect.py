@@ -11,37 +11,6 @@ import typer
 from rawfield.cli._common import console, err_console, report_errors
 
 
-def describe(path: Path) -> dict[str, Any]:
-    """The JSON record of one file (see ``rawfield inspect --help``)."""
-    from rawfield.capture import read_raw
-
-    raw = read_raw(path)
-    md = raw.metadata.to_dict()
-    return {
-        "path": str(path),
-        "make": md["make"],
-        "model": md["model"],
-        "width": raw.width,
-        "height": raw.height,
-        "cfa": raw.cfa,
-        "black_level": raw.black_level_2x2(),
-        "white_level": raw.white_level_max(),
-        "as_shot_wb": md["as_shot_wb"],
-        "iso": md["iso"],
-        "exposure_time": md["exposure_time"],
-        "f_number": md["f_number"],
-        "focal_length": md["focal_length"],
-        "timestamp": md["timestamp"],
-        "orientation": md["orientation"],
-        "linear_raw": raw.is_linear,
-        "dng": md["is_dng"],
-        "colour_source": md["colour_source"],
-        "camera_to_xyz": md["camera_to_xyz"],
-        "noise_profile": md["noise_profile"],
-        "baseline_exposure": md["baseline_exposure"],
-    }
-
-
 @report_errors
 def inspect_cli(
     files: Annotated[list[Path], typer.Argument(help="Raw files (DNG, CR2, NEF, ARW, KDC, ...).")],
@@ -51,6 +20,7 @@ def inspect_cli(
 
     A file that cannot be read is reported (in JSON as {"path", "error"}) and the exit code is 1.
     """
+    from rawfield.capture.raw import describe
     from rawfield.errors import RawfieldError
 
     records: list[dict[str, Any]] = []

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
+from rawfield.errors import UnknownMethodError
 from rawfield.radiance import rawnerf_loss, volume_render
 from rawfield.radiance.cameras import Camera, bayer_mask, concentric_disc, pixel_rays, thin_lens
 from rawfield.radiance.encodings import FourierFeatures, HashGrid, PlaneLineGrid, PositionalEncoding
-from rawfield.errors import UnknownMethodError
 from rawfield.radiance.fields import FIELDS, HashField, NeRFMLP, PlanesField, RadianceField, make_field
 from rawfield.radiance.model import RadianceModel, get_preset
 from rawfield.radiance.samplers import sample_pdf, stratified

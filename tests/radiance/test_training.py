@@ -6,14 +6,14 @@ import dataclasses
 
 import pytest
 import torch
+from spheres import Spheres, orbit_cameras
 from torch import nn
 
 from rawfield.isp.noise import NoiseModel
-from rawfield.radiance import RayBatchSource, Trainer, get_preset, reexpose, render_view
 from rawfield.metrics import psnr
+from rawfield.radiance import RayBatchSource, Trainer, get_preset, reexpose, render_view
 from rawfield.radiance.views import autofocus
 from rawfield.sim.scenes import render_truth
-from spheres import Spheres, orbit_cameras
 
 SCENE = Spheres()
 
