@@ -112,7 +112,7 @@ def develop_section(out: Path, quick: bool) -> Section:
 
     from rawfield.capture import read_raw
     from rawfield.isp import develop
-    from rawfield.isp.pipeline import get_preset
+    from rawfield.isp.config import get_preset
     from rawfield.sim.charts import reference_chart, write_synthetic_dng
     from rawfield.workflows.develop import develop_batch
 

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from rawfield.capture.metadata import CameraMetadata
 from rawfield.capture.raw import RawHeader, RawImage, read_raw, read_raw_header
@@ -53,8 +52,9 @@ def collect_inputs(inputs: Iterable[str | Path], recursive: bool = False) -> lis
     return unique
 
 
-def bin2x2(x: torch.Tensor, cfa: str | None) -> torch.Tensor:
-    """Bayer-aware 2×2 binning of ``(C, H, W)``: a mosaic (``cfa`` set) averages the same-colour
+def bin2x2(x, cfa: str | None):
+    """Bayer-aware 2×2 binning of ``(C, H, W)`` (a numpy array or a tensor, returned in kind): a
+    mosaic (``cfa`` set) averages the same-colour
     pixels of each 4×4 block into a half-size mosaic of the same CFA; linear RGB averages 2×2.
     ``H, W`` are cropped to multiples of 4 (mosaic) or 2 (RGB)."""
     c, h, w = x.shape
@@ -157,11 +157,13 @@ class Burst:
         f = self.frames[i]
         raw = read_raw(f.path, apply_opcodes=self.apply_opcodes)
         if self.binning == 2:
-            def b(t: torch.Tensor) -> torch.Tensor:
-                return bin2x2(t.expand(raw.data.shape[0], *raw.data.shape[1:]), raw.cfa) if t.shape[-1] > 1 else t
+            data = raw.array
 
-            raw = RawImage(bin2x2(raw.data, raw.cfa), b(raw.black), b(raw.white), raw.cfa, raw.metadata, raw.path,
-                           raw.black_periodic)
+            def b(t: np.ndarray) -> np.ndarray:
+                return np.ascontiguousarray(bin2x2(np.broadcast_to(t, data.shape), raw.cfa)) if t.shape[-1] > 1 else t
+
+            raw = RawImage(np.ascontiguousarray(bin2x2(data, raw.cfa)), b(raw._numpy("black")), b(raw._numpy("white")),
+                           raw.cfa, raw.metadata, raw.path, raw.black_periodic)
         return raw
 
     def __iter__(self) -> Iterator[RawImage]:

@@ -22,7 +22,6 @@ import struct
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from rawfield.errors import InvalidInputError
 
@@ -114,22 +113,27 @@ def opcode_list_bytes(maps: list[GainMap]) -> bytes:
     return struct.pack(">I", len(maps)) + b"".join(m.to_bytes() for m in maps)
 
 
-def apply_gain_maps(x: torch.Tensor, maps: list[GainMap]) -> torch.Tensor:
-    """Apply GainMaps to linearised data ``x (C, H, W)`` (0 = black, 1 = white): each selected
-    pixel is multiplied by its gain and clipped at 1 (DNG SDK). Returns a new tensor."""
-    out = x.clone()
-    c, h, w = x.shape
+def apply_gain_maps(x, maps: list[GainMap]):
+    """Apply GainMaps to linearised data ``x (C, H, W)`` (0 = black, 1 = white; a numpy array or a
+    tensor): each selected pixel is multiplied by its gain and clipped at 1 (DNG SDK). Returns a
+    new array of the same kind."""
+    is_np = isinstance(x, np.ndarray)
+    out = np.array(x if is_np else x.detach().cpu().numpy(), dtype=np.float32, copy=True)
+    c, h, w = out.shape
     for m in maps:
         rows = np.arange(m.top, min(m.bottom, h), m.row_pitch)
         cols = np.arange(m.left, min(m.right, w), m.col_pitch)
         if rows.size == 0 or cols.size == 0:
             continue
-        ri, ci = torch.from_numpy(rows), torch.from_numpy(cols)
         for p in range(m.plane, min(m.plane + m.planes, c)):
-            gain = torch.from_numpy(m.gain_at(rows, cols, h, w, p - m.plane).astype(np.float32))
-            sub = out[p][ri[:, None], ci[None, :]]
-            out[p][ri[:, None], ci[None, :]] = torch.minimum(sub * gain, torch.ones_like(sub))
-    return out
+            gain = m.gain_at(rows, cols, h, w, p - m.plane).astype(np.float32)
+            sub = out[p][rows[:, None], cols[None, :]]
+            out[p][rows[:, None], cols[None, :]] = np.minimum(sub * gain, 1.0)
+    if is_np:
+        return out
+    import torch
+
+    return torch.from_numpy(out).to(x)
 
 
 def radial_gain_maps(strength: float, points: int = 9, cfa_sites: bool = True,

@@ -8,24 +8,25 @@ CYGM and other 4-colour sensors) raise :class:`UnsupportedRawError` naming the p
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from rawfield.capture.metadata import CameraMetadata, build_metadata, read_tiff_tags
 from rawfield.errors import InvalidInputError, RawDecodeError, UnsupportedRawError
 from rawfield.isp.cfa import BAYER_PATTERNS, check_cfa, tile_pattern
-from rawfield.isp.levels import levels, saturation_mask
+
+if TYPE_CHECKING:
+    import torch
 
 
-@dataclass
 class RawImage:
     """A decoded raw frame, in raw counts (not normalised).
 
     Attributes:
-        data: float32 ``(1, H, W)`` Bayer mosaic of the visible area, or ``(3, H, W)`` linear RGB.
+        data: float32 tensor ``(1, H, W)`` Bayer mosaic of the visible area, or ``(3, H, W)`` linear RGB.
         black: float32 black level broadcastable to ``data``: a per-pixel ``(1, H, W)`` map for
             Bayer data whose CFA sites differ, ``(1, 1, 1)`` when they agree, ``(3, 1, 1)`` per
             channel for linear data.
@@ -33,24 +34,57 @@ class RawImage:
         cfa: canonical Bayer name, or None for linear (no-CFA) data.
         metadata: :class:`CameraMetadata`.
         path: source file (None for in-memory arrays).
+        black_periodic: True when ``black`` repeats with the 2x2 CFA tile (no DNG row/column deltas).
+
+    The arrays are held as numpy and become tensors (sharing memory) on first access of ``data``,
+    ``black`` or ``white``, so the fused develop path, which reads :attr:`array`, never imports torch.
+    Arguments may be numpy arrays or tensors.
     """
 
-    data: torch.Tensor
-    black: torch.Tensor
-    white: torch.Tensor
-    cfa: str | None
-    metadata: CameraMetadata = field(default_factory=CameraMetadata)
-    path: Path | None = None
-    black_periodic: bool = True
-    """True when ``black`` repeats with the 2x2 CFA tile (no DNG row/column deltas)."""
+    def __init__(self, data, black, white, cfa: str | None, metadata: CameraMetadata | None = None,
+                 path: Path | None = None, black_periodic: bool = True) -> None:
+        self._arrays = {"data": data, "black": black, "white": white}
+        self.cfa = cfa
+        self.metadata = metadata if metadata is not None else CameraMetadata()
+        self.path = path
+        self.black_periodic = black_periodic
+
+    def _tensor(self, key: str) -> torch.Tensor:
+        v = self._arrays[key]
+        if isinstance(v, np.ndarray):
+            import torch
+
+            v = self._arrays[key] = torch.from_numpy(v)
+        return v
+
+    def _numpy(self, key: str) -> np.ndarray:
+        v = self._arrays[key]
+        return v if isinstance(v, np.ndarray) else v.detach().cpu().numpy()
+
+    @property
+    def data(self) -> torch.Tensor:
+        return self._tensor("data")
+
+    @property
+    def black(self) -> torch.Tensor:
+        return self._tensor("black")
+
+    @property
+    def white(self) -> torch.Tensor:
+        return self._tensor("white")
+
+    @property
+    def array(self) -> np.ndarray:
+        """``data`` as a float32 numpy array (no copy)."""
+        return self._numpy("data")
 
     @property
     def height(self) -> int:
-        return int(self.data.shape[-2])
+        return int(self._arrays["data"].shape[-2])
 
     @property
     def width(self) -> int:
-        return int(self.data.shape[-1])
+        return int(self._arrays["data"].shape[-1])
 
     @property
     def is_linear(self) -> bool:
@@ -60,32 +94,36 @@ class RawImage:
     @property
     def saturated(self) -> torch.Tensor:
         """Bool mask (shape of ``data``) of samples at or above the white level."""
+        from rawfield.isp.levels import saturation_mask
+
         return saturation_mask(self.data, self.white)
 
     def normalised(self) -> torch.Tensor:
         """``levels(data, black, white)``: 0 = black, 1 = white, unclamped."""
+        from rawfield.isp.levels import levels
+
         return levels(self.data, self.black, self.white)
 
     def black_level_2x2(self) -> list[float]:
         """Black level of the 2x2 CFA positions in row-major order (per channel R, G, B, G for linear)."""
+        black = self._numpy("black")
         if self.is_linear:
-            v = self.black.flatten().tolist()
+            v = black.flatten().tolist()
             return [v[0], v[1], v[2], v[1]]
-        b = self.black[0]
+        b = black[0]
         if b.shape[-2] < 2 or b.shape[-1] < 2:
             return [float(b.flatten()[0])] * 4
         return [float(b[0, 0]), float(b[0, 1]), float(b[1, 0]), float(b[1, 1])]
 
     def white_level_2x2(self) -> list[float]:
         """White level of the 2x2 CFA positions (row-major), like :meth:`black_level_2x2`."""
-        w = self.white.reshape(-1)
-        if w.numel() == 1 or self.is_linear:
-            return [float(w.max())] * 4
-        return [float(self.white[0, 0, 0]), float(self.white[0, 0, 1]), float(self.white[0, 1, 0]),
-                float(self.white[0, 1, 1])]
+        white = self._numpy("white")
+        if white.size == 1 or self.is_linear:
+            return [float(white.max())] * 4
+        return [float(white[0, 0, 0]), float(white[0, 0, 1]), float(white[0, 1, 0]), float(white[0, 1, 1])]
 
     def white_level_max(self) -> float:
-        return float(self.white.max())
+        return float(self._numpy("white").max())
 
 
 def _cfa_name(raw, path: Path) -> str:
@@ -158,25 +196,25 @@ def read_raw(path: str | Path, *, apply_opcodes: bool = True) -> RawImage:
         raise RawDecodeError(f"cannot read file: {exc}", path=path) from None
 
     if cfa is not None:
-        data = torch.from_numpy(visible.astype(np.float32))[None]
+        data = visible.astype(np.float32)[None]
         h, w = data.shape[-2:]
-        tile = torch.from_numpy(np.ascontiguousarray(colors[:2, :2]).astype(np.int64))  # colour index per 2x2 site
-        black = _site_map(torch.from_numpy(black_pc)[tile], h, w)
+        tile = np.ascontiguousarray(colors[:2, :2]).astype(np.int64)  # colour index per 2x2 site
+        black = _site_map(black_pc[tile], h, w)
         if white_pc is not None and any(white_pc):
-            white = _site_map(torch.from_numpy(np.asarray(white_pc, dtype=np.float32))[tile], h, w)
+            white = _site_map(np.asarray(white_pc, dtype=np.float32)[tile], h, w)
         else:
-            white = torch.full((1, 1, 1), white_level)
+            white = np.full((1, 1, 1), white_level, np.float32)
         deltas = _black_deltas(tags, h, w)
         periodic = deltas is None
         if deltas is not None:
-            black = black.expand(1, h, w) + deltas
+            black = np.broadcast_to(black, (1, h, w)) + deltas
     else:
         rgb = visible[..., :3] if visible.ndim == 3 else np.repeat(visible[..., None], 3, -1)
-        data = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1)).astype(np.float32))
-        black = torch.from_numpy(black_pc[:3].copy()).reshape(3, 1, 1)
+        data = np.ascontiguousarray(rgb.transpose(2, 0, 1)).astype(np.float32)
+        black = black_pc[:3].copy().reshape(3, 1, 1)
         if float(data.max()) > white_level:  # LibRaw rescaled 8-bit data to 16 bits
             white_level = 65535.0
-        white = torch.full((3, 1, 1), white_level)
+        white = np.full((3, 1, 1), white_level, np.float32)
         periodic = True
     if apply_opcodes and tags.get("OpcodeList2") is not None:
         data = _apply_opcode_list(data, black, white, tags["OpcodeList2"], metadata, path)
@@ -184,7 +222,7 @@ def read_raw(path: str | Path, *, apply_opcodes: bool = True) -> RawImage:
                     black_periodic=periodic)
 
 
-def _apply_opcode_list(data: torch.Tensor, black: torch.Tensor, white: torch.Tensor, blob, metadata, path: Path):
+def _apply_opcode_list(data: np.ndarray, black: np.ndarray, white: np.ndarray, blob, metadata, path: Path):
     from rawfield.capture.opcodes import apply_gain_maps, parse_opcode_list
 
     try:
@@ -233,27 +271,28 @@ def read_raw_header(path: str | Path) -> RawHeader:
         raise RawDecodeError(f"cannot read file: {exc}", path=path) from None
 
 
-def _site_map(values: torch.Tensor, h: int, w: int) -> torch.Tensor:
+def _site_map(values: np.ndarray, h: int, w: int) -> np.ndarray:
     """A 2x2 per-site level as ``(1, 1, 1)`` when all four agree (no per-pixel map), else ``(1, H, W)``."""
+    values = np.asarray(values, dtype=np.float32)
     if bool((values == values.flatten()[0]).all()):
-        return values.flatten()[:1].reshape(1, 1, 1).clone()
-    return tile_pattern(values, h, w)[None]
+        return values.flatten()[:1].reshape(1, 1, 1).copy()
+    return np.ascontiguousarray(tile_pattern(values, h, w))[None]
 
 
-def _black_deltas(tags: dict, h: int, w: int) -> torch.Tensor | None:
+def _black_deltas(tags: dict, h: int, w: int) -> np.ndarray | None:
     """DNG BlackLevelDeltaH (per column) + BlackLevelDeltaV (per row), or None when absent."""
     dh, dv = tags.get("BlackLevelDeltaH"), tags.get("BlackLevelDeltaV")
     if dh is None and dv is None:
         return None
-    out = torch.zeros(1, h, w)
+    out = np.zeros((1, h, w), np.float32)
     if dh is not None and np.size(dh) == w:
-        out = out + torch.as_tensor(np.asarray(dh, dtype=np.float32)).reshape(1, 1, w)
+        out = out + np.asarray(dh, dtype=np.float32).reshape(1, 1, w)
     if dv is not None and np.size(dv) == h:
-        out = out + torch.as_tensor(np.asarray(dv, dtype=np.float32)).reshape(1, h, 1)
+        out = out + np.asarray(dv, dtype=np.float32).reshape(1, h, 1)
     return out
 
 
-def read_bayer_array(array: np.ndarray | torch.Tensor, *, cfa: str, black: float | np.ndarray = 0.0,
+def read_bayer_array(array, *, cfa: str, black: float | np.ndarray = 0.0,
                      white: float = 65535.0, wb: np.ndarray | None = None,
                      xyz_to_camera: np.ndarray | None = None, metadata: CameraMetadata | None = None,
                      path: str | Path | None = None) -> RawImage:
@@ -267,19 +306,20 @@ def read_bayer_array(array: np.ndarray | torch.Tensor, *, cfa: str, black: float
     """
     from rawfield.isp.camera_colour import ColourCalibration
 
-    a = torch.as_tensor(np.asarray(array, dtype=np.float32))
+    a = np.asarray(array.detach().cpu() if hasattr(array, "detach") else array, dtype=np.float32)
     if a.ndim != 2:
         raise InvalidInputError(f"read_bayer_array: expected (H, W), got {tuple(a.shape)}", path=path)
     name = check_cfa(cfa)
-    b = torch.as_tensor(np.asarray(black, dtype=np.float32))
-    bmap = tile_pattern(b.reshape(2, 2), *a.shape)[None] if b.ndim == 2 else b.reshape(1, 1, 1)
+    b = np.asarray(black, dtype=np.float32)
+    bmap = np.ascontiguousarray(tile_pattern(b.reshape(2, 2), *a.shape))[None] if b.ndim == 2 else b.reshape(1, 1, 1)
     md = metadata or CameraMetadata()
     if wb is not None:
         g = np.asarray(wb, dtype=np.float64)[:3]
         md.as_shot_wb = g / g[1]
     if xyz_to_camera is not None:
         md.calibration = ColourCalibration((np.asarray(xyz_to_camera, dtype=np.float64),), (6504.0,), source="user")
-    return RawImage(data=a[None], black=bmap, white=torch.full((1, 1, 1), float(white)), cfa=name,
+    return RawImage(data=np.ascontiguousarray(a)[None], black=bmap, white=np.full((1, 1, 1), float(white), np.float32),
+                    cfa=name,
                     metadata=md, path=Path(path) if path is not None else None)
 
 

@@ -20,8 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rawfield import _lazy
 from rawfield.errors import InvalidInputError
+from rawfield.isp import colorimetry as _cm
+from rawfield.isp.colorimetry import xy_to_xyz  # noqa: F401 (part of this module's API)
 
 # EXIF LightSource codes → correlated colour temperature in kelvin (CIE values where defined).
 ILLUMINANT_CCT: dict[int, float] = {
@@ -33,34 +34,21 @@ D50_XY = np.array([0.34567, 0.35850])
 D65_XY = np.array([0.31270, 0.32900])
 
 
-def xy_to_xyz(xy: np.ndarray) -> np.ndarray:
-    """Chromaticity ``(x, y)`` → XYZ with Y = 1."""
-    x, y = float(xy[0]), float(xy[1])
-    return np.array([x / y, 1.0, (1.0 - x - y) / y])
-
-
 def xy_to_cct(xy: np.ndarray) -> float:
-    """Correlated colour temperature (K) of a chromaticity, Robertson 1968 (as the DNG SDK does)."""
-    colour = _lazy.colour()
-
-    uv = colour.xy_to_UCS_uv(np.asarray(xy, dtype=np.float64))
-    cct = float(colour.temperature.uv_to_CCT_Robertson1968(uv)[0])
+    """Correlated colour temperature (K) of a chromaticity, Robertson 1968 (as the DNG SDK does),
+    clipped to 1000–50000 K (6504 K where it is undefined)."""
+    cct = _cm.xy_to_cct(np.asarray(xy, dtype=np.float64))
     return float(np.clip(cct, 1000.0, 50000.0)) if np.isfinite(cct) else 6504.0
 
 
 def cct_to_xy(cct: float) -> np.ndarray:
-    """Planckian-locus chromaticity of ``cct`` kelvin (Kang et al. 2002, 1667–25000 K)."""
-    colour = _lazy.colour()
-
-    return np.asarray(colour.temperature.CCT_to_xy_Kang2002(float(np.clip(cct, 1667.0, 25000.0))))
+    """Planckian-locus chromaticity of ``cct`` kelvin (Kang et al. 2002, clipped to 1667–25000 K)."""
+    return _cm.cct_to_xy(float(np.clip(cct, 1667.0, 25000.0)))
 
 
 def chromatic_adaptation(src_xy: np.ndarray, dst_xy: np.ndarray, transform: str = "Bradford") -> np.ndarray:
-    """``(3, 3)`` von Kries-type adaptation matrix in XYZ (colour-science; Bradford, CAT16, ...)."""
-    colour = _lazy.colour()
-
-    return np.asarray(colour.adaptation.matrix_chromatic_adaptation_VonKries(
-        xy_to_xyz(src_xy), xy_to_xyz(dst_xy), transform=transform))
+    """``(3, 3)`` von Kries-type adaptation matrix in XYZ (Bradford, CAT16, CAT02, Von Kries)."""
+    return _cm.adaptation_matrix(src_xy, dst_xy, transform)
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,11 @@ Chromaticities are ``(x, y)`` float64 arrays; XYZ has Y = 1 for whites; matrices
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
+
+from rawfield.errors import unknown_method
 
 # (reciprocal megakelvin, u, v, slope) of the 31 isotemperature lines, Wyszecki & Stiles 1982 table 1(3.11)
 # (u at 325 MK⁻¹ is 0.24792; the DNG SDK's 0.24702 is a typo).
@@ -52,6 +56,19 @@ PRIMARIES: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[float
     "ACEScg": ((0.713, 0.293), (0.165, 0.830), (0.128, 0.044), ACES_WHITE),
 }
 """RGB space → (red, green, blue, white) chromaticities."""
+
+WORKING_SPACES: dict[str, str | None] = {
+    "srgb": "sRGB",
+    "rec709": "ITU-R BT.709",
+    "rec2020": "ITU-R BT.2020",
+    "display-p3": "Display P3",
+    "acescg": "ACEScg",
+    "xyz-d50": None,
+}
+"""Working/output space names of the ISP → RGB space of :data:`PRIMARIES` (None: XYZ D50 itself)."""
+CAT_METHODS: dict[str, str] = {"bradford": "Bradford", "cat16": "CAT16", "cat02": "CAT02", "von-kries": "Von Kries"}
+"""Chromatic adaptation names of the ISP → cone space of :data:`CONE_SPACES`."""
+D50 = (0.34567, 0.35850)
 
 
 def xy_to_xyz(xy) -> np.ndarray:
@@ -128,3 +145,28 @@ def xyz_to_rgb_matrix(space: str) -> np.ndarray:
 def whitepoint(space: str) -> np.ndarray:
     """White chromaticity ``(x, y)`` of an RGB space."""
     return np.array(PRIMARIES[space][3])
+
+
+@lru_cache(maxsize=64)
+def _xyz_d50_to_working(space: str, cat: str) -> tuple[tuple[float, ...], ...]:
+    if space not in WORKING_SPACES:
+        raise unknown_method("working space", space, list(WORKING_SPACES))
+    if cat not in CAT_METHODS:
+        raise unknown_method("chromatic adaptation", cat, list(CAT_METHODS))
+    name = WORKING_SPACES[space]
+    if name is None:
+        return tuple(map(tuple, np.eye(3)))
+    m = xyz_to_rgb_matrix(name) @ adaptation_matrix(D50, whitepoint(name), CAT_METHODS[cat])
+    return tuple(map(tuple, m))
+
+
+def xyz_d50_to_working_matrix(space: str = "srgb", cat: str = "bradford") -> np.ndarray:
+    """``(3, 3)`` float64: XYZ (D50) → linear ``space`` RGB (:data:`WORKING_SPACES`), adapting D50 to
+    the space's white with ``cat`` (:data:`CAT_METHODS`)."""
+    return np.array(_xyz_d50_to_working(space, cat))
+
+
+def camera_to_working_matrix(camera_to_xyz_d50: np.ndarray, space: str = "srgb", cat: str = "bradford") -> np.ndarray:
+    """``(3, 3)``: white-balanced camera RGB → working space (white (1,1,1) stays (1,1,1) up to the
+    space's normalisation)."""
+    return xyz_d50_to_working_matrix(space, cat) @ np.asarray(camera_to_xyz_d50, dtype=np.float64)

@@ -1,4 +1,5 @@
-"""Colour: camera RGB → XYZ → working space, with chromatic adaptation (colour-science matrices).
+"""Colour: camera RGB → XYZ → working space, with chromatic adaptation (:mod:`.colorimetry`,
+checked against colour-science).
 
 Working spaces (registry :data:`WORKING_SPACES`): ``srgb``/``rec709`` (linear BT.709 primaries,
 D65), ``rec2020`` (BT.2020, D65), ``display-p3`` (P3, D65), ``acescg`` (AP1, ACES white ≈ D60),
@@ -8,53 +9,18 @@ D65), ``rec2020`` (BT.2020, D65), ``display-p3`` (P3, D65), ``acescg`` (AP1, ACE
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 import torch
 from torch import nn
 
-from rawfield import _lazy
-from rawfield.errors import InvalidInputError, unknown_method
+from rawfield.errors import InvalidInputError
 from rawfield.isp._util import check_image, compute_dtype
-from rawfield.isp.camera_colour import D50_XY, chromatic_adaptation
-
-WORKING_SPACES: dict[str, str | None] = {
-    "srgb": "sRGB",
-    "rec709": "ITU-R BT.709",
-    "rec2020": "ITU-R BT.2020",
-    "display-p3": "Display P3",
-    "acescg": "ACEScg",
-    "xyz-d50": None,
-}
-CAT_METHODS: dict[str, str] = {"bradford": "Bradford", "cat16": "CAT16", "cat02": "CAT02", "von-kries": "Von Kries"}
-
-
-@lru_cache(maxsize=64)
-def _xyz_d50_to_working(space: str, cat: str) -> tuple[tuple[float, ...], ...]:
-    if space not in WORKING_SPACES:
-        raise unknown_method("working space", space, list(WORKING_SPACES))
-    if cat not in CAT_METHODS:
-        raise unknown_method("chromatic adaptation", cat, list(CAT_METHODS))
-    name = WORKING_SPACES[space]
-    if name is None:
-        return tuple(map(tuple, np.eye(3)))
-    colour = _lazy.colour()
-
-    cs = colour.RGB_COLOURSPACES[name]
-    m = np.asarray(cs.matrix_XYZ_to_RGB) @ chromatic_adaptation(D50_XY, np.asarray(cs.whitepoint), CAT_METHODS[cat])
-    return tuple(map(tuple, m))
-
-
-def xyz_d50_to_working_matrix(space: str = "srgb", cat: str = "bradford") -> np.ndarray:
-    """``(3, 3)`` float64: XYZ (D50) → linear ``space`` RGB, adapting D50 to the space's white."""
-    return np.array(_xyz_d50_to_working(space, cat))
-
-
-def camera_to_working_matrix(camera_to_xyz_d50: np.ndarray, space: str = "srgb", cat: str = "bradford") -> np.ndarray:
-    """``(3, 3)``: white-balanced camera RGB → working space (white (1,1,1) stays (1,1,1) up to the
-    space's normalisation)."""
-    return xyz_d50_to_working_matrix(space, cat) @ np.asarray(camera_to_xyz_d50, dtype=np.float64)
+from rawfield.isp.colorimetry import (  # noqa: F401 (the colour API in one place)
+    CAT_METHODS,
+    WORKING_SPACES,
+    camera_to_working_matrix,
+    xyz_d50_to_working_matrix,
+)
 
 
 def apply_matrix(x: torch.Tensor, matrix: np.ndarray | torch.Tensor) -> torch.Tensor:

@@ -1,5 +1,9 @@
 """Develop settings: :class:`PipelineConfig` (a dataclass with a docstring per field, loadable from
-TOML) and the presets ``default``, ``linear`` and ``preview``."""
+TOML) and the presets ``default``, ``linear`` and ``preview``.
+
+Torch-free (the fused develop path imports this module only): the names of each stage's methods are
+listed here, and ``tests/isp/test_pipeline.py`` checks them against the stages' registries.
+"""
 
 from __future__ import annotations
 
@@ -12,11 +16,16 @@ from typing import Any
 import numpy as np
 
 from rawfield.errors import ConfigError, unknown_method
-from rawfield.isp.colour import CAT_METHODS, WORKING_SPACES
-from rawfield.isp.demosaic import DEMOSAIC_METHODS
-from rawfield.isp.encode import ENCODINGS
-from rawfield.isp.tonemap import TONEMAPS
-from rawfield.isp.white_balance import WB_METHODS
+from rawfield.isp.colorimetry import CAT_METHODS, WORKING_SPACES
+
+DEMOSAIC_METHODS = ("bilinear", "malvar2004", "menon2007")
+"""Names of :data:`rawfield.isp.demosaic.DEMOSAIC_METHODS`."""
+TONEMAPS = ("none", "reinhard2002", "hable", "aces_narkowicz2015", "agx")
+"""Names of :data:`rawfield.isp.tonemap.TONEMAPS`."""
+ENCODINGS = ("srgb", "rec709", "linear")
+"""Names of :data:`rawfield.isp.encode.ENCODINGS`."""
+WB_METHODS = ("as-shot", "grey-world", "white-patch", "kelvin", "manual")
+"""Names of :data:`rawfield.isp.white_balance.WB_METHODS`."""
 
 
 @dataclass

@@ -13,7 +13,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from rawfield import _lazy
 from rawfield.errors import unknown_method
 from rawfield.isp.cfa import mosaic
 from rawfield.isp.colour import WORKING_SPACES, apply_matrix
@@ -35,7 +34,9 @@ def working_to_camera_matrix(xyz_to_camera: np.ndarray, space: str = "srgb") -> 
     """
     if space not in WORKING_SPACES or WORKING_SPACES[space] is None:
         raise unknown_method("working space", space, [k for k, v in WORKING_SPACES.items() if v])
-    rgb_to_xyz = np.asarray(_lazy.colour().RGB_COLOURSPACES[WORKING_SPACES[space]].matrix_RGB_to_XYZ)
+    from rawfield.isp.colorimetry import rgb_to_xyz_matrix
+
+    rgb_to_xyz = rgb_to_xyz_matrix(WORKING_SPACES[space])
     return np.asarray(xyz_to_camera, dtype=np.float64) @ rgb_to_xyz
 
 

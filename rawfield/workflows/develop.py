@@ -16,14 +16,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from rawfield._fs import atomic_path
 from rawfield.capture.burst import RAW_EXTENSIONS, collect_inputs  # noqa: F401 (re-exported)
 from rawfield.errors import InvalidInputError, RawfieldError
 from rawfield.imageio import FORMATS, write_image
 from rawfield.isp.config import PipelineConfig, get_preset
-from rawfield.isp.pipeline import develop
+from rawfield.isp.process import develop, resolve
 
 
 def develop_config(preset: str = "default", *, config: str | Path | None = None, profile: str | Path | None = None,
@@ -57,14 +55,13 @@ def config_for_format(config: PipelineConfig, fmt: str) -> PipelineConfig:
 
 
 def _chromaticities(space: str) -> list[float] | None:
-    from rawfield import _lazy
+    from rawfield.isp.colorimetry import PRIMARIES
     from rawfield.isp.colour import WORKING_SPACES
 
     name = WORKING_SPACES.get(space)
     if name is None:
         return None
-    cs = _lazy.colour().RGB_COLOURSPACES[name]
-    return [float(v) for v in np.concatenate([np.ravel(cs.primaries), np.ravel(cs.whitepoint)])]
+    return [float(v) for xy in PRIMARIES[name] for v in xy]
 
 
 @dataclass
@@ -83,8 +80,6 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
     """Develop one raw file to ``outdir/<stem>.<ext>`` plus a JSON sidecar (see module doc)."""
     from rawfield import __version__
     from rawfield.capture import read_raw
-    from rawfield.isp.pipeline import Pipeline
-
     cfg = config_for_format(config, fmt)
     out = outdir / f"{path.stem}{FORMATS[fmt]}"
     sidecar = out.with_suffix(".json")
@@ -93,7 +88,7 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
     t0 = time.perf_counter()
     try:
         raw = read_raw(path)
-        params = Pipeline(cfg).resolve(raw)
+        params = resolve(raw, cfg)
         pixels = develop(raw, cfg, params=params)
         md = raw.metadata
         attrs: dict[str, Any] = {
@@ -168,18 +163,23 @@ def _one_numba_thread() -> None:
 
 
 class single_threaded_kernels:
-    """Context: torch computes single-threaded while files run in parallel threads."""
+    """Context: torch computes single-threaded while files run in parallel threads (the fused
+    path does not load torch: then there is nothing to set)."""
 
     def __enter__(self) -> None:
-        import torch
+        import sys
 
-        self._torch = torch.get_num_threads()
-        torch.set_num_threads(1)
+        self._torch = None
+        if "torch" in sys.modules:
+            torch = sys.modules["torch"]
+            self._torch = torch.get_num_threads()
+            torch.set_num_threads(1)
 
     def __exit__(self, *exc) -> None:
-        import torch
+        if self._torch is not None:
+            import torch
 
-        torch.set_num_threads(self._torch)
+            torch.set_num_threads(self._torch)
 
 
 def _develop_dask(files, outdir, config, fmt, scheduler, progress, kw) -> list[FileResult]:

@@ -32,9 +32,10 @@ def make_previews(burst, outdir: str | Path, *, max_size: int = 1000, blur_sigma
     import torch.nn.functional as F
 
     from rawfield.imageio import write_image
+    from rawfield.isp.config import get_preset
     from rawfield.isp.encode import encode
     from rawfield.isp.noise import noise_sigma
-    from rawfield.isp.pipeline import develop, get_preset
+    from rawfield.isp.process import develop
 
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)

@@ -119,9 +119,9 @@ def fused_bilinear(counts: np.ndarray, cfa: str, black2x2: np.ndarray, white2x2:
                    encoding: str = "srgb", bits: int = 8, threads: int | None = None) -> np.ndarray:
     """Run the fused kernel on raw counts ``(H, W)`` uint16 → ``(H, W, 3)`` uint8/uint16, or float32
     scene-linear for ``bits=32`` (no tone curve, no encoding)."""
-    from rawfield.isp.cfa import channel_index
+    from rawfield.isp.cfa import channel_index_np
 
-    cidx = channel_index(cfa).numpy().astype(np.int64)
+    cidx = channel_index_np(cfa)
     gain_map = np.asarray(gains, np.float64)[cidx]
     scale = (gain_map / np.maximum(white2x2 - black2x2, 1e-6)).astype(np.float32)
     m = (np.asarray(matrix, np.float64) * 2.0**ev).astype(np.float32)

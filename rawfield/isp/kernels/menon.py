@@ -199,9 +199,9 @@ def _planes_linear(r, g, b, m, out):
 
 def menon_planes(mosaic: np.ndarray, cfa: str, refining: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Menon 2007 on a normalised float32 mosaic ``(H, W)`` (H, W >= 6) → R, G, B planes."""
-    from rawfield.isp.cfa import channel_index
+    from rawfield.isp.cfa import channel_index_np
 
-    cidx = channel_index(cfa).numpy().astype(np.int64)
+    cidx = channel_index_np(cfa)
     m = np.ascontiguousarray(mosaic, dtype=np.float32)
     gh, gv, ch, cv = (np.empty_like(m) for _ in range(4))
     _menon_green(m, cidx, gh, gv, ch, cv)
@@ -224,9 +224,9 @@ def fused_menon(counts: np.ndarray, cfa: str, black2x2: np.ndarray, white2x2: np
                 matrix: np.ndarray, ev: float, clip_highlights: bool, *, tonemap_name: str = "none",
                 encoding: str = "srgb", bits: int = 8) -> np.ndarray:
     """The default develop with Menon 2007: levels/WB/clip → numba Menon → matrix × 2^EV → LUT."""
-    from rawfield.isp.cfa import channel_index
+    from rawfield.isp.cfa import channel_index_np
 
-    cidx = channel_index(cfa).numpy().astype(np.int64)
+    cidx = channel_index_np(cfa)
     gain_map = np.asarray(gains, np.float64)[cidx]
     scale = (gain_map / np.maximum(white2x2 - black2x2, 1e-6)).astype(np.float32)
     raw = np.ascontiguousarray(counts)
