@@ -6,11 +6,20 @@ Two ways to measure ``var = shot·x + read`` per CFA channel, in normalised unit
 - :func:`fit_burst`: a burst of N frames of a static scene. Per pixel, the temporal mean and the
   unbiased temporal variance; pixels binned by mean (per channel); a weighted least-squares line
   through the bins (weights ∝ pixels per bin / variance², the variance of a sample variance).
+  Binning by a pixel's own noisy mean biases the line (errors in variables: at high ISO the slope
+  came out 1–2% low and the intercept 6% high), so the frames are split in two halves: pixels are
+  binned by one half's mean and measured (mean and variance) on the other, both ways, which keeps
+  the bin averages on the true line.
 - :func:`fit_flat_pairs`: pairs of flat fields at several levels plus dark pairs: the variance
   of half the difference of a pair removes fixed-pattern noise.
 
-Saturated bins (mean above ``max_level``) and empty bins are excluded; too little data raises
-:class:`CalibrationError` instead of returning NaN.
+Censored levels are excluded, not fitted: a file stores counts clipped at 0 below the black level
+and at the white level, so a pixel whose mean lies within a few noise σ of either limit has a
+mean and a variance that are not those of the line (at ISO 6400 that once made the fitted shot
+noise negative). With the clip levels ``clip = (low, high)`` known, pixels that touched a limit in
+any frame are dropped, and the fit is iterated, dropping every bin whose mean lies within
+``clip_sigmas`` of the current fit's σ of a limit. Saturated bins (mean above ``max_level``) and
+empty bins are excluded; too little data raises :class:`CalibrationError` instead of returning NaN.
 """
 
 from __future__ import annotations
@@ -66,21 +75,29 @@ def _wls_line(means: np.ndarray, variances: np.ndarray, counts: np.ndarray) -> t
 
 
 def _fit_binned(mean: np.ndarray, var: np.ndarray, chan: np.ndarray, n_bins: int, max_level: float,
-                min_pixels: int, min_span: float = 0.05) -> tuple[dict, dict, dict]:
+                min_pixels: int, min_span: float = 0.05, low: np.ndarray | float | None = None,
+                high: float | None = None, clip_sigmas: float = 3.5,
+                key: np.ndarray | None = None) -> tuple[dict, dict, dict]:
     """Per channel: quantile bins of the mean, mean variance per bin, WLS line. The bins must span
-    at least ``min_span`` of the signal range (a photon-transfer line needs several levels)."""
+    at least ``min_span`` of the signal range (a photon-transfer line needs several levels). With
+    the clip levels ``low`` (per pixel or scalar) / ``high``, bins within ``clip_sigmas`` σ of
+    either are left out, the fit iterated (module doc). ``key``: the value pixels are binned and
+    selected by (default their ``mean``; an independent estimate of it removes the binning bias)."""
+    key = mean if key is None else key
     shot, read, bins = {}, {}, {}
+    low_px = None if low is None else np.broadcast_to(np.asarray(low, dtype=np.float64), mean.shape)
     for ci, name in enumerate(CHANNELS):
-        sel = (chan == ci) & (mean < max_level) & np.isfinite(var)
-        m, v = mean[sel], var[sel]
+        sel = (chan == ci) & (key < max_level) & np.isfinite(var)
+        m, v, k = mean[sel], var[sel], key[sel]
+        lo_c = None if low_px is None else float(np.max(low_px[sel])) if sel.any() else None
         if m.size < min_pixels:
             raise CalibrationError(f"channel {name}: only {m.size} usable pixels",
                                    hint="use more or larger frames, and avoid saturated scenes")
-        edges = np.unique(np.quantile(m, np.linspace(0, 1, n_bins + 1)))
+        edges = np.unique(np.quantile(k, np.linspace(0, 1, n_bins + 1)))
         if len(edges) < 4:
             raise CalibrationError(f"channel {name}: the signal does not span enough levels to fit a line",
                                    hint="use a scene with dark and bright areas, or flat fields at several levels")
-        idx = np.clip(np.searchsorted(edges, m, side="right") - 1, 0, len(edges) - 2)
+        idx = np.clip(np.searchsorted(edges, k, side="right") - 1, 0, len(edges) - 2)
         cnt = np.bincount(idx, minlength=len(edges) - 1)
         ok = cnt >= max(min_pixels // n_bins, 8)
         bm = np.bincount(idx, m, len(edges) - 1)[ok] / cnt[ok]
@@ -88,25 +105,60 @@ def _fit_binned(mean: np.ndarray, var: np.ndarray, chan: np.ndarray, n_bins: int
         if ok.sum() < 3 or np.ptp(bm) < min_span:
             raise CalibrationError(f"channel {name}: the signal does not span enough levels to fit a line",
                                    hint="use a scene with dark and bright areas, or flat fields at several levels")
-        a, b = _wls_line(bm, bv, cnt[ok].astype(float))
+        bc = cnt[ok].astype(float)
+        use = np.ones(bm.shape, bool)
+        a, b = _wls_line(bm, bv, bc)
+        for _ in range(4 if (lo_c is not None or high is not None) else 0):
+            sigma = np.sqrt(np.maximum(a * np.maximum(bm, 0) + b, 1e-20))
+            keep = np.ones(bm.shape, bool)
+            if lo_c is not None:
+                keep &= bm - clip_sigmas * sigma > lo_c
+            if high is not None:
+                keep &= bm + clip_sigmas * sigma < high
+            if keep.sum() < 3 or np.ptp(bm[keep]) < min_span:
+                raise CalibrationError(f"channel {name}: too few levels clear of the black floor and the white "
+                                       "clip to fit the noise", hint="use a scene with more mid-tones, or lower ISO")
+            if np.array_equal(keep, use):
+                break
+            use = keep
+            a, b = _wls_line(bm[use], bv[use], bc[use])
         shot[name], read[name] = a, b
-        bins[name] = [(float(x), float(y), int(c)) for x, y, c in zip(bm, bv, cnt[ok], strict=True)]
+        bins[name] = [(float(x), float(y), int(c)) for x, y, c in zip(bm[use], bv[use], cnt[ok][use], strict=True)]
     return shot, read, bins
 
 
 def fit_burst(frames: np.ndarray, cfa: str, *, n_bins: int = 64, max_level: float = 0.95, iso: float | None = None,
-              min_pixels: int = 2000) -> NoiseFit:
-    """Fit shot/read noise from a burst ``(N, H, W)`` of normalised Bayer frames of a static scene."""
+              min_pixels: int = 2000, clip: tuple | None = None) -> NoiseFit:
+    """Fit shot/read noise from a burst ``(N, H, W)`` of normalised Bayer frames of a static scene.
+
+    ``clip = (low, high)``: the normalised values of 0 counts (a scalar or an ``(H, W)`` map,
+    ``-black / (white - black)``) and of the white level (1); censored pixels and levels are then
+    left out (module doc)."""
     f = np.asarray(frames, dtype=np.float64)
     if f.ndim != 3 or f.shape[0] < 2:
         raise CalibrationError(f"need a burst of at least 2 frames (N, H, W), got shape {f.shape}",
                                hint="8 or more frames give a tight fit")
     if not np.all(np.isfinite(f)):
         raise CalibrationError("frames hold NaN or inf")
-    mean = f.mean(0)
-    var = f.var(0, ddof=1)
-    chan = _channel_index(cfa, *mean.shape)
-    shot, read, bins = _fit_binned(mean.ravel(), var.ravel(), chan.ravel(), n_bins, max_level, min_pixels)
+    chan = _channel_index(cfa, *f.shape[1:])
+    if f.shape[0] >= 4:  # bin by one half's mean, measure on the other half (module doc), both ways
+        halves = (f[0::2], f[1::2])
+        key = np.stack([halves[1].mean(0), halves[0].mean(0)])
+        mean = np.stack([h.mean(0) for h in halves])
+        var = np.stack([h.var(0, ddof=1) for h in halves])
+    else:
+        key = mean = f.mean(0)[None]
+        var = f.var(0, ddof=1)[None]
+    low = high = None
+    if clip is not None:
+        low = np.broadcast_to(np.asarray(clip[0], dtype=np.float64), f.shape[1:])
+        high = float(clip[1])
+        touched = (f <= low[None] + 1e-9).any(0) | (f >= high - 1e-9).any(0)
+        var = np.where(touched[None], np.nan, var)  # a censored sample: the pixel says nothing reliable
+        low = np.broadcast_to(low, mean.shape).ravel()
+    chans = np.broadcast_to(chan, mean.shape).ravel()
+    shot, read, bins = _fit_binned(mean.ravel(), var.ravel(), chans, n_bins, max_level, min_pixels,
+                                   low=low, high=high, key=key.ravel())
     return NoiseFit(shot, read, iso, f.shape[0], bins)
 
 
@@ -154,6 +206,8 @@ def calibrate_files(paths) -> dict:
                                        f"{tuple(first.data.shape)} {first.cfa})", path=r.path,
                                        hint="calibrate one camera mode at a time")
         frames = np.stack([r.normalised()[0].numpy() for r in raws])
-        fit = fit_burst(frames, first.cfa, iso=iso)
+        black, white = first.black.numpy(), first.white.numpy()
+        low = np.broadcast_to((0.0 - black) / (white - black), first.data.shape)[0]  # 0 counts, normalised
+        fit = fit_burst(frames, first.cfa, iso=iso, clip=(low, 1.0))
         profiles.append(fit.to_json())
     return {"camera": camera, "profiles": profiles}

@@ -45,8 +45,9 @@ def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
               calibration_illuminant2: int = 17, forward_matrix: np.ndarray | None = None,
               exposure_time: float | None = None, iso: float | None = None, f_number: float | None = None,
               focal_length: float | None = None, noise_profile: list[tuple[float, float]] | None = None,
-              baseline_exposure: float | None = None, make: str = "rawfield", model: str = "Synthetic",
-              orientation: int = 1, datetime: str | None = None, gain_maps: list | None = None) -> Path:
+              baseline_exposure: float | None = None, make: str | None = "rawfield", model: str | None = "Synthetic",
+              unique_camera_model: str | None = None, orientation: int = 1, datetime: str | None = None,
+              gain_maps: list | None = None) -> Path:
     """Write ``data`` as a DNG and return its path.
 
     Args:
@@ -57,6 +58,7 @@ def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
         color_matrix: XYZ→camera ``(3, 3)`` under ``calibration_illuminant`` (EXIF code; 21 = D65).
         noise_profile: ``[(S, O)]`` per plane (or one pair for all): variance = S·x + O, x in [0, 1].
         gain_maps: :class:`rawfield.capture.opcodes.GainMap` list written as OpcodeList2 (lens shading).
+        make, model: TIFF Make/Model (None: left out); ``unique_camera_model`` defaults to "make model".
     """
     import tifffile
 
@@ -67,14 +69,15 @@ def write_dng(path: str | Path, data: np.ndarray, *, cfa: str | None = "RGGB",
     linear = cfa is None
     if linear != (data.ndim == 3):
         raise InvalidInputError("write_dng: give (H, W) with a cfa, or (H, W, 3) with cfa=None", path=path)
+    unique = unique_camera_model or " ".join(v for v in (make, model) if v) or "unknown"
     tags: list[tuple] = [
         (254, "I", 1, 0, True),  # NewSubfileType: main image
-        (271, "s", 0, make, True),
-        (272, "s", 0, model, True),
+        *([(271, "s", 0, make, True)] if make else []),
+        *([(272, "s", 0, model, True)] if model else []),
         (274, "H", 1, int(orientation), True),
         (50706, "B", 4, (1, 4, 0, 0), True),  # DNGVersion
         (50707, "B", 4, (1, 1, 0, 0), True),  # DNGBackwardVersion
-        (50708, "s", 0, f"{make} {model}", True),  # UniqueCameraModel
+        (50708, "s", 0, unique, True),  # UniqueCameraModel
         (50717, "I", 1, int(white_level), True),
     ]
     black = np.asarray(black_level, dtype=np.float64)

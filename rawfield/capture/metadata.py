@@ -32,6 +32,30 @@ _EXIF_NAMES = {"ExposureTime": "ExposureTime", "FNumber": "FNumber", "ISOSpeedRa
                "DateTimeOriginal": "DateTimeOriginal", "FocalLength": "FocalLength"}
 
 
+def parse_shutter(value: str | float) -> float:
+    """A shutter speed in seconds from the ways cameras and people write it: ``"1/60"``,
+    ``"1/8000"``, ``"0.5"``, ``"2"``, ``'2"'`` (seconds, some cameras' EXIF text), ``"1/3s"``, or a
+    number. Raises :class:`~rawfield.errors.InvalidInputError` for anything else or ≤ 0."""
+    from rawfield.errors import InvalidInputError
+
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        seconds = float(value)
+    else:
+        text = str(value).strip().lower().removesuffix("s").rstrip('"').replace("sec", "").strip()
+        try:
+            if text.count("/") == 1:
+                num, den = (float(p) for p in text.split("/"))
+                seconds = num / den
+            else:
+                seconds = float(text)
+        except (ValueError, ZeroDivisionError):
+            seconds = float("nan")
+    if not (np.isfinite(seconds) and seconds > 0):
+        raise InvalidInputError(f"{value!r} is not a shutter speed",
+                                hint='write it as 1/60, 0.5, 2 or 2" (seconds)')
+    return seconds
+
+
 def _num(v: Any) -> np.ndarray:
     """TIFF values (ints, floats, flattened rationals num,den,...) → float array."""
     a = np.atleast_1d(np.asarray(v, dtype=np.float64)) if not isinstance(v, bytes) else np.frombuffer(v, np.uint8)
@@ -171,11 +195,28 @@ def _exif_value(v: Any) -> float | None:
     return _positive(v)
 
 
+def _camera_names(tags: dict[str, Any]) -> tuple[str | None, str | None]:
+    """Make and model from the TIFF Make/Model tags, else from UniqueCameraModel (DNG: the model
+    string, its first word the make) — LibRaw leaves them unset for some DNGs."""
+    def text(name: str) -> str | None:
+        v = tags.get(name)
+        if isinstance(v, bytes):
+            v = v.decode("utf-8", "replace")
+        v = str(v).strip().strip("\x00").strip() if v is not None else ""
+        return v or None
+
+    make, model, unique = text("Make"), text("Model"), text("UniqueCameraModel")
+    if model is None and unique is not None:
+        model = unique
+    if make is None and model is not None:
+        make = model.split()[0]
+    return make, model
+
+
 def build_metadata(path: Path, raw, tags: dict[str, Any]) -> CameraMetadata:
     """Combine TIFF/DNG tags with what LibRaw decoded (``raw`` is an open ``rawpy.RawPy``)."""
     md = CameraMetadata(is_dng="DNGVersion" in tags)
-    md.make = (str(tags["Make"]).strip() or None) if "Make" in tags else None
-    md.model = (str(tags["Model"]).strip() or None) if "Model" in tags else None
+    md.make, md.model = _camera_names(tags)
     other = raw.other
     def pick(name: str, libraw_value: float) -> float | None:
         # a tag that is present wins, even when it says "unknown" (0); LibRaw fills absent tags

@@ -21,7 +21,9 @@ def develop_cli(
     demosaic: Annotated[str | None, typer.Option(help="bilinear, malvar2004, menon2007.")] = None,
     wb: Annotated[str | None, typer.Option(help="as-shot, grey-world, white-patch, or kelvin (e.g. 5500).")] = None,
     ev: Annotated[float | None, typer.Option(help="Exposure change in stops.")] = None,
-    tonemap: Annotated[str | None, typer.Option(help="none, reinhard2002, hable, aces_narkowicz2015, agx.")] = None,
+    tonemap: Annotated[str | None, typer.Option(
+        help="auto (default: a highlight shoulder when the exposure lifts), none, shoulder, reinhard2002, hable, "
+             "aces_narkowicz2015, agx.")] = None,
     space: Annotated[str | None, typer.Option(help="srgb, rec2020, display-p3, acescg, ...")] = None,
     view: Annotated[str | None, typer.Option(help='OCIO view, e.g. "ACES 2.0 - SDR 100 nits (Rec.709)".')] = None,
     display: Annotated[str, typer.Option(help="OCIO display for --view.")] = "sRGB - Display",

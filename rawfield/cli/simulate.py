@@ -16,7 +16,7 @@ def simulate_cli(
     source: Annotated[Path, typer.Argument(help="An image (PNG/JPEG/EXR) or a scene folder with transforms*.json.")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Folder for the DNGs.")],
     frames: Annotated[int, typer.Option(help="Frames of an image; views of a scene (0 = all).")] = 8,
-    shutter: Annotated[float, typer.Option(help="Exposure time in seconds.")] = 1 / 100,
+    shutter: Annotated[str, typer.Option(help='Exposure time: 1/60, 0.5, 2 or 2" (seconds).')] = "1/100",
     iso: Annotated[float, typer.Option(help="ISO (gain relative to base ISO 100).")] = 100.0,
     seed: Annotated[int, typer.Option(help="Seed of the first frame (frame i uses seed + i).")] = 0,
     cfa: Annotated[str, typer.Option(help="Bayer layout of the simulated sensor.")] = "RGGB",
@@ -38,4 +38,4 @@ def simulate_cli(
         typer.echo(json.dumps(record, indent=2))
     else:
         console.print(f"wrote {len(record['files'])} DNG(s) to [bold]{output}[/] "
-                      f"(ISO {iso:g}, {shutter:g} s; effects: {', '.join(record['plan'])})")
+                      f"(ISO {iso:g}, {shutter} s; effects: {', '.join(record['plan'])})")

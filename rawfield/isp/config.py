@@ -20,8 +20,8 @@ from rawfield.isp.colorimetry import CAT_METHODS, WORKING_SPACES
 
 DEMOSAIC_METHODS = ("bilinear", "malvar2004", "menon2007")
 """Names of :data:`rawfield.isp.demosaic.DEMOSAIC_METHODS`."""
-TONEMAPS = ("none", "reinhard2002", "hable", "aces_narkowicz2015", "agx")
-"""Names of :data:`rawfield.isp.tonemap.TONEMAPS`."""
+TONEMAPS = ("none", "reinhard2002", "hable", "aces_narkowicz2015", "agx", "shoulder")
+"""Names of :data:`rawfield.isp.tonemap.TONEMAPS`; settings also take ``auto`` (:func:`effective_tonemap`)."""
 ENCODINGS = ("srgb", "rec709", "linear")
 """Names of :data:`rawfield.isp.encode.ENCODINGS`."""
 WB_METHODS = ("as-shot", "grey-world", "white-patch", "kelvin", "manual")
@@ -51,8 +51,10 @@ class PipelineConfig:
     """Exposure change in stops."""
     baseline_exposure: bool = True
     """Add the DNG BaselineExposure to ``ev``."""
-    tonemap: str = "none"
-    """Tone curve (``none``, ``reinhard2002``, ``hable``, ``aces_narkowicz2015``, ``agx``)."""
+    tonemap: str = "auto"
+    """Tone curve (``auto``, ``none``, ``reinhard2002``, ``hable``, ``aces_narkowicz2015``, ``agx``,
+    ``shoulder``). ``auto`` (default): none, or a highlight shoulder when the exposure lifts (a large
+    DNG BaselineExposure would otherwise blow highlights out); ``none`` always clips at white."""
     encoding: str = "srgb"
     """Display encoding (``srgb``, ``rec709``, ``linear``)."""
     bits: int = 8
@@ -72,7 +74,7 @@ class PipelineConfig:
 
     def __post_init__(self) -> None:
         checks = [("demosaic method", self.demosaic, DEMOSAIC_METHODS), ("working space", self.space, WORKING_SPACES),
-                  ("chromatic adaptation", self.cat, CAT_METHODS), ("tonemap", self.tonemap, TONEMAPS),
+                  ("chromatic adaptation", self.cat, CAT_METHODS), ("tonemap", self.tonemap, (*TONEMAPS, "auto")),
                   ("encoding", self.encoding, ENCODINGS)]
         for kind, name, reg in checks:
             if name not in reg:
@@ -86,7 +88,7 @@ class PipelineConfig:
 
             if self.view not in list_views(self.display):
                 raise unknown_method("OCIO view", self.view, list_views(self.display))
-            if self.tonemap != "none":
+            if self.tonemap not in ("none", "auto"):
                 raise ConfigError("an OCIO view replaces the tone curve", hint="drop --tonemap or --view")
             if self.space not in OCIO_SPACES:
                 raise unknown_method("working space for an OCIO view", self.space, list(OCIO_SPACES))
@@ -124,6 +126,17 @@ class PipelineConfig:
         return dataclasses.asdict(self)
 
 
+def effective_tonemap(config: PipelineConfig, ev: float) -> tuple[str, dict]:
+    """The tone curve a develop runs and its settings: ``auto`` is ``shoulder`` with
+    ``white = 2^ev`` when the exposure lifts (``ev`` > 0: a DNG BaselineExposure or ``--ev``) and the
+    output is display-encoded, else ``none``; any other name is itself."""
+    if config.tonemap != "auto":
+        return config.tonemap, {}
+    if ev > 0 and config.encoding != "linear" and config.bits != 32:
+        return "shoulder", {"white": float(2.0**ev)}
+    return "none", {}
+
+
 def is_kelvin(wb: str) -> bool:
     """True when ``wb`` is a colour temperature in kelvin (1000–50000), e.g. ``"5500"``."""
     try:
@@ -134,7 +147,7 @@ def is_kelvin(wb: str) -> bool:
 
 PRESETS: dict[str, PipelineConfig] = {
     "default": PipelineConfig(),
-    "linear": PipelineConfig(encoding="linear", bits=32, clip_highlights=False),
+    "linear": PipelineConfig(encoding="linear", bits=32, clip_highlights=False, tonemap="none"),
     "preview": PipelineConfig(demosaic="bilinear", tonemap="reinhard2002"),
 }
 

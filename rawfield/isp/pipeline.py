@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from rawfield.isp.colour import apply_matrix
-from rawfield.isp.config import PipelineConfig, get_preset
+from rawfield.isp.config import PipelineConfig, effective_tonemap, get_preset
 from rawfield.isp.defects import repair_defects
 from rawfield.isp.demosaic import demosaic
 from rawfield.isp.encode import encode
@@ -63,8 +63,9 @@ class Pipeline(nn.Module):
         x = apply_matrix(x, matrix)
         if isinstance(ev, torch.Tensor) or ev != 0.0:  # an effect that does nothing is not computed
             x = exposure(x, ev)
-        if cfg.tonemap != "none":
-            x = tonemap(x, cfg.tonemap)
+        name, kw = effective_tonemap(cfg, float(ev.detach().max()) if isinstance(ev, torch.Tensor) else float(ev))
+        if name != "none":
+            x = tonemap(x, name, **kw)
         return encode(x, cfg.encoding)
 
     def forward(self, raw) -> torch.Tensor:

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from rawfield.isp.colorimetry import camera_to_working_matrix
-from rawfield.isp.config import PipelineConfig, get_preset, is_kelvin
+from rawfield.isp.config import PipelineConfig, effective_tonemap, get_preset, is_kelvin
 
 
 @dataclass
@@ -102,9 +102,11 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, par
 
         if kernels.can_fuse(cfg):
             p = params or resolve(raw, cfg)
+            tone, tone_kw = effective_tonemap(cfg, p.ev)
             out = kernels.KERNELS[cfg.demosaic](raw.array[0], raw.cfa, np.reshape(raw.black_level_2x2(), (2, 2)),
                                                 np.reshape(raw.white_level_2x2(), (2, 2)), p.wb_gains, p.matrix, p.ev,
-                                                cfg.clip_highlights, tonemap_name=cfg.tonemap, encoding=cfg.encoding,
+                                                cfg.clip_highlights, tonemap_name=tone,
+                                                tonemap_white=tone_kw.get("white"), encoding=cfg.encoding,
                                                 bits=cfg.bits)
             return orient_array(out, raw.metadata.orientation) if cfg.orient else out
     import torch

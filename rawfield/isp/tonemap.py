@@ -8,6 +8,13 @@ Registry :data:`TONEMAPS`:
 - ``hable``: Hable 2010 "Uncharted 2" filmic curve (A..F = .15, .5, .1, .2, .02, .3; W = 11.2),
   clipped at the white point.
 - ``aces_narkowicz2015``: Narkowicz 2015 fit of the ACES RRT+ODT (a=2.51, b=.03, c=2.43, d=.59, e=.14).
+- ``shoulder``: the identity up to a knee ``k = min(0.5, white^-½)``, then a highlight shoulder
+  that maps ``white`` (the scene value of the sensor's saturation) exactly to 1: in ``u = log2(x/k)``,
+  ``g(u) = u / (1 + u (1/V − 1/U))`` with ``U = log2(white/k)``, ``V = log2(1/k)`` (slope 1 at the
+  knee, so the midtones are untouched). Per channel. The ``auto`` setting of
+  :class:`~rawfield.isp.config.PipelineConfig` uses it with ``white = 2^EV`` whenever the exposure
+  lifts (a DNG BaselineExposure, ``--ev``), as Adobe's default curve and darktable's scene-referred
+  default roll highlights off instead of clipping.
 - ``agx``: Sobotka's AgX base (Wrensch 2023 minimal fit: inset matrix, log2 in [-12.47, 4.03] EV,
   6th-order contrast polynomial, outset, then display gamma 2.2 removed).
 
@@ -16,6 +23,7 @@ All are per-pixel, differentiable, and guarded for zeros and huge HDR values (no
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import torch
@@ -64,6 +72,20 @@ def aces_narkowicz2015(x: torch.Tensor) -> torch.Tensor:
     return ((xf * (2.51 * xf + 0.03)) / (xf * (2.43 * xf + 0.59) + 0.14)).clamp(0.0, 1.0)
 
 
+def shoulder(x: torch.Tensor, white: float = 1.0) -> torch.Tensor:
+    """Highlight shoulder (module doc): ``[0, white]`` → ``[0, 1]``, identity below the knee; values at
+    or above ``white`` map to 1. ``white`` ≤ 1 is a plain clip at 1."""
+    xf = _prep(x, "shoulder")
+    white = float(white)
+    if white <= 1.0:
+        return xf.clamp(max=1.0)
+    k = min(0.5, white**-0.5)
+    big_u, big_v = math.log2(white / k), math.log2(1.0 / k)
+    u = torch.log2(torch.clamp(xf, min=k) / k)  # 0 below the knee
+    g = u / (1.0 + u * (1.0 / big_v - 1.0 / big_u))
+    return torch.where(xf > k, k * torch.exp2(g), xf).clamp(max=1.0)
+
+
 _AGX_INSET = ((0.842479062253094, 0.0784335999999992, 0.0792237451477643),
               (0.0423282422610123, 0.878468636469772, 0.0791661274605434),
               (0.0423756549057051, 0.0784336, 0.879142973793104))
@@ -94,6 +116,7 @@ TONEMAPS: dict[str, Callable[..., torch.Tensor]] = {
     "hable": hable,
     "aces_narkowicz2015": aces_narkowicz2015,
     "agx": agx,
+    "shoulder": shoulder,
 }
 
 

@@ -22,13 +22,15 @@ quantise        always: round to integer counts in [0, white]           black + 
 
 Scene radiance is relative: 1.0 reaches the white level at ``reference_shutter`` and base ISO.
 ISO is an analogue gain ``g = iso / base_iso`` after the photon noise: shot variance scales by
-``g``, read variance by ``g²`` (:meth:`NoiseModel.scaled`). Thin-lens circle of confusion
+``g``, read variance by ``f + (1 − f)·g²`` (a post-gain part ``f`` that stays, a pre-gain part that
+grows; :func:`noise_at_iso`). Thin-lens circle of confusion
 (diameter, Hecht *Optics* §5.7): ``c = f² / (N (s − f)) · |d − s| / d``, converted to pixels by
 the pixel pitch.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -73,9 +75,16 @@ class Sensor:
 
     xyz_to_camera: np.ndarray = field(default_factory=lambda: DEFAULT_XYZ_TO_CAMERA.copy())
     cfa: str | None = "RGGB"
-    black_level: int = 512
+    black_level: int = 1024
+    """Black offset in counts: 4.5 read-noise σ at ISO 6400, so dark pixels rarely clip at 0."""
     white_level: int = 16383
     noise: NoiseModel = field(default_factory=lambda: NoiseModel(shot=[2e-4] * 3, read=[4e-6] * 3))
+    read_post_gain: float = 0.987
+    """Fraction of the base-ISO read variance that arises after the analogue gain (ADC, downstream
+    electronics) and so does not grow with ISO; the rest is pre-gain and scales with gain² (Wei et al.
+    2020, "A physics-based noise formation model for extreme low-light raw denoising"). The default
+    puts the read variance at ISO 6400 (shot 0.0128) at Brooks et al. 2019's fitted relation
+    ``log read = 2.18 log shot + 1.20`` (2.1e-4 against 2.2e-4)."""
     base_iso: float = 100.0
     focal_length_mm: float = 50.0
     pixel_pitch_um: float = 6.0
@@ -109,6 +118,10 @@ class CaptureSettings:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        from rawfield.capture.metadata import parse_shutter
+
+        self.shutter = parse_shutter(self.shutter)  # "1/60", 0.5, '2"' ...
+        self.reference_shutter = parse_shutter(self.reference_shutter)
         if not (self.shutter > 0 and self.iso > 0 and self.reference_shutter > 0):
             raise InvalidInputError("shutter, ISO and reference shutter must be > 0")
         if self.f_number is not None and self.f_number <= 0:
@@ -166,8 +179,13 @@ def plan(scene: Scene, camera: Sensor, settings: CaptureSettings) -> list[str]:
 
 
 def noise_at_iso(camera: Sensor, settings: CaptureSettings) -> NoiseModel:
-    """The camera's noise after the ISO gain (:meth:`NoiseModel.scaled`)."""
-    return camera.noise.scaled(settings.iso / camera.base_iso)
+    """The sensor's noise at ``settings.iso``, gain ``g = iso / base_iso``: shot variance × g, read
+    variance × ``(f + (1 − f)·g²)`` with ``f = read_post_gain`` (pre- and post-gain read terms);
+    the other terms as :meth:`NoiseModel.scaled`."""
+    g = settings.iso / camera.base_iso
+    f = float(camera.read_post_gain)
+    scaled = camera.noise.scaled(g)
+    return dataclasses.replace(scaled, read=[r * (f + (1.0 - f) * g * g) for r in camera.noise.read])
 
 
 # -- effects ---------------------------------------------------------------------------------------

@@ -131,6 +131,9 @@ def develop_batch(files: list[Path], outdir: Path, config: PipelineConfig, fmt: 
     ``scheduler`` (``tcp://host:port``) sends the same work to an existing Dask distributed cluster.
     ``progress`` is called once per finished file (in completion order).
     """
+    from rawfield._fs import sweep_temporaries
+
+    sweep_temporaries(outdir)  # what a killed earlier run left half-written
     config_for_format(config, fmt)  # validate once, before any work
     outdir.mkdir(parents=True, exist_ok=True)
     kw = dict(overwrite=overwrite, quality=quality, half=half)

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def simulate(source: str | Path, output: str | Path, *, frames: int = 8, shutter: float = 1 / 100,
+def simulate(source: str | Path, output: str | Path, *, frames: int = 8, shutter: float | str = 1 / 100,
              iso: float = 100.0, seed: int = 0, cfa: str = "RGGB", profile: str | Path | None = None,
              max_size: int | None = None, background: float = 1.0) -> dict:
     """Write DNGs of ``source`` into ``output``: ``frames`` noisy frames of an image, or one frame per
@@ -18,10 +18,13 @@ def simulate(source: str | Path, output: str | Path, *, frames: int = 8, shutter
     from rawfield.sim.sources import load_scene, simulate_burst
 
     views = load_scene(source, frames=None if frames == 0 else frames, background=background, max_size=max_size)
-    sensor = Sensor(cfa=cfa) if profile is None else Sensor(cfa=cfa, noise=noise_model(load_profile(profile), 100.0))
-    settings = CaptureSettings(shutter=shutter, iso=iso, seed=seed)
+    if profile is None:
+        sensor = Sensor(cfa=cfa)
+    else:  # a measured profile: its noise at ISO 100, scaled like the profile's own entries (read ∝ gain²)
+        sensor = Sensor(cfa=cfa, noise=noise_model(load_profile(profile), 100.0), read_post_gain=0.0)
+    settings = CaptureSettings(shutter=shutter, iso=iso, seed=seed)  # shutter: seconds or "1/60"
     paths = simulate_burst(views, output, sensor, settings, frames=max(frames, 1))
     return {"camera": f"{sensor.make} {sensor.model}",
             "profiles": [noise_entry(noise_at_iso(sensor, settings), iso, len(paths))],
-            "plan": plan(Scene(views[0].radiance), sensor, settings), "shutter": shutter,
+            "plan": plan(Scene(views[0].radiance), sensor, settings), "shutter": settings.shutter,
             "files": [str(p) for p in paths]}

@@ -15,7 +15,7 @@ TRUE_SHOT, TRUE_READ = [3e-4, 2e-4, 4e-4], [2e-5, 1e-5, 3e-5]
 
 
 def burst(n: int, scene: Scene, iso: float = 100.0) -> tuple[np.ndarray, Sensor]:
-    cam = Sensor(noise=NoiseModel(shot=TRUE_SHOT, read=TRUE_READ))
+    cam = Sensor(noise=NoiseModel(shot=TRUE_SHOT, read=TRUE_READ), read_post_gain=0.0)  # read ∝ gain²
     frames = []
     for i in range(n):
         c = simulate_capture(scene, cam, CaptureSettings(iso=iso, seed=i))
@@ -68,3 +68,25 @@ def test_bad_inputs_give_calibration_errors():
     fit = fit_burst(np.random.default_rng(1).normal(0.5, 1e-9, (3, 64, 64)) * np.linspace(0.1, 1, 64), "RGGB",
                     min_pixels=100)  # tiny variances: a finite fit, never NaN
     assert all(np.isfinite(v) for v in [*fit.shot.values(), *fit.read.values()])
+
+
+@pytest.mark.parametrize("iso", [100, 1600, 6400])
+def test_calibration_from_dngs_within_3_percent_up_to_iso_6400(iso, tmp_path):
+    """16 DNGs of the chart from the default sensor, exposure held (shutter ∝ 1/ISO), through
+    `calibrate_files` as `rawfield calibrate noise` runs it: the fit sees counts floored at 0 and
+    clipped at white, and recovers shot and read noise within 3% on every channel (before the fix:
+    R shot −6.5% at ISO 1600; a negative shot noise at ISO 6400)."""
+    from rawfield.calibration.noise import calibrate_files
+    from rawfield.sim.sensor import noise_at_iso, write_capture
+
+    sensor, scene = Sensor(), Scene(reference_chart(400, 600))
+    files = []
+    for i in range(16):
+        st = CaptureSettings(shutter=(1 / 100) * 100 / iso, iso=iso, seed=1000 * iso + i)
+        files.append(write_capture(tmp_path / f"f{i:02d}.dng", simulate_capture(scene, sensor, st), sensor))
+    fit = calibrate_files(files)["profiles"][0]["noise"]
+    truth = noise_at_iso(sensor, CaptureSettings(iso=iso))
+    for k, c in enumerate("RGB"):
+        assert fit[c]["shot"] == pytest.approx(truth.shot[k], rel=0.03), c
+        assert fit[c]["read"] == pytest.approx(truth.read[k], rel=0.03), c
+

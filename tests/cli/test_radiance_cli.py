@@ -29,6 +29,7 @@ def demo(tmp_path_factory):
     res = subprocess.run([str(BIN), "demo", "-o", str(out), "--frames", "8", "--seconds", "12"], capture_output=True,
                          text=True, env={**os.environ, "COLUMNS": "200"}, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
+    assert "nanobind" not in res.stderr, res.stderr[-3000:]  # a clean exit: no leak report
     return out, res.stdout
 
 

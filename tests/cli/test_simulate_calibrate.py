@@ -21,29 +21,31 @@ def image(tmp_path):
     from rawfield.sim.charts import reference_chart
 
     path = tmp_path / "chart.png"
-    write_image(path, quantise(encode(reference_chart(160, 240), "srgb"), 8).transpose(1, 2, 0))
+    write_image(path, quantise(encode(reference_chart(400, 600), "srgb"), 8).transpose(1, 2, 0))
     return path
 
 
 def test_simulate_then_calibrate_noise_agree(image, tmp_path):
     out = tmp_path / "burst"
-    res = runner.invoke(app, ["simulate", str(image), "-o", str(out), "--frames", "12", "--iso", "400",
-                              "--shutter", "0.01", "--json"])
+    # ISO 3200 at 1/3200 s: the chart's exposure unchanged, read noise large enough to be measured
+    # (at ISO 400 it is under 20% of the darkest patch's variance: ±15% from 12 frames, a statistical limit)
+    res = runner.invoke(app, ["simulate", str(image), "-o", str(out), "--frames", "12", "--iso", "3200",
+                              "--shutter", "1/3200", "--json"])
     assert res.exit_code == 0, res.output
     sim = json.loads(res.stdout)
-    assert len(sim["files"]) == 12 and sim["profiles"][0]["iso"] == 400
+    assert len(sim["files"]) == 12 and sim["profiles"][0]["iso"] == 3200
     with rawpy.imread(sim["files"][0]) as r:
-        assert r.other.shutter_speed == pytest.approx(0.01, rel=1e-4) and r.raw_pattern.tolist() == [[0, 1], [3, 2]]
+        assert r.other.shutter_speed == pytest.approx(1 / 3200, rel=1e-3) and r.raw_pattern.tolist() == [[0, 1], [3, 2]]
     res = runner.invoke(app, ["calibrate", "noise", str(out), "--json", "-o", str(tmp_path / "prof.toml")])
     assert res.exit_code == 0, res.output
     fit = json.loads(res.stdout)
     truth, got = sim["profiles"][0]["noise"], fit["profiles"][0]["noise"]
-    assert fit["profiles"][0]["iso"] == 400 and fit["profiles"][0]["frames"] == 12
+    assert fit["profiles"][0]["iso"] == 3200 and fit["profiles"][0]["frames"] == 12
     for c in "RGB":  # same form and units, and the fit recovers what was simulated
         assert got[c]["shot"] == pytest.approx(truth[c]["shot"], rel=0.05)
         assert got[c]["read"] == pytest.approx(truth[c]["read"], rel=0.05)
     # the written profile drives the simulator
-    res = runner.invoke(app, ["simulate", str(image), "-o", str(tmp_path / "again"), "--frames", "1", "--iso", "400",
+    res = runner.invoke(app, ["simulate", str(image), "-o", str(tmp_path / "again"), "--frames", "1", "--iso", "3200",
                               "--profile", str(tmp_path / "prof.toml"), "--json"])
     again = json.loads(res.stdout)["profiles"][0]["noise"]
     assert again["G"]["shot"] == pytest.approx(got["G"]["shot"], rel=1e-6)

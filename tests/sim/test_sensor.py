@@ -77,10 +77,28 @@ def test_defocus_blurs_off_the_focus_plane(chart_scene):
 
 
 def test_exposure_iso_and_noise_scaling():
-    cam = Sensor(noise=NoiseModel(shot=[1e-4] * 3, read=[1e-6] * 3))
+    cam = Sensor(noise=NoiseModel(shot=[1e-4] * 3, read=[1e-6] * 3), read_post_gain=0.0)  # all read pre-gain
     m = sim.noise_at_iso(cam, CaptureSettings(iso=400))
     assert m.shot == pytest.approx((4e-4,) * 3) and m.read == pytest.approx((1.6e-5,) * 3)
     assert sim.exposure_gain(cam, CaptureSettings(shutter=1 / 50, iso=200)) == pytest.approx(4.0)
+    post = Sensor(noise=NoiseModel(shot=[1e-4] * 3, read=[1e-6] * 3), read_post_gain=0.75)
+    assert sim.noise_at_iso(post, CaptureSettings(iso=400)).read == pytest.approx((0.75e-6 + 0.25e-6 * 16,) * 3)
+
+
+def test_default_sensor_read_noise_follows_brooks_2019_and_rarely_clips_at_black():
+    """Read variance at the gain where shot noise is Brooks et al.'s largest (0.012 ≈ ISO 6400 here)
+    sits on their fitted line log read = 2.18 log shot + 1.20 (their σ is 0.26 in log); and at ISO
+    6400 fewer than 0.1% of black pixels clip at 0 counts."""
+    import math
+
+    cam = Sensor()
+    for iso in (800, 3200, 6400):
+        m = sim.noise_at_iso(cam, CaptureSettings(iso=iso))
+        brooks = math.exp(2.18 * math.log(m.shot[0]) + 1.20)
+        if m.shot[0] > 5e-3:  # where the pre-gain term dominates, as in Brooks' high-gain data
+            assert abs(math.log(m.read[0] / brooks)) < 0.26
+    dark = simulate_capture(Scene(torch.zeros(3, 200, 300)), cam, CaptureSettings(iso=6400, seed=1))
+    assert float((dark.counts == 0).mean()) < 1e-3
 
 
 def test_dng_burst_reads_back_with_rawpy(tmp_path, chart_scene):
@@ -100,7 +118,8 @@ def test_dng_burst_reads_back_with_rawpy(tmp_path, chart_scene):
     md = raw.metadata
     assert raw.cfa == "GRBG" and md.iso == 800 and md.exposure_time == pytest.approx(1 / 30)
     g = 800 / 100 * (1 / 30) / (1 / 100)  # exposure gain 26.7: the scene saturates partly
-    assert md.noise_profile == [pytest.approx((3e-4 * 8, 2e-5 * 64))] * 3
+    f = cam.read_post_gain  # NoiseProfile = the noise at ISO 800: read = base · (f + (1 − f)·8²)
+    assert md.noise_profile == [pytest.approx((3e-4 * 8, 2e-5 * (f + (1 - f) * 64)))] * 3
     np.testing.assert_allclose(md.calibration.colour_matrices[0], cam.xyz_to_camera, atol=1e-4)
     assert g > 1 and bool(raw.saturated.any())
     a, b = (read_raw(f).data for f in files[:2])

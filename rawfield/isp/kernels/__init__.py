@@ -20,7 +20,7 @@ encoding, bits) -> (H, W, 3)``."""
 
 def can_fuse(config) -> bool:
     """True when a fused kernel reproduces the staged pipeline for ``config`` (a ``PipelineConfig``)."""
-    return config.demosaic in KERNELS and config.tonemap in FAST_TONEMAPS and not config.defects
+    return config.demosaic in KERNELS and config.tonemap in (*FAST_TONEMAPS, "auto") and not config.defects
 
 
 __all__ = ["FAST_TONEMAPS", "KERNELS", "can_fuse", "fused_bilinear", "fused_menon", "menon_planes", "tone_lut"]

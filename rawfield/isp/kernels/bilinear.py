@@ -116,6 +116,7 @@ def _fused_linear(raw, cidx, black, scale, clip_hi, m, out):
 
 def fused_bilinear(counts: np.ndarray, cfa: str, black2x2: np.ndarray, white2x2: np.ndarray, gains: np.ndarray,
                    matrix: np.ndarray, ev: float, clip_highlights: bool, *, tonemap_name: str = "none",
+                   tonemap_white: float | None = None,
                    encoding: str = "srgb", bits: int = 8, threads: int | None = None) -> np.ndarray:
     """Run the fused kernel on raw counts ``(H, W)`` uint16 → ``(H, W, 3)`` uint8/uint16, or float32
     scene-linear for ``bits=32`` (no tone curve, no encoding)."""
@@ -134,7 +135,7 @@ def fused_bilinear(counts: np.ndarray, cfa: str, black2x2: np.ndarray, white2x2:
         out = np.empty((*raw.shape, 3), np.float32)
         _fused_linear(raw, cidx, black, scale, clip, m, out)
         return out
-    lut, lut_max = tone_lut(tonemap_name, encoding, bits)
+    lut, lut_max = tone_lut(tonemap_name, encoding, bits, tonemap_white)
     out = np.empty((*raw.shape, 3), lut.dtype)
     _fused_display(raw, cidx, black, scale, clip, m, lut, np.float32((lut.shape[0] - 1) / lut_max), out)
     return out

@@ -222,6 +222,7 @@ def menon_planes(mosaic: np.ndarray, cfa: str, refining: bool = True) -> tuple[n
 
 def fused_menon(counts: np.ndarray, cfa: str, black2x2: np.ndarray, white2x2: np.ndarray, gains: np.ndarray,
                 matrix: np.ndarray, ev: float, clip_highlights: bool, *, tonemap_name: str = "none",
+                tonemap_white: float | None = None,
                 encoding: str = "srgb", bits: int = 8) -> np.ndarray:
     """The default develop with Menon 2007: levels/WB/clip → numba Menon → matrix × 2^EV → LUT."""
     from rawfield.isp.cfa import channel_index_np
@@ -239,7 +240,7 @@ def fused_menon(counts: np.ndarray, cfa: str, black2x2: np.ndarray, white2x2: np
         out = np.empty((*raw.shape, 3), np.float32)
         _planes_linear(r, g, b, m, out)
         return out
-    lut, lut_max = tone_lut(tonemap_name, encoding, bits)
+    lut, lut_max = tone_lut(tonemap_name, encoding, bits, tonemap_white)
     out = np.empty((*raw.shape, 3), lut.dtype)
     _planes_display(r, g, b, m, lut, np.float32((lut.shape[0] - 1) / lut_max), out)
     return out

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-FAST_TONEMAPS = ("none", "hable", "aces_narkowicz2015")
+FAST_TONEMAPS = ("none", "hable", "aces_narkowicz2015", "shoulder")
 """Tone curves the fused kernels apply per channel through the LUT (others run the staged pipeline)."""
 
 
@@ -36,7 +36,7 @@ def _code_hash() -> str:
     return h.hexdigest()[:16]
 
 
-def _compute(tonemap_name: str, encoding: str, bits: int, lut_max: float, size: int) -> np.ndarray:
+def _compute(tonemap_name: str, encoding: str, bits: int, lut_max: float, size: int, kw: dict) -> np.ndarray:
     import torch
 
     from rawfield.isp.encode import encode
@@ -44,22 +44,28 @@ def _compute(tonemap_name: str, encoding: str, bits: int, lut_max: float, size: 
 
     v = torch.linspace(0.0, lut_max, size, dtype=torch.float64)
     x = v.reshape(1, 1, -1).expand(3, 1, -1)
-    y = x.clamp(0, 1) if tonemap_name == "none" else tonemap(x, tonemap_name)
+    y = x.clamp(0, 1) if tonemap_name == "none" else tonemap(x, tonemap_name, **kw)
     q = torch.round(encode(y, encoding)[0, 0].clamp(0, 1) * (2**bits - 1))
     return q.numpy().astype(np.uint8 if bits == 8 else np.uint16)
 
 
 @lru_cache(maxsize=16)
-def tone_lut(tonemap_name: str, encoding: str, bits: int) -> tuple[np.ndarray, float]:
+def tone_lut(tonemap_name: str, encoding: str, bits: int, white: float | None = None) -> tuple[np.ndarray, float]:
     """Quantised 1D LUT of ``quantise(encode(tonemap(v)))`` sampled on ``[0, lut_max]`` (nearest entry):
-    2^16 entries on [0, 1] without a tone curve, 2^18 on [0, 64] with one. Returns (lut, lut_max)."""
+    2^16 entries on [0, 1] without a tone curve, 2^18 on [0, 64] with one (``[0, white]`` for a
+    ``shoulder`` with ``white`` > 64). Returns (lut, lut_max)."""
     lut_max, size = (1.0, 1 << 16) if tonemap_name == "none" else (64.0, 1 << 18)
-    path = cache_dir() / f"lut-{tonemap_name}-{encoding}-{bits}-{_code_hash()}.npy"
+    kw = {}
+    if tonemap_name == "shoulder":
+        kw = {"white": float(white or 1.0)}
+        lut_max = max(lut_max, kw["white"])
+    tag = f"-w{kw['white']:.6g}" if kw else ""
+    path = cache_dir() / f"lut-{tonemap_name}{tag}-{encoding}-{bits}-{_code_hash()}.npy"
     try:
         return np.load(path), lut_max
     except (OSError, ValueError):
         pass
-    lut = _compute(tonemap_name, encoding, bits, lut_max, size)
+    lut = _compute(tonemap_name, encoding, bits, lut_max, size, kw)
     try:
         from rawfield._fs import atomic_path
 
