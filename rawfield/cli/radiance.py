@@ -16,6 +16,7 @@ from rawfield.cli._common import console, report_errors
 RunOpt = Annotated[Path, typer.Option("-o", "--run", help="Run folder (poses, checkpoints, logs, renders).")]
 Binning = Annotated[int, typer.Option(help="1 = full resolution, 2 = Bayer-aware 2x2 binning for training.")]
 MaxSize = Annotated[int, typer.Option(help="Longer side of the previews used for structure from motion.")]
+Device = Annotated[str, typer.Option(help="auto (CUDA when present), cpu, cuda, cuda:N or mps.")]
 
 
 def _default_run(folder: Path) -> Path:
@@ -56,16 +57,30 @@ def train_cli(
     poses_from: Annotated[Path | None, typer.Option("--poses", help="Import poses (COLMAP model, transforms.json, "
                                                     "poses_bounds.npy) instead of estimating.")] = None,
     max_size: MaxSize = 1000,
+    device: Device = "auto",
+    nproc: Annotated[int, typer.Option(help="Processes (ranks): > 1 relaunches under torchrun (one per GPU, or "
+                                            "gloo on CPU), as torchrun --nproc_per_node=N -m rawfield train.")] = 1,
 ) -> None:
     """Train a radiance field on the linear raw burst (poses estimated first when missing)."""
-    from rawfield.workflows.radiance import train
+    import os
+    import sys
+
+    from rawfield.workflows.radiance import relaunch_under_torchrun, train
+
+    if nproc > 1 and "WORLD_SIZE" not in os.environ:
+        raise typer.Exit(relaunch_under_torchrun(nproc, sys.argv[1:]))
 
     settings = {"loss": loss} if loss else None
+    rank0 = os.environ.get("RANK", "0") == "0"
     summary = train(folder, run, preset=preset, steps=steps, resume=resume, binning=binning, poses_from=poses_from,
-                    max_size=max_size, settings=settings, log=lambda m: console.print(f"  {m}"))
+                    max_size=max_size, settings=settings, device=device, progress=rank0,
+                    log=(lambda m: console.print(f"  {m}")) if rank0 else None)
+    if not rank0:
+        return
     console.print(f"trained [bold]{summary['steps']}[/] steps on {summary['frames']} frames "
                   f"({summary['rays']} rays) in {summary['seconds']:.0f} s; last loss {summary['loss']:.4g}, "
-                  f"train PSNR {summary['psnr']:.2f} dB")
+                  f"train PSNR {summary['psnr']:.2f} dB (observed channels); {summary['steps_per_s']:.1f} steps/s on "
+                  f"{summary['device']}" + (f" × {summary['ranks']} ranks" if summary["ranks"] > 1 else ""))
     console.print(f"checkpoint [bold]{summary['checkpoint']}[/]")
 
 
@@ -107,13 +122,15 @@ def render_cli(
     tonemap: Annotated[str, typer.Option(help="Tonemap for PNG/MP4 (none, reinhard2002, hable, agx ...).")] = "agx",
     fmt: Annotated[list[str] | None, typer.Option("--format", help="exr, png, mp4 (repeatable).")] = None,
     scale: Annotated[float, typer.Option(help="Resolution relative to the training frames.")] = 1.0,
+    device: Device = "auto",
 ) -> None:
     """Render novel views: linear EXR (with depth), tonemapped PNG, MP4; refocus and re-expose."""
     from rawfield.workflows.radiance import aperture_radius_for, render
 
     files = render(run, path=path, frames=frames, evs=tuple(ev or [0.0]), focus=_focus(focus),
                    focus_pixel=_parse_px(at), aperture_radius=aperture_radius_for(run, aperture, aperture_radius),
-                   lens_samples=lens_samples, tonemap=tonemap, formats=tuple(fmt or ["exr", "png"]), scale=scale)
+                   lens_samples=lens_samples, tonemap=tonemap, formats=tuple(fmt or ["exr", "png"]), scale=scale,
+                   device=device)
     _report(files)
 
 
@@ -127,6 +144,7 @@ def refocus_cli(
     frame: Annotated[int, typer.Option(help="Training view to refocus.")] = 0,
     lens_samples: Annotated[int, typer.Option(help="Rays per pixel through the lens.")] = 16,
     tonemap: Annotated[str, typer.Option(help="Tonemap for the PNG.")] = "agx",
+    device: Device = "auto",
 ) -> None:
     """Post-capture refocus of a view through a thin lens (EXR + PNG)."""
     from rawfield.errors import InvalidInputError
@@ -136,7 +154,7 @@ def refocus_cli(
     if radius <= 0:
         raise InvalidInputError("refocus needs an aperture", hint="give --aperture F or --aperture-radius R")
     _report(render(run, path=f"frame:{frame}", focus=_focus(focus), focus_pixel=_parse_px(at), aperture_radius=radius,
-                   lens_samples=lens_samples, tonemap=tonemap, formats=("exr", "png")))
+                   lens_samples=lens_samples, tonemap=tonemap, formats=("exr", "png"), device=device))
 
 
 @report_errors
@@ -145,12 +163,13 @@ def reexpose_cli(
     ev: Annotated[list[float], typer.Option(help="Exposure change in stops (repeatable).")],
     frame: Annotated[int, typer.Option(help="Training view to re-expose.")] = 0,
     tonemap: Annotated[str, typer.Option(help="Tonemap for the PNGs.")] = "agx",
+    device: Device = "auto",
 ) -> None:
     """HDR re-exposure: one linear render, then a PNG per EV (2^EV in linear light, no re-render)."""
     from rawfield.workflows.radiance import render
 
     _report(render(run, path=f"frame:{frame}", evs=tuple(ev), tonemap=tonemap, formats=("exr", "png"),
-                   name=f"frame{frame}_reexpose"))
+                   name=f"frame{frame}_reexpose", device=device))
 
 
 def _report(files: list[Path]) -> None:

@@ -59,16 +59,19 @@ def _undistort(xd: torch.Tensor, yd: torch.Tensor, dist, iterations: int = 10) -
 
 
 def pixel_rays(cam: Camera, ys: torch.Tensor, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """World-space origins and unit directions ``(R, 3)`` through pixel centres ``(ys, xs)``."""
+    """World-space origins and unit directions ``(R, 3)`` float32 through pixel centres ``(ys, xs)``,
+    on the device of ``ys`` (computed in float64 on the CPU: MPS has no float64)."""
+    device = ys.device
+    ys, xs = ys.cpu(), xs.cpu()
     u = (xs.to(torch.float64) + 0.5 - cam.cx) / cam.fx
     v = (ys.to(torch.float64) + 0.5 - cam.cy) / cam.fy
     if any(cam.distortion):
         u, v = _undistort(u, v, cam.distortion)
     d_cam = torch.stack([u, v, torch.ones_like(u)], -1)
-    rot = torch.as_tensor(cam.c2w[:, :3], dtype=torch.float64)
+    rot = torch.as_tensor(cam.c2w[:, :3], dtype=torch.float64, device=d_cam.device)
     d = d_cam @ rot.T
-    o = torch.as_tensor(cam.c2w[:, 3], dtype=torch.float64).expand_as(d)
-    return o.float(), (d / d.norm(dim=-1, keepdim=True)).float()
+    o = torch.as_tensor(cam.c2w[:, 3], dtype=torch.float64, device=d_cam.device).expand_as(d)
+    return o.float().to(device), (d / d.norm(dim=-1, keepdim=True)).float().to(device)
 
 
 def thin_lens(cam: Camera, origins: torch.Tensor, dirs: torch.Tensor, aperture_radius: float,
@@ -76,7 +79,7 @@ def thin_lens(cam: Camera, origins: torch.Tensor, dirs: torch.Tensor, aperture_r
     """Thin-lens rays for points ``lens_uv (R, 2)`` on the unit disc; aperture 0 returns the input."""
     if aperture_radius == 0.0:
         return origins, dirs
-    rot = torch.as_tensor(cam.c2w[:, :3], dtype=dirs.dtype)
+    rot = torch.as_tensor(cam.c2w[:, :3], dtype=dirs.dtype, device=dirs.device)
     forward = rot[:, 2]
     t_focus = focus_distance / (dirs @ forward).clamp_min(1e-6)
     focus_pts = origins + dirs * t_focus[:, None]
@@ -86,11 +89,18 @@ def thin_lens(cam: Camera, origins: torch.Tensor, dirs: torch.Tensor, aperture_r
     return o, d / d.norm(dim=-1, keepdim=True)
 
 
-def concentric_disc(n: int, generator: torch.Generator | None = None, randomized: bool = True) -> torch.Tensor:
-    """``n`` points on the unit disc (Shirley–Chiu concentric mapping of stratified samples)."""
+def concentric_disc(n: int, generator: torch.Generator | None = None, randomized: bool = True,
+                    device: torch.device | str | None = None) -> torch.Tensor:
+    """``n`` points on the unit disc ``(n, 2)`` (Shirley–Chiu concentric mapping of stratified samples),
+    on ``device`` (default: the generator's, else CPU)."""
+    device = device or (generator.device if generator is not None else "cpu")
     side = int(np.ceil(np.sqrt(n)))
-    g = torch.stack(torch.meshgrid(torch.arange(side), torch.arange(side), indexing="ij"), -1).reshape(-1, 2).float()
-    j = torch.rand(g.shape, generator=generator) if randomized else torch.full(g.shape, 0.5)
+    ar = torch.arange(side, device=device)
+    g = torch.stack(torch.meshgrid(ar, ar, indexing="ij"), -1).reshape(-1, 2).float()
+    if randomized:
+        j = torch.rand(g.shape, generator=generator, device=device)
+    else:
+        j = torch.full(g.shape, 0.5, device=device)
     s = ((g + j) / side * 2 - 1)[:n]
     a, b = s[:, 0], s[:, 1]
     use_a = a.abs() > b.abs()
@@ -103,6 +113,6 @@ def concentric_disc(n: int, generator: torch.Generator | None = None, randomized
 def bayer_mask(cam: Camera, ys: torch.Tensor, xs: torch.Tensor) -> torch.Tensor:
     """``(R, 3)`` 0/1 mask of the measured channel at each pixel (all ones without a CFA)."""
     if cam.cfa is None:
-        return torch.ones(ys.shape[0], 3)
-    m = cfa_masks(cam.cfa, 2, 2)
+        return torch.ones(ys.shape[0], 3, device=ys.device)
+    m = cfa_masks(cam.cfa, 2, 2, device=ys.device)
     return m[:, ys % 2, xs % 2].T

@@ -111,14 +111,16 @@ class PlaneLineGrid(nn.Module):
         default the whole box) at ``resolution``. The tensors are replaced in place
         (``param.data``); Adam moments in ``opt_state`` (an optimiser's ``state``) are re-gridded
         the same way (resetting them instead makes every feature jump by the learning rate)."""
-        lo = torch.full((3,), -1.0) if lo is None else lo.float().cpu()
-        hi = torch.full((3,), 1.0) if hi is None else hi.float().cpu()
-        axes = [torch.linspace(float(lo[a]), float(hi[a]), resolution) for a in range(3)]
+        dev = self.planes.device
+        lo = torch.full((3,), -1.0, device=dev) if lo is None else lo.float().to(dev)
+        hi = torch.full((3,), 1.0, device=dev) if hi is None else hi.float().to(dev)
+        t = torch.linspace(0.0, 1.0, resolution, device=dev)
+        axes = [lo[a] + (hi[a] - lo[a]) * t for a in range(3)]
         gp, gl = [], []
         for i, j, k in self._PAIRS:
             yy, xx = torch.meshgrid(axes[j], axes[i], indexing="ij")
             gp.append(torch.stack([xx, yy], -1))
-            gl.append(torch.stack([torch.zeros(resolution), axes[k]], -1)[:, None])
+            gl.append(torch.stack([torch.zeros_like(axes[k]), axes[k]], -1)[:, None])
         for p, grid in ((self.planes, torch.stack(gp)), (self.lines, torch.stack(gl))):
             grid = grid.to(p.device, p.dtype)
             for key, v in (opt_state or {}).get(p, {}).items():

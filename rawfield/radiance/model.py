@@ -171,7 +171,15 @@ class RadianceModel(nn.Module):
     def load_checkpoint_state(self, state: dict[str, torch.Tensor], grid=None) -> None:
         """``load_state_dict`` that first adopts the checkpoint's shapes for parameters and buffers
         that changed during training (re-gridded, coarse-to-fine), and restores the occupancy grid
-        ``(density, occupied)``. The one loader of checkpoints (training resume and rendering)."""
+        (a buffer; checkpoints of 0.1 passed it as ``grid = (density, occupied)``). The one loader of
+        checkpoints (training resume and rendering)."""
+        state = dict(state)
+        if self.grid is not None and "grid.density" not in state:  # checkpoints of 0.1 kept the grid apart
+            state["grid.aabb"] = self.grid.aabb
+            if grid is not None:
+                state["grid.density"], state["grid.occupied"] = grid
+            else:
+                state["grid.density"], state["grid.occupied"] = self.grid.density, self.grid.occupied
         params, buffers = dict(self.named_parameters()), dict(self.named_buffers())
         for name, value in state.items():
             if name in params and params[name].shape != value.shape:
@@ -182,8 +190,6 @@ class RadianceModel(nn.Module):
                 mod = self.get_submodule(mod_name) if mod_name else self
                 mod.register_buffer(attr, torch.empty_like(value, device=buffers[name].device))
         self.load_state_dict(state)
-        if grid is not None and self.grid is not None:
-            self.grid.density, self.grid.occupied = grid
 
     def _query(self, field: RadianceField, origins: torch.Tensor, dirs: torch.Tensor,
                t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, int]:
@@ -216,13 +222,15 @@ class RadianceModel(nn.Module):
         return sigma, rgb.reshape(*mid.shape, 3), p_keep.shape[0]
 
     def render_rays(self, origins: torch.Tensor, dirs: torch.Tensor, *, randomized: bool = False,
-                    generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+                    generator: torch.Generator | None = None,
+                    jitter: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Render rays ``(R, 3)`` → ``rgb (R, 3)`` linear HDR at the reference exposure, ``depth (R,)``,
         ``acc (R,)``, ``weights``, ``coarse_rgb`` (two-pass configs) and ``samples`` (an int: field
-        density queries, for batch sizing)."""
+        density queries, for batch sizing). ``jitter (R, coarse_samples + 1)`` in [0, 1): the
+        stratified sampler's randoms, drawn by the caller (distributed training slices one global draw)."""
         cfg = self.cfg
         near, far = self.near_far(origins, dirs)
-        t = stratified(near, far, cfg.coarse_samples, randomized=randomized, generator=generator)
+        t = stratified(near, far, cfg.coarse_samples, randomized=randomized, generator=generator, u=jitter)
         coarse_field = self.coarse if self.coarse is not None else self.field
         sigma, rgb, n = self._query(coarse_field, origins, dirs, t)
         out = volume_render(sigma, rgb, t, cfg.background)

@@ -8,19 +8,21 @@ that evaluates them at samples is :meth:`rawfield.radiance.model.RadianceModel._
 from __future__ import annotations
 
 import torch
+from torch import nn
 
 
 def stratified(near: torch.Tensor, far: torch.Tensor, n: int, *, randomized: bool = True,
-               generator: torch.Generator | None = None) -> torch.Tensor:
+               generator: torch.Generator | None = None, u: torch.Tensor | None = None) -> torch.Tensor:
     """``n`` intervals between ``near`` and ``far`` (shape ``(...)``) → endpoints ``(..., n+1)``,
-    jittered within each stratum when ``randomized`` (Mildenhall 2020 eq. 2)."""
+    jittered within each stratum when ``randomized`` (Mildenhall 2020 eq. 2); ``u (..., n+1)``:
+    the uniform randoms to use (default drawn from ``generator``)."""
     u = torch.linspace(0.0, 1.0, n + 1, device=near.device, dtype=near.dtype)
     t = near[..., None] + (far - near)[..., None] * u
     if randomized:
         mid = 0.5 * (t[..., 1:] + t[..., :-1])
         lo = torch.cat([t[..., :1], mid], -1)
         hi = torch.cat([mid, t[..., -1:]], -1)
-        r = torch.rand(t.shape, generator=generator, device=t.device, dtype=t.dtype)
+        r = torch.rand(t.shape, generator=generator, device=t.device, dtype=t.dtype) if u is None else u.to(t)
         t = lo + (hi - lo) * r
         t = torch.sort(t, dim=-1).values
     return t
@@ -48,17 +50,19 @@ def sample_pdf(t: torch.Tensor, w: torch.Tensor, n: int, *, randomized: bool = T
     return torch.sort(t0 + frac * (t1 - t0), dim=-1).values.detach()
 
 
-class OccupancyGrid:
+class OccupancyGrid(nn.Module):
     """A coarse boolean grid over the scene box marking where the density exceeds ``threshold``
     (updated every few steps from the field); samples in empty cells get zero density without
-    querying the field (empty-space skipping, as in instant-ngp / nerfacc)."""
+    querying the field (empty-space skipping, as in instant-ngp / nerfacc). Its state (``aabb``,
+    ``density``, ``occupied``) is buffers: it moves with ``.to(device)`` and lives in checkpoints."""
 
     def __init__(self, aabb: torch.Tensor, resolution: int = 64, threshold: float = 0.01) -> None:
-        self.aabb = aabb.float()
+        super().__init__()
         self.resolution = resolution
         self.threshold = threshold
-        self.occupied = torch.ones((resolution,) * 3, dtype=torch.bool)
-        self.density = torch.zeros((resolution,) * 3)
+        self.register_buffer("aabb", aabb.float().clone())
+        self.register_buffer("occupied", torch.ones((resolution,) * 3, dtype=torch.bool, device=aabb.device))
+        self.register_buffer("density", torch.zeros((resolution,) * 3, device=aabb.device))
 
     def _cells(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         lo, hi = self.aabb[0].to(pts), self.aabb[1].to(pts)
@@ -69,14 +73,15 @@ class OccupancyGrid:
 
     @torch.no_grad()
     def update(self, field, decay: float = 0.95, generator: torch.Generator | None = None) -> None:
-        r = self.resolution
-        g = torch.stack(torch.meshgrid(*[torch.arange(r)] * 3, indexing="ij"), -1).reshape(-1, 3).float()
-        jitter = torch.rand(g.shape, generator=generator)
+        r, dev = self.resolution, self.density.device
+        ar = torch.arange(r, device=dev)
+        g = torch.stack(torch.meshgrid(ar, ar, ar, indexing="ij"), -1).reshape(-1, 3).float()
+        jitter = torch.rand(g.shape, generator=generator, device=dev)
         lo, hi = self.aabb
         pts = lo + (g + jitter) / r * (hi - lo)
         sigma = field.density(pts)[0]
-        self.density = torch.maximum(self.density * decay, sigma.reshape((r,) * 3).float())
-        self.occupied = self.density > min(self.threshold, float(self.density.mean()))
+        self.density.copy_(torch.maximum(self.density * decay, sigma.reshape((r,) * 3).float()))
+        self.occupied.copy_(self.density > torch.clamp(self.density.mean(), max=self.threshold))  # no host sync
 
     def mask(self, pts: torch.Tensor) -> torch.Tensor:
         idx, inside = self._cells(pts)

@@ -18,7 +18,6 @@ from pathlib import Path
 import torch
 
 from rawfield.errors import ConfigError, InvalidInputError, unknown_method
-from rawfield.metrics import psnr
 from rawfield.radiance.cameras import Camera, bayer_mask, pixel_rays
 from rawfield.radiance.losses import LOSSES
 from rawfield.radiance.model import RadianceConfig, RadianceModel
@@ -49,18 +48,25 @@ class RayBatchSource:
             if img.ndim != 3 or img.shape[0] not in (1, 3) or tuple(img.shape[1:]) != (cam.height, cam.width):
                 raise InvalidInputError(f"image of shape {tuple(img.shape)} for a {cam.width}x{cam.height} camera",
                                         hint="images are (1, H, W) mosaics or (3, H, W) RGB at the camera's size")
-            ys, xs = torch.meshgrid(torch.arange(cam.height), torch.arange(cam.width), indexing="ij")
+            dev = img.device
+            ys, xs = torch.meshgrid(torch.arange(cam.height, device=dev), torch.arange(cam.width, device=dev),
+                                    indexing="ij")
             ys, xs = ys.reshape(-1), xs.reshape(-1)
             o, d = pixel_rays(cam, ys, xs)
             m = bayer_mask(cam, ys, xs)
             tgt = img.reshape(3, -1).T if img.shape[0] == 3 else img.reshape(-1, 1) * m
             n = o.shape[0]
-            parts.append((o, d, tgt.float(), m, torch.full((n,), float(cam.gain)),
-                          torch.full((n,), gains.index(cam.gain), dtype=torch.long)))
+            parts.append((o, d, tgt.float(), m, torch.full((n,), float(cam.gain), device=dev),
+                          torch.full((n,), gains.index(cam.gain), dtype=torch.long, device=dev)))
         return cls(*(torch.cat([p[i] for p in parts]) for i in range(6)))
 
     def __len__(self) -> int:
         return self.origins.shape[0]
+
+    def to(self, device: torch.device | str) -> RayBatchSource:
+        """The rays on ``device`` (resident there for the whole training)."""
+        return RayBatchSource(*(t.to(device) for t in (self.origins, self.dirs, self.targets, self.masks, self.gain,
+                                                        self.group)))
 
 
 def lr_at(step: int, cfg: RadianceConfig) -> float:
@@ -70,21 +76,81 @@ def lr_at(step: int, cfg: RadianceConfig) -> float:
     return lr * min(1.0, (step + 1) / max(cfg.warmup, 1))
 
 
+def resolve_device(device: str | torch.device | None = None) -> torch.device:
+    """``auto`` / None → ``cuda`` when present, else ``cpu``; ``cpu``, ``cuda``, ``cuda:N``, ``mps``
+    as named (a typed error when that device is not available here)."""
+    if device is None or str(device) == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise InvalidInputError(f"unknown device {device!r}", hint="use auto, cpu, cuda, cuda:N or mps") from None
+    if dev.type == "cuda" and (not torch.cuda.is_available() or (dev.index or 0) >= torch.cuda.device_count()):
+        raise InvalidInputError(f"device {device} is not available here", hint="use --device cpu (or auto)")
+    if dev.type == "mps" and not (hasattr(torch.backends, "mps") and torch.backends.mps.is_available()):
+        raise InvalidInputError("device mps is not available here", hint="use --device cpu (or auto)")
+    return dev
+
+
+def init_distributed(device: str | torch.device | None = None) -> tuple[int, int, torch.device]:
+    """Join the process group that ``torchrun`` describes in the environment (``WORLD_SIZE`` > 1):
+    NCCL with one GPU per rank (``cuda:LOCAL_RANK``) on CUDA, gloo on CPU. Returns (rank, world
+    size, this rank's device); without ``torchrun`` (1, no group) just the resolved device."""
+    import os
+
+    import torch.distributed as dist
+
+    dev = resolve_device(device)
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1, dev
+    if dev.type == "cuda":
+        dev = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        torch.cuda.set_device(dev)
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+    return dist.get_rank(), dist.get_world_size(), dev
+
+
+def _world() -> tuple[int, int]:
+    """(rank, world size) of an initialised torch.distributed group, else (0, 1)."""
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
 class Trainer:
     """Owns model, optimiser, RNG and step; :meth:`train` runs to ``cfg.steps`` (or ``until``),
-    :meth:`save`/:meth:`load` give exact resume (model, optimiser, RNG states, step)."""
+    :meth:`save`/:meth:`load` give exact resume (model, optimiser, RNG states, step).
+
+    Any device (``device``: :func:`resolve_device`): the model, the rays, the generator and every
+    per-step tensor live there; the host reads the loss only at the logging cadence (every
+    ``log_every`` steps: one transfer for the steps in between).
+
+    Many processes (torch.distributed, e.g. ``torchrun``; gloo on CPU, NCCL on GPUs): every rank
+    draws the same global batch (the same generator) and renders its slice; gradients are averaged
+    with one ``all_reduce`` per step — DDP's algorithm, done on a flat buffer because the plane/line
+    parameters are re-gridded during training, which DDP's registered buckets do not survive. The
+    occupancy grid sees the same field and randoms on every rank, so models stay identical; 2 ranks
+    × B/2 rays give the parameters of 1 rank × B rays (a test checks it). Rank 0 writes checkpoints.
+    """
 
     def __init__(self, cfg: RadianceConfig, rays: RayBatchSource, aabb: torch.Tensor, *, noise=None,
-                 device: str | None = None) -> None:
+                 device: str | torch.device | None = None, log_every: int = 10) -> None:
         if cfg.loss not in LOSSES:
             raise unknown_method("loss", cfg.loss, list(LOSSES))
         if cfg.loss == "nll" and noise is None:
             raise ConfigError("the nll loss needs the sensor noise model", hint="pass noise=NoiseModel(...)")
-        self.cfg, self.rays, self.noise = cfg, rays, noise
-        self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+        self.cfg, self.noise, self.log_every = cfg, noise, max(int(log_every), 1)
+        self.device = resolve_device(device)
+        self.rank, self.world = _world()
+        self.rays = rays.to(self.device)
         torch.manual_seed(cfg.seed)
         n_groups = int(rays.group.max()) + 1
-        self.model = RadianceModel(cfg, aabb, n_groups).to(self.device)
+        with self.device:  # build on the device: no tensor of the model is ever made elsewhere
+            self.model = RadianceModel(cfg, aabb.to(self.device), n_groups)
         grid = [p for f in self.model.fields() for g in f.grids() for p in g.parameters()]
         self.grid_params = grid
         ids = {id(p) for p in grid}
@@ -93,14 +159,15 @@ class Trainer:
         if grid:
             groups.append({"params": grid, "lr_scale": 1.0})
         self.opt = torch.optim.Adam(groups, lr=cfg.lr, eps=1e-15)
-        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
         self.step = 0
         self.samples_per_ray = float(cfg.coarse_samples + cfg.fine_samples)
         self.history: list[dict] = []
+        self._pending: list[tuple[int, torch.Tensor, torch.Tensor]] = []
 
     def batch_size(self) -> int:
-        """Rays this step: ``batch_rays``, fewer while the recent samples per ray would exceed
-        ``target_samples`` in all (before empty space is skipped)."""
+        """Rays this step (all ranks together): ``batch_rays``, fewer while the recent samples per
+        ray would exceed ``target_samples`` in all (before empty space is skipped)."""
         cfg = self.cfg
         if cfg.target_samples <= 0:
             return cfg.batch_rays
@@ -110,7 +177,23 @@ class Trainer:
     def _loss(self, pred, target, mask):
         return LOSSES[self.cfg.loss](pred, target, mask, self.noise)
 
+    def _all_reduce_grads(self, samples: int) -> int:
+        """Average gradients over ranks (one flat ``all_reduce``); returns the global sample count."""
+        import torch.distributed as dist
+
+        params = [p for p in self.model.parameters() if p.requires_grad]
+        grads = [p.grad if p.grad is not None else torch.zeros_like(p) for p in params]
+        flat = torch.cat([g.reshape(-1) for g in grads] + [torch.tensor([float(samples)], device=self.device)])
+        dist.all_reduce(flat)
+        out, i = flat[:-1] / self.world, 0
+        for p, g in zip(params, grads, strict=True):
+            p.grad = out[i : i + g.numel()].view_as(g).clone()
+            i += g.numel()
+        return int(flat[-1].item())
+
     def train_step(self) -> dict:
+        """One optimisation step; returns ``{"step", "loss", "psnr"}`` as device tensors (0-dim),
+        read by the host only at the logging cadence."""
         cfg, r, model = self.cfg, self.rays, self.model
         if model.grid is not None and self.step >= cfg.occupancy_warmup and self.step % cfg.occupancy_every == 0:
             model.grid.update(model.field, generator=self.gen)
@@ -121,13 +204,15 @@ class Trainer:
             for f in model.fields():
                 f.upsample(res, self.opt.state)
         n = self.batch_size()
-        idx = torch.randint(0, len(r), (n,), generator=self.gen)
-        o, d = r.origins[idx].to(self.device), r.dirs[idx].to(self.device)
-        out = self.model.render_rays(o, d, randomized=True, generator=self.gen)
-        self.samples_per_ray = 0.9 * self.samples_per_ray + 0.1 * out["samples"] / n
-        scale = (r.gain[idx].to(self.device)[:, None]) * self.model.gains(r.group[idx].to(self.device))
+        idx = torch.randint(0, len(r), (n,), generator=self.gen, device=self.device)
+        jitter = torch.rand((n, cfg.coarse_samples + 1), generator=self.gen, device=self.device)
+        if self.world > 1:  # the same global batch on every rank: each renders its slice
+            lo, hi = self.rank * n // self.world, (self.rank + 1) * n // self.world
+            idx, jitter = idx[lo:hi], jitter[lo:hi]
+        out = model.render_rays(r.origins[idx], r.dirs[idx], randomized=True, generator=self.gen, jitter=jitter)
+        scale = r.gain[idx][:, None] * model.gains(r.group[idx])
         pred = out["rgb"] * scale
-        tgt, m = r.targets[idx].to(self.device), r.masks[idx].to(self.device)
+        tgt, m = r.targets[idx], r.masks[idx]
         loss = self._loss(pred, tgt, m)
         if "coarse_rgb" in out:
             loss = loss + self._loss(out["coarse_rgb"] * scale, tgt, m)
@@ -135,67 +220,104 @@ class Trainer:
             g["lr"] = lr_at(self.step, cfg) * g["lr_scale"]
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+        samples = out["samples"] if self.world == 1 else self._all_reduce_grads(out["samples"])
+        self.samples_per_ray = 0.9 * self.samples_per_ray + 0.1 * samples / n
+        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         self.opt.step()
         self.step += 1
-        with torch.no_grad():
-            p = psnr((pred.clamp(0, 1) * m), (tgt.clamp(0, 1) * m))
-        return {"step": self.step, "loss": float(loss.detach()), "psnr": p}
+        with torch.no_grad():  # PSNR over the observed (masked) channels only, unclamped
+            mse = (((pred - tgt) * m) ** 2).sum() / m.sum().clamp_min(1.0)
+            p = -10.0 * torch.log10(mse.clamp_min(1e-20))
+        return {"step": self.step, "loss": loss.detach(), "psnr": p}
+
+    def _flush(self) -> None:
+        """Move the pending per-step records to :attr:`history` (one host transfer)."""
+        if not self._pending:
+            return
+        vals = torch.stack([torch.stack([lo, ps]) for _, lo, ps in self._pending]).float().cpu().tolist()
+        self.history += [{"step": s, "loss": v[0], "psnr": v[1]} for (s, _, _), v in zip(self._pending, vals,
+                                                                                          strict=True)]
+        self._pending = []
 
     def train(self, until: int | None = None, *, seconds: float | None = None, checkpoint: Path | None = None,
               progress: bool = True) -> list[dict]:
         """Train to step ``until`` (default ``cfg.steps``), stopping early after ``seconds`` of wall
-        clock when given, with a rich progress bar; checkpoints every ``cfg.checkpoint_every``
-        steps and at the end. Returns the whole history."""
+        clock when given (all ranks stop together), with a rich progress bar on rank 0;
+        checkpoints every ``cfg.checkpoint_every`` steps and at the end. Returns the whole history
+        (``{"step", "loss", "psnr"}`` per step, floats)."""
         end = min(until or self.cfg.steps, self.cfg.steps)
         t0, start = time.perf_counter(), self.step
         bar = None
-        if progress:
+        if progress and self.rank == 0:
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
             bar = Progress(TextColumn("step {task.fields[step]}/{task.fields[end]}"), BarColumn(),
                            TextColumn("loss {task.fields[loss]:.4g}  PSNR {task.fields[psnr]:.2f}  "
-                                      "{task.fields[rate]:.0f} rays/s"), TimeRemainingColumn(), transient=True)
+                                      "{task.fields[rate]:.0f} steps/s"), TimeRemainingColumn(), transient=True)
             bar.start()
             total, done = (seconds, 0.0) if seconds is not None else (end, self.step)
             task = bar.add_task("train", total=total, completed=done, step=self.step, end=end, loss=0.0, psnr=0.0,
                                 rate=0.0)
         try:
-            while self.step < end and (seconds is None or time.perf_counter() - t0 < seconds):
+            while self.step < end and not self._out_of_time(t0, seconds):
                 rec = self.train_step()
-                self.history.append(rec)
-                if bar is not None and (self.step % 10 == 0 or self.step == end):
-                    el = max(time.perf_counter() - t0, 1e-9)
-                    bar.update(task, completed=el if seconds is not None else self.step, step=self.step,
-                               loss=rec["loss"], psnr=rec["psnr"], rate=(self.step - start) * self.cfg.batch_rays / el)
+                self._pending.append((rec["step"], rec["loss"], rec["psnr"]))
+                if self.step % self.log_every == 0 or self.step == end:
+                    self._flush()
+                    if bar is not None:
+                        el = max(time.perf_counter() - t0, 1e-9)
+                        last = self.history[-1]
+                        bar.update(task, completed=el if seconds is not None else self.step, step=self.step,
+                                   loss=last["loss"], psnr=last["psnr"], rate=(self.step - start) / el)
                 if checkpoint is not None and self.step % self.cfg.checkpoint_every == 0:
                     self.save(checkpoint)
         finally:
+            self._flush()
             if bar is not None:
                 bar.stop()
         if checkpoint is not None:
             self.save(checkpoint)
         return self.history
 
+    def _out_of_time(self, t0: float, seconds: float | None) -> bool:
+        """The wall-clock budget is spent (decided on rank 0 and shared, so every rank stops at the
+        same step)."""
+        if seconds is None:
+            return False
+        over = time.perf_counter() - t0 >= seconds
+        if self.world == 1:
+            return over
+        import torch.distributed as dist
+
+        flag = torch.tensor([1.0 if over else 0.0], device=self.device)
+        dist.broadcast(flag, 0)
+        return bool(flag.item())
+
     def save(self, path: Path) -> Path:
+        """Write the checkpoint (rank 0 only under torch.distributed; the others wait for it)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        state = {"step": self.step, "model": self.model.state_dict(), "opt": self.opt.state_dict(),
-                 "rng": self.gen.get_state(), "samples_per_ray": self.samples_per_ray,
-                 "torch_rng": torch.get_rng_state(), "config": asdict(self.cfg),
-                 "grid": None if self.model.grid is None else (self.model.grid.density, self.model.grid.occupied),
-                 "history": self.history}
-        tmp = path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        tmp.replace(path)
+        if self.rank == 0:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._flush()
+            state = {"step": self.step, "model": self.model.state_dict(), "opt": self.opt.state_dict(),
+                     "rng": self.gen.get_state(), "samples_per_ray": self.samples_per_ray,
+                     "torch_rng": torch.get_rng_state(), "config": asdict(self.cfg), "history": self.history}
+            tmp = path.with_suffix(".tmp")
+            torch.save(state, tmp)
+            tmp.replace(path)
+        if self.world > 1:
+            import torch.distributed as dist
+
+            dist.barrier()
         return path
 
     def load(self, path: Path) -> None:
-        state = torch.load(Path(path), weights_only=False)
+        """Restore a checkpoint onto this trainer's device (``map_location``)."""
+        state = torch.load(Path(path), weights_only=False, map_location=self.device)
         self.model.load_checkpoint_state(state["model"], state.get("grid"))
         self.opt.load_state_dict(state["opt"])
-        self.gen.set_state(state["rng"])
-        torch.set_rng_state(state["torch_rng"])
+        self.gen.set_state(state["rng"].cpu())
+        torch.set_rng_state(state["torch_rng"].cpu())
         self.step = state["step"]
         self.samples_per_ray = state.get("samples_per_ray", self.samples_per_ray)
         self.history = state["history"]

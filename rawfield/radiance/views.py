@@ -23,26 +23,30 @@ def render_view(model, cam: Camera, *, aperture_radius: float = 0.0, focus_dista
     ``acc (H, W)``; ``aperture_radius`` > 0 averages ``lens_samples`` thin-lens passes focused at
     ``focus_distance`` (scene units along the optical axis)."""
     model.eval()
-    ys, xs = torch.meshgrid(torch.arange(cam.height), torch.arange(cam.width), indexing="ij")
+    dev = next(model.parameters()).device  # rays, lens samples and sums all live on the model's device
+    ys, xs = torch.meshgrid(torch.arange(cam.height, device=dev), torch.arange(cam.width, device=dev), indexing="ij")
     ys, xs = ys.reshape(-1), xs.reshape(-1)
     o, d = pixel_rays(cam, ys, xs)
-    dev = next(model.parameters()).device
     if aperture_radius > 0 and focus_distance is None:
         raise ValueError("refocus needs a focus distance (or use autofocus())")
     passes = 1 if aperture_radius == 0 else lens_samples
-    lens = concentric_disc(passes, torch.Generator().manual_seed(seed)) if passes > 1 else torch.zeros(1, 2)
-    acc_rgb = torch.zeros(o.shape[0], 3)
-    depth = torch.zeros(o.shape[0])
-    acc = torch.zeros(o.shape[0])
+    if passes > 1:
+        lens = concentric_disc(passes, torch.Generator(device=dev).manual_seed(seed), device=dev)
+    else:
+        lens = torch.zeros(1, 2, device=dev)
+    acc_rgb = torch.zeros(o.shape[0], 3, device=dev)
+    depth = torch.zeros(o.shape[0], device=dev)
+    acc = torch.zeros(o.shape[0], device=dev)
     for k in range(passes):
         ok, dk = thin_lens(cam, o, d, aperture_radius, focus_distance or 1.0, lens[k].expand(o.shape[0], 2))
         for s in range(0, o.shape[0], chunk):
-            out = model.render_rays(ok[s : s + chunk].to(dev), dk[s : s + chunk].to(dev))
-            acc_rgb[s : s + chunk] += out["rgb"].cpu() / passes
-            depth[s : s + chunk] += out["depth"].cpu() / passes
-            acc[s : s + chunk] += out["acc"].cpu() / passes
+            out = model.render_rays(ok[s : s + chunk], dk[s : s + chunk])
+            acc_rgb[s : s + chunk] += out["rgb"] / passes
+            depth[s : s + chunk] += out["depth"] / passes
+            acc[s : s + chunk] += out["acc"] / passes
     h, w = cam.height, cam.width
-    return {"rgb": acc_rgb.T.reshape(3, h, w).contiguous(), "depth": depth.reshape(h, w), "acc": acc.reshape(h, w)}
+    return {"rgb": acc_rgb.T.reshape(3, h, w).contiguous().cpu(), "depth": depth.reshape(h, w).cpu(),
+            "acc": acc.reshape(h, w).cpu()}
 
 
 def aperture_radius(f_number: float, focal_length: float) -> float:
@@ -62,8 +66,8 @@ def autofocus(depth: torch.Tensor, cam: Camera, pixel: tuple[int, int], window: 
     window, converted from ray length to z."""
     x, y = pixel
     patch = depth[max(y - window, 0) : y + window + 1, max(x - window, 0) : x + window + 1]
-    o, d = pixel_rays(cam, torch.tensor([y]), torch.tensor([x]))
-    fwd = torch.as_tensor(cam.c2w[:, 2], dtype=d.dtype)
+    o, d = pixel_rays(cam, torch.tensor([y], device=depth.device), torch.tensor([x], device=depth.device))
+    fwd = torch.as_tensor(cam.c2w[:, 2], dtype=d.dtype, device=d.device)
     return float(patch.median()) * float(d[0] @ fwd)
 
 

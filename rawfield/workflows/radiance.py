@@ -115,16 +115,22 @@ def _colour(burst) -> dict:
 
 def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", steps: int | None = None,
           resume: bool = False, binning: int = 1, poses_from: str | Path | None = None, max_size: int = 1000,
-          settings: dict | None = None, seconds: float | None = None, progress: bool = True, log=None) -> dict:
+          settings: dict | None = None, seconds: float | None = None, progress: bool = True, log=None,
+          device: str | None = None) -> dict:
     """Poses (if needed), rays, and training of a radiance field on the burst in ``folder``.
+
+    ``device``: auto (CUDA when present), cpu, cuda[:N], mps. Under ``torchrun`` every rank runs
+    this: rank 0 estimates or imports the poses and writes the run folder, the others wait for it
+    and train their slice of every batch (:class:`~rawfield.radiance.train.Trainer`).
 
     ``resume`` continues from ``run/checkpoints/last.pt`` with the stored config (``steps`` may
     raise the total). Without it, a run that already has a checkpoint is refused. ``seconds`` stops
     training after that wall-clock budget (checkpointed; ``--resume`` continues the schedule).
     Returns a summary (steps, seconds, last loss/PSNR, paths)."""
     from rawfield.radiance.model import get_preset
-    from rawfield.radiance.train import RayBatchSource, Trainer
+    from rawfield.radiance.train import RayBatchSource, Trainer, init_distributed
 
+    rank, world, dev = init_distributed(device)
     run = Run(run_dir)
     say = log or (lambda msg: None)
     if resume and not run.checkpoint.is_file():
@@ -146,13 +152,20 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
         if steps is not None:
             cfg = cfg.replace(steps=steps)
     say("poses")
-    burst, poses = poses_for(folder, run, binning=binning, poses_from=poses_from, max_size=max_size, progress=say)
+    if rank == 0:
+        burst, poses = poses_for(folder, run, binning=binning, poses_from=poses_from, max_size=max_size, progress=say)
+    if world > 1:
+        import torch.distributed as dist
+
+        dist.barrier()  # rank 0 has written poses.json
+        if rank != 0:
+            burst, poses = poses_for(folder, run, binning=binning, max_size=max_size)
     from rawfield.radiance.dataset import burst_frames
 
     say(f"loading {len(poses)} posed frames")
     cams, images = burst_frames(burst, poses)
     aabb = torch.as_tensor(poses.bounds(), dtype=torch.float32)
-    if not resume:
+    if rank == 0 and not resume:
         run.write_info({"input": str(Path(folder).resolve()), "binning": binning, "preset": preset,
                         "config": asdict(cfg), "aabb": aabb.tolist(), "frames": burst.names,
                         "gains": burst.gains.tolist(), "camera": burst.camera,
@@ -160,27 +173,41 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
                         "train_size": [cams[0].width, cams[0].height], "near": poses.near,
                         "far": poses.far, "pose_stats": poses.stats,
                         "created": time.strftime("%Y-%m-%d %H:%M:%S")})
-    else:
+    elif rank == 0:
         info["config"] = asdict(cfg)
         run.write_info(info)
     rays = RayBatchSource.from_frames(cams, images)
-    trainer = Trainer(cfg, rays, aabb)
+    trainer = Trainer(cfg, rays, aabb, device=dev)
     if resume:
         trainer.load(run.checkpoint)
     t0 = time.perf_counter()
     start = trainer.step
     history = trainer.train(seconds=seconds, checkpoint=run.checkpoint, progress=progress)
-    run.log.parent.mkdir(parents=True, exist_ok=True)
-    with open(run.log, "a") as f:
-        for rec in history[start:]:
-            f.write(json.dumps(rec) + "\n")
+    if rank == 0:
+        run.log.parent.mkdir(parents=True, exist_ok=True)
+        with open(run.log, "a") as f:
+            for rec in history[start:]:
+                f.write(json.dumps(rec) + "\n")
     last = history[-1] if history else {}
     return {"steps": trainer.step, "seconds": time.perf_counter() - t0, "loss": last.get("loss"),
-            "psnr": last.get("psnr"), "frames": len(cams), "rays": len(rays), "checkpoint": str(run.checkpoint)}
+            "psnr": last.get("psnr"), "frames": len(cams), "rays": len(rays), "checkpoint": str(run.checkpoint),
+            "steps_per_s": (trainer.step - start) / max(time.perf_counter() - t0, 1e-9), "device": str(dev),
+            "ranks": world}
 
 
-def load_model(run_dir: str | Path | Run):
-    """The trained model of a run (eval mode), its training cameras and ``run.json``."""
+def relaunch_under_torchrun(nproc: int, argv: list[str]) -> int:
+    """Run ``rawfield ARGV`` as ``nproc`` ranks under torchrun (standalone rendezvous on this
+    machine); returns its exit code. Each rank sees ``WORLD_SIZE`` and so does not relaunch."""
+    import subprocess
+    import sys
+
+    return subprocess.call([sys.executable, "-m", "torch.distributed.run", "--standalone",
+                            f"--nproc_per_node={nproc}", "-m", "rawfield", *argv])
+
+
+def load_model(run_dir: str | Path | Run, device: str | None = None):
+    """The trained model of a run (eval mode) on ``device`` (auto: CUDA when present), its training
+    cameras and ``run.json``."""
     from rawfield.capture.poses import Poses
     from rawfield.radiance.cameras import Camera
     from rawfield.radiance.model import RadianceConfig, RadianceModel
@@ -189,9 +216,13 @@ def load_model(run_dir: str | Path | Run):
     info = run.info()
     if not run.checkpoint.is_file():
         raise InvalidInputError("the run has no checkpoint", path=run.root, hint="train it: rawfield train ... -o RUN")
-    state = torch.load(run.checkpoint, weights_only=False)
+    from rawfield.radiance.train import resolve_device
+
+    dev = resolve_device(device)
+    state = torch.load(run.checkpoint, weights_only=False, map_location=dev)
     cfg = RadianceConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in state["config"].items()})
-    model = RadianceModel(cfg, torch.tensor(info["aabb"]), state["model"]["log_gain"].shape[0])
+    with dev:
+        model = RadianceModel(cfg, torch.tensor(info["aabb"], device=dev), state["model"]["log_gain"].shape[0])
     model.load_checkpoint_state(state["model"], state.get("grid"))
     model.eval()
     poses = Poses.load(run.poses_path)
@@ -244,7 +275,7 @@ def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs:
            focus: float | str | None = None, focus_pixel: tuple[int, int] | None = None,
            aperture_radius: float = 0.0, lens_samples: int = 16, tonemap: str = "agx",
            formats: tuple[str, ...] = ("exr",), scale: float = 1.0, name: str | None = None,
-           progress: bool = True) -> list[Path]:
+           progress: bool = True, device: str | None = None) -> list[Path]:
     """Render a camera path of a trained run into ``run/renders/<name>/``.
 
     Each view is rendered once in linear light; every EV of ``evs`` is a re-exposure of that render
@@ -261,7 +292,7 @@ def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs:
     if bad:
         raise InvalidInputError(f"unknown format(s) {', '.join(sorted(bad))}", hint="use exr, png or mp4")
     run = Run(run_dir)
-    model, cams, info = load_model(run)
+    model, cams, info = load_model(run, device)
     views = camera_path(cams, path, frames)
     if scale != 1.0:
         views = [v.scaled(scale) for v in views]
