@@ -98,25 +98,46 @@ def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None)
             "built-in tabletop", 0.0)
 
 
-def train_curve(cfg, cams, imgs, aabb, test_cams, test_imgs, budgets: list[float], *,
+def train_curve(cfg, cams, imgs, aabb, test_cams, test_imgs, budgets: list[float], *, unit: str = "steps",
                 log: Callable[[dict], None] | None = None) -> list[dict]:
-    """Train one field (``cfg``) for cumulative wall-clock ``budgets`` (s); after each, the held-out
-    8-bit sRGB PSNR (:func:`rawfield.metrics.srgb8_psnr`) over ``test_cams``, the steps done and the
-    render time per view. The last point also holds the trained ``model``."""
+    """Train one field (``cfg``) to cumulative ``budgets`` — step counts (``unit="steps"``: the
+    schedule is set to decay over the last one, so every row of a table gets the same steps) or
+    wall-clock seconds (``unit="seconds"``); after each, the held-out 8-bit sRGB PSNR
+    (:func:`rawfield.metrics.srgb8_psnr`) over ``test_cams``, steps, seconds, steps/s and render
+    time per view. The last point also holds the trained ``model``."""
     from rawfield.metrics import srgb8_psnr
     from rawfield.radiance import RayBatchSource, Trainer, render_view
 
+    if unit == "steps":
+        cfg = cfg.replace(steps=int(budgets[-1]))
     tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb)
     curve, spent = [], 0.0
     for b in budgets:
         t = time.perf_counter()
-        tr.train(seconds=b - spent, progress=False)
+        if unit == "steps":
+            tr.train(int(b), progress=False)
+        else:
+            tr.train(seconds=b - spent, progress=False)
         spent += time.perf_counter() - t
         t = time.perf_counter()
         scores = [srgb8_psnr(render_view(tr.model, c)["rgb"], im) for c, im in zip(test_cams, test_imgs, strict=True)]
-        curve.append({"seconds": round(spent, 1), "steps": tr.step, "psnr": float(np.mean(scores)),
-                      "views": len(test_cams), "render_s": (time.perf_counter() - t) / len(test_cams)})
+        curve.append({"seconds": round(spent, 2), "steps": tr.step, "steps_per_s": tr.step / max(spent, 1e-9),
+                      "psnr": float(np.mean(scores)), "views": len(test_cams),
+                      "render_s": (time.perf_counter() - t) / len(test_cams)})
         if log:
             log(curve[-1])
     curve[-1]["model"] = tr.model
     return curve
+
+
+def seconds_to(curve: list[dict], target: float) -> float | None:
+    """Seconds a training curve needs to reach ``target`` dB (linear between its points; None if never)."""
+    prev = {"seconds": 0.0, "psnr": -np.inf}
+    for p in curve:
+        if p["psnr"] >= target:
+            if not np.isfinite(prev["psnr"]):
+                return float(p["seconds"])
+            f = (target - prev["psnr"]) / max(p["psnr"] - prev["psnr"], 1e-12)
+            return float(prev["seconds"] + f * (p["seconds"] - prev["seconds"]))
+        prev = p
+    return None

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rawfield.bench.data import KODAK, scene_views, train_curve
+from rawfield.bench.data import KODAK, scene_views, seconds_to, train_curve
 from rawfield.bench.report import Section, Table, plot_lines
 from rawfield.metrics import psnr, srgb8_psnr
 
@@ -21,37 +21,45 @@ def radiance_section(out: Path, quick: bool, scene: Path | None = None) -> Secti
 
     size = 32 if quick else 100
     cams, imgs, tcams, timgs, aabb, name, bg = scene_views(size, 20 if quick else 90, 2 if quick else 10, scene)
-    budgets = [2.0, 4.0] if quick else [15.0, 30.0, 60.0, 120.0]  # benchmarks/radiance_bench.py: fast vs MLP at 240 s
-    sec = Section("radiance", f"Radiance fields on {name} at {size} px: PSNR against training time")
-    base = {"loss": "l2", "background": bg, "steps": 10**6}
+    budgets = [20, 40] if quick else [250, 500, 1000, 2000, 4000]  # steps: the same budget for every row
+    sec = Section("radiance", f"Radiance fields on {name} at {size} px: PSNR against training steps and time")
+    base = {"loss": "l2", "background": bg}
+    mlp = "paper MLP (256 rays × 64+64 samples, transparent start)"
     configs = {
         "fast (planes + occupancy grid)": get_preset("fast").replace(**base),
         "fast, no occupancy grid": get_preset("fast").replace(**base, occupancy=False),
         "fast + importance pass": get_preset("fast").replace(**base, fine_samples=32),
         "hash grid + occupancy grid": get_preset("fast").replace(**base, field="hash"),
-        "paper MLP (64 + 128 samples)": get_preset("paper").replace(**base),
+        # the baseline set up to train: a per-step cost it can afford, the grids' nearly transparent start
+        mlp: get_preset("paper").replace(**base, batch_rays=256, coarse_samples=64, fine_samples=64,
+                                         density_shift=-5.0),
     }
     if quick:
         configs.pop("fast + importance pass")
     curves, models = {}, {}
     for label, cfg in configs.items():
-        tc, ti = (tcams, timgs) if not label.startswith("paper") or quick else (tcams[:2], timgs[:2])
-        c = train_curve(cfg, cams, imgs, aabb, tc, ti, budgets)
+        c = train_curve(cfg, cams, imgs, aabb, tcams, timgs, budgets)
         models[label] = c[-1].pop("model")
         curves[label] = c
-    sec.tables.append(Table(f"Held-out PSNR (sRGB 8-bit, {len(tcams)} views; paper MLP on 2 in full mode) after "
-                            "equal wall-clock budgets (steps in brackets)", ["configuration"] +
-                            [f"{b:g} s" for b in budgets] + ["render s/frame"],
-                            [[k] + [f"{p['psnr']:.2f} ({p['steps']})" for p in c] + [c[-1]["render_s"]]
-                             for k, c in curves.items()]))
+    sec.tables.append(Table(f"Held-out PSNR (sRGB 8-bit, the same {len(tcams)} views for every row) after equal step "
+                            "budgets (learning rate decaying over the last); seconds and steps/s in brackets",
+                            ["configuration"] + [f"{b} steps" for b in budgets] + ["render s/frame"],
+                            [[k] + [f"{p['psnr']:.2f} ({p['seconds']:.0f} s, {p['steps_per_s']:.1f}/s)" for p in c]
+                             + [c[-1]["render_s"]] for k, c in curves.items()]))
     sec.plots.append(plot_lines(out / "radiance_psnr_time.png",
                                 {k: ([p["seconds"] for p in c], [p["psnr"] for p in c]) for k, c in curves.items()},
                                 title=f"{name} {size}px: held-out PSNR", xlabel="training seconds",
                                 ylabel="PSNR (dB)", logx=True))
-    fast, mlp = curves["fast (planes + occupancy grid)"], curves["paper MLP (64 + 128 samples)"]
-    reach = next((p["seconds"] for p in fast if p["psnr"] >= mlp[-1]["psnr"]), None)
-    sec.notes.append(f"the fast field reaches the paper MLP's {budgets[-1]:g} s PSNR ({mlp[-1]['psnr']:.2f} dB) "
-                     + (f"by {reach:g} s ({budgets[-1] / reach:.0f}× sooner)" if reach else "within no budget"))
+    sec.plots.append(plot_lines(out / "radiance_psnr_steps.png",
+                                {k: ([p["steps"] for p in c], [p["psnr"] for p in c]) for k, c in curves.items()},
+                                title=f"{name} {size}px: held-out PSNR", xlabel="training steps",
+                                ylabel="PSNR (dB)", logx=True))
+    fast, base_curve = curves["fast (planes + occupancy grid)"], curves[mlp]
+    target = max(p["psnr"] for p in base_curve)
+    t_fast, t_mlp = seconds_to(fast, target), seconds_to(base_curve, target)
+    sec.notes.append(f"the MLP's best held-out PSNR is {target:.2f} dB, reached after {t_mlp:.0f} s on its own curve; "
+                     + (f"the fast field reaches it after {t_fast:.1f} s ({t_mlp / t_fast:.0f}× sooner)"
+                        if t_fast else "the fast field does not reach it within its budget"))
 
     # refocus: quality and time against lens samples, against a many-sample reference
     model, cam = models["fast (planes + occupancy grid)"], tcams[0]

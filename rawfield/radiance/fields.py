@@ -77,8 +77,9 @@ class NeRFMLP(RadianceField):
     """The paper's MLP; ``h`` is the trunk's last layer, shared by density and colour."""
 
     def __init__(self, aabb: torch.Tensor, depth: int = 8, width: int = 256, skip: int = 4, pos_levels: int = 10,
-                 dir_levels: int = 4, **_: object) -> None:
+                 dir_levels: int = 4, density_shift: float = -1.0, **_: object) -> None:
         super().__init__()
+        self.shift = density_shift  # multinerf's softplus(x - 1); -5 starts nearly transparent, as the grids
         self.norm = _Normalise(aabb)
         self.pe, self.de = PositionalEncoding(3, pos_levels), PositionalEncoding(3, dir_levels)
         layers, d = [], self.pe.out_dim
@@ -99,7 +100,7 @@ class NeRFMLP(RadianceField):
             if i == self.skip:
                 h = torch.cat([h, e], -1)
             h = F.relu(layer(h))
-        return F.softplus(self.sigma(h)[..., 0] - 1.0), h
+        return F.softplus(self.sigma(h)[..., 0] + self.shift), h
 
     def appearance(self, pts: torch.Tensor, dirs: torch.Tensor, h: torch.Tensor | None) -> torch.Tensor:
         v = F.relu(self.view(torch.cat([self.feature(h), self.de(dirs)], -1)))

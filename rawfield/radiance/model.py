@@ -60,6 +60,9 @@ class RadianceConfig:
     density_components: int = 12
     hidden: int = 64
     """Width of the fast field's MLPs."""
+    density_shift: float | None = None
+    """Density pre-activation shift ``softplus(x + shift)``; None: the field's own (−1 for the MLP as
+    in multinerf, −5 for the grid fields: a nearly transparent start)."""
     colour_threshold: float = 0.0
     """Fast field: colour is evaluated only for samples whose weight exceeds this (TensoRF's
     appearance mask; 0: every sample with density)."""
@@ -110,8 +113,9 @@ def field_for(cfg: RadianceConfig, aabb: torch.Tensor) -> RadianceField:
     res = cfg.grid_resolution
     if cfg.grid_start and cfg.field in ("planes", "fast"):
         res = min(cfg.grid_start, res)
+    extra = {} if cfg.density_shift is None else {"density_shift": cfg.density_shift}
     return make_field(cfg.field, aabb, resolution=res, components=cfg.components, hidden=cfg.hidden,
-                      density_components=cfg.density_components)
+                      density_components=cfg.density_components, **extra)
 
 
 class RadianceModel(nn.Module):

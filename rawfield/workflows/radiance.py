@@ -201,8 +201,16 @@ def relaunch_under_torchrun(nproc: int, argv: list[str]) -> int:
     import subprocess
     import sys
 
+    args, skip = [], False
+    for a in argv:  # the ranks need no --nproc (torchrun's parser would also claim it)
+        if skip:
+            skip = False
+        elif a == "--nproc":
+            skip = True
+        elif not a.startswith("--nproc="):
+            args.append(a)
     return subprocess.call([sys.executable, "-m", "torch.distributed.run", "--standalone",
-                            f"--nproc_per_node={nproc}", "-m", "rawfield", *argv])
+                            f"--nproc_per_node={nproc}", "-m", "rawfield", *args])
 
 
 def load_model(run_dir: str | Path | Run, device: str | None = None):
