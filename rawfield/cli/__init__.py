@@ -9,6 +9,7 @@ from rawfield.cli import calibrate as _calibrate
 from rawfield.cli import demo as _demo
 from rawfield.cli import develop as _develop
 from rawfield.cli import inspect as _inspect
+from rawfield.cli import merge as _merge
 from rawfield.cli import radiance as _radiance
 from rawfield.cli import simulate as _simulate
 
@@ -22,6 +23,7 @@ app = typer.Typer(
 app.command("inspect")(_inspect.inspect_cli)
 app.command("develop")(_develop.develop_cli)
 app.command("simulate")(_simulate.simulate_cli)
+app.command("merge")(_merge.merge_cli)
 app.add_typer(_calibrate.app, name="calibrate")
 app.command("poses")(_radiance.poses_cli)
 app.command("train")(_radiance.train_cli)

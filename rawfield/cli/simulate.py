@@ -23,6 +23,9 @@ def simulate_cli(
     profile: Annotated[Path | None, typer.Option(help="Camera profile (TOML/JSON) with the noise to use.")] = None,
     max_size: Annotated[int, typer.Option(help="Downscale so the longer side is at most this (0 = keep).")] = 0,
     background: Annotated[float, typer.Option(help="Linear grey behind transparent pixels.")] = 1.0,
+    shake: Annotated[float, typer.Option(help="Handheld shake: per-frame translation σ in px (and a small roll).")]
+    = 0.0,
+    moving: Annotated[bool, typer.Option("--moving", help="Add a square that moves between frames.")] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print the sensor parameters and files as JSON.")] = False,
 ) -> None:
     """Simulate raw captures (unprocess, exposure, sensor noise, mosaic) and write them as DNGs.
@@ -33,7 +36,7 @@ def simulate_cli(
     from rawfield.workflows.simulate import simulate
 
     record = simulate(source, output, frames=frames, shutter=shutter, iso=iso, seed=seed, cfa=cfa, profile=profile,
-                      max_size=max_size or None, background=background)
+                      max_size=max_size or None, background=background, shake=shake, moving=moving)
     if json_out:
         typer.echo(json.dumps(record, indent=2))
     else:

@@ -82,17 +82,61 @@ def load_scene(path: str | Path, *, frames: int | None = None, background: float
     return views
 
 
+def handheld_motion(frames: int, shake: float, seed: int = 0) -> list[dict]:
+    """Per-frame camera motion of a handheld burst: translations ``dy, dx`` ~ N(0, shake²) pixels and a
+    roll ``angle`` ~ N(0, (0.05°·shake)²), frame 0 still (the reference). Seeded."""
+    g = np.random.default_rng(seed)
+    out = [{"dy": 0.0, "dx": 0.0, "angle_deg": 0.0}]
+    for _ in range(frames - 1):
+        dy, dx = g.normal(0.0, shake, 2)
+        out.append({"dy": float(dy), "dx": float(dx), "angle_deg": float(g.normal(0.0, 0.05 * shake))})
+    return out
+
+
+def moved(radiance: torch.Tensor, dy: float, dx: float, angle_deg: float = 0.0) -> torch.Tensor:
+    """``radiance (3, H, W)`` seen by a camera moved by ``(dy, dx)`` pixels and rolled by ``angle``
+    about the centre (bilinear, borders replicated; kornia ``warp_affine``)."""
+    import kornia
+
+    h, w = radiance.shape[-2:]
+    centre = torch.tensor([[w / 2 - 0.5, h / 2 - 0.5]])
+    m = kornia.geometry.transform.get_rotation_matrix2d(centre, torch.tensor([float(angle_deg)]), torch.ones(1, 2))
+    m[:, 0, 2] += float(dx)
+    m[:, 1, 2] += float(dy)
+    return kornia.geometry.transform.warp_affine(radiance[None], m, (h, w), mode="bilinear",
+                                                 padding_mode="border", align_corners=True)[0]
+
+
+def with_moving_square(radiance: torch.Tensor, frame: int, step: float) -> torch.Tensor:
+    """A bright square (a sixth of the height) crossing the scene by ``step`` pixels per frame: a
+    moving object the camera motion does not explain (a ghosting test)."""
+    out = radiance.clone()
+    h, w = out.shape[-2:]
+    s = max(h // 6, 4)
+    x0 = int(round(w / 4 + frame * step)) % max(w - s, 1)
+    y0 = h // 2 - s // 2
+    out[:, y0 : y0 + s, x0 : x0 + s] = torch.tensor([0.9, 0.2, 0.1])[:, None, None]
+    return out
+
+
 def simulate_burst(views: list[SceneView], outdir: str | Path, sensor: Sensor, settings: CaptureSettings, *,
-                   frames: int = 1) -> list[Path]:
+                   frames: int = 1, motion: list[dict] | None = None, moving_step: float = 0.0) -> list[Path]:
     """Write DNGs of scene ``views``: one frame per view of a multi-view set, or ``frames`` frames
-    (new noise each, seeds ``settings.seed + i``) of a single view. Files are
-    ``outdir/<view>_<i>.dng`` (one view) or ``outdir/<n>_<view>.dng`` (a set), in capture order."""
+    (new noise each, seeds ``settings.seed + i``) of a single view, each moved by ``motion[i]``
+    (:func:`handheld_motion`) and with a square moving ``moving_step`` px per frame when given. Files
+    are ``outdir/<view>_<i>.dng`` (one view) or ``outdir/<n>_<view>.dng`` (a set), in capture order."""
     outdir = Path(outdir)
     jobs = [(v, i) for v in views for i in range(frames if len(views) == 1 else 1)]
     paths = []
     for n, (view, i) in enumerate(jobs):
         st = dataclasses.replace(settings, seed=settings.seed + n)
-        cap = simulate_capture(Scene(view.radiance), sensor, st)
+        radiance = view.radiance
+        if moving_step:
+            radiance = with_moving_square(radiance, i, moving_step)
+        if motion is not None and len(views) == 1:
+            mv = motion[i]
+            radiance = moved(radiance, mv["dy"], mv["dx"], mv["angle_deg"])
+        cap = simulate_capture(Scene(radiance), sensor, st)
         name = f"{view.name}_{i:03d}.dng" if len(views) == 1 else f"{n:03d}_{view.name}.dng"
         paths.append(write_capture(outdir / name, cap, sensor))
     return paths

@@ -8,14 +8,17 @@ from pathlib import Path
 
 def simulate(source: str | Path, output: str | Path, *, frames: int = 8, shutter: float | str = 1 / 100,
              iso: float = 100.0, seed: int = 0, cfa: str = "RGGB", profile: str | Path | None = None,
-             max_size: int | None = None, background: float = 1.0) -> dict:
+             max_size: int | None = None, background: float = 1.0, shake: float = 0.0,
+             moving: bool = False) -> dict:
     """Write DNGs of ``source`` into ``output``: ``frames`` noisy frames of an image, or one frame per
     view of a scene folder (the first ``frames`` views; 0 = all). The scene's linear 1.0 reaches
     the white level at 1/100 s and ISO 100. Returns a record: camera, noise at the ISO, the
-    effects that ran (:func:`rawfield.sim.sensor.plan`), shutter and files."""
+    effects that ran (:func:`rawfield.sim.sensor.plan`), shutter and files. ``shake`` (px) moves
+    the frames of an image like a handheld burst (recorded as ``motion``); ``moving`` adds a square
+    that moves on its own (a ghosting test for ``rawfield merge``)."""
     from rawfield.calibration.profile import load_profile, noise_entry, noise_model
     from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, noise_at_iso, plan
-    from rawfield.sim.sources import load_scene, simulate_burst
+    from rawfield.sim.sources import handheld_motion, load_scene, simulate_burst
 
     views = load_scene(source, frames=None if frames == 0 else frames, background=background, max_size=max_size)
     if profile is None:
@@ -23,8 +26,10 @@ def simulate(source: str | Path, output: str | Path, *, frames: int = 8, shutter
     else:  # a measured profile: its noise at ISO 100, scaled like the profile's own entries (read ∝ gain²)
         sensor = Sensor(cfa=cfa, noise=noise_model(load_profile(profile), 100.0), read_post_gain=0.0)
     settings = CaptureSettings(shutter=shutter, iso=iso, seed=seed)  # shutter: seconds or "1/60"
-    paths = simulate_burst(views, output, sensor, settings, frames=max(frames, 1))
+    motion = handheld_motion(max(frames, 1), shake, seed) if shake > 0 and len(views) == 1 else None
+    step = max(2.0 * shake, 3.0) if moving else 0.0
+    paths = simulate_burst(views, output, sensor, settings, frames=max(frames, 1), motion=motion, moving_step=step)
     return {"camera": f"{sensor.make} {sensor.model}",
             "profiles": [noise_entry(noise_at_iso(sensor, settings), iso, len(paths))],
             "plan": plan(Scene(views[0].radiance), sensor, settings), "shutter": settings.shutter,
-            "files": [str(p) for p in paths]}
+            "files": [str(p) for p in paths], "motion": motion, "moving_square_px_per_frame": step or None}

@@ -1,0 +1,127 @@
+"""Burst merging in the raw domain: HDR+-style align-and-merge of a handheld burst (Hasinoff et al.
+2016) and exposure-bracket HDR merge (as hdrmerge does), Bayer in, Bayer out.
+
+- :func:`merge_burst`: frames ``(N, H, W)`` normalised Bayer mosaics (0 = black, 1 = white) of one
+  exposure → the merged ``(H, W)`` mosaic and per-frame alignment statistics: reference chosen
+  (sharpest of the first few) or given; tiles aligned coarse-to-fine (:mod:`.align`); merged in the
+  frequency domain with the pairwise robust Wiener filter driven by the noise model (:mod:`.hdrplus`).
+- :func:`merge_bracket`: frames with relative exposures ``gains (N,)`` → a float mosaic in units of
+  the reference exposure: aligned (on exposure-normalised images), then per pixel an inverse-variance
+  weighted mean of ``frame / gain`` over the unsaturated samples (more than 4 noise σ under white:
+  the one-sided clip biases samples just below it); where a frame disagrees with the
+  reference beyond ``deghost`` noise σ it is dropped (the reference wins: no ghosts).
+
+Any CFA order (the planes are the 2×2 sites; the noise is given per site), saturation kept (the
+white level stays 1), torch on any device.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from rawfield.errors import InvalidInputError
+from rawfield.isp.merge.align import align_tiles, from_planes, to_planes
+from rawfield.isp.merge.hdrplus import merge_planes, warp_planes
+
+__all__ = ["align_tiles", "choose_reference", "from_planes", "merge_bracket", "merge_burst", "to_planes"]
+
+
+def _check(frames: torch.Tensor) -> None:
+    if frames.ndim != 3 or frames.shape[0] < 2:
+        raise InvalidInputError(f"a burst merge needs (N >= 2, H, W) frames, got {tuple(frames.shape)}",
+                                hint="give at least 2 frames of one camera and size")
+    if min(frames.shape[-2:]) < 64:
+        raise InvalidInputError(f"frames of {frames.shape[-1]}x{frames.shape[-2]} are too small to align",
+                                hint="use frames of at least 64x64 pixels")
+    if not bool(torch.isfinite(frames).all()):
+        raise InvalidInputError("frames hold NaN or inf")
+
+
+def choose_reference(grey: torch.Tensor, candidates: int = 3) -> int:
+    """The sharpest of the first ``candidates`` frames ``(N, h, w)`` (largest mean squared gradient,
+    HDR+ §3)."""
+    k = min(candidates, grey.shape[0])
+    g = grey[:k]
+    sharp = ((g[:, 1:, :] - g[:, :-1, :]) ** 2).mean((1, 2)) + ((g[:, :, 1:] - g[:, :, :-1]) ** 2).mean((1, 2))
+    return int(sharp.argmax())
+
+
+def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tensor | None = None,
+               saturation: float = 0.98):
+    """Tile displacements of every frame onto the reference (grey of the planes; a bracket's frames
+    divided by their gains and clipped where the reference saturates, so clipped areas agree)."""
+    grey = planes.mean(1)
+    if norm is not None:
+        grey = (grey / norm[:, None, None]).clamp(max=saturation / float(norm[reference]))
+    disps, stats = [], []
+    for z in range(planes.shape[0]):
+        if z == reference:
+            disps.append(None)
+            stats.append({"frame": z, "reference": True})
+            continue
+        d = align_tiles(grey[reference], grey[z], tile=tile)
+        disps.append(d)
+        flat = d.reshape(-1, 2) * 2  # in mosaic pixels
+        stats.append({"frame": z, "median_shift_px": [float(v) for v in flat.median(0).values],
+                      "max_shift_px": float(flat.abs().max()), "tiles": int(flat.shape[0])})
+    return disps, stats
+
+
+def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor, reference: int | None = None,
+                tile: int = 16, robustness: float = 32.0) -> tuple[torch.Tensor, dict]:
+    """Align-and-merge a Bayer burst (module doc). ``shot``/``read``: ``(4,)`` noise variance terms of
+    one frame at each 2×2 CFA site (row-major), in normalised units. Returns the merged mosaic
+    ``(H', W')`` (even size) and ``{"reference", "frames": [per-frame alignment stats]}``."""
+    _check(frames)
+    planes = to_planes(frames.float())
+    ref = choose_reference(planes.mean(1)) if reference is None else int(reference)
+    if not 0 <= ref < frames.shape[0]:
+        raise InvalidInputError(f"reference {ref} is not a frame of this burst", hint=f"use 0..{frames.shape[0] - 1}")
+    disps, stats = _align_all(planes, ref, tile)
+    merged = merge_planes(planes, disps, reference=ref, shot=shot.to(planes), read=read.to(planes), tile=tile,
+                          align_tile=tile, robustness=robustness)
+    return from_planes(merged), {"reference": ref, "frames": stats}
+
+
+def merge_bracket(frames: torch.Tensor, gains: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
+                  reference: int | None = None, tile: int = 16, saturation: float = 0.98,
+                  deghost: float = 4.0) -> tuple[torch.Tensor, dict]:
+    """Exposure-bracket HDR merge (module doc). ``gains (N,)``: each frame's exposure relative to the
+    reference (1 for it). Returns a float mosaic in reference units (values above 1 are highlights
+    the reference clipped) and the statistics."""
+    _check(frames)
+    gains = torch.as_tensor(gains, dtype=torch.float32, device=frames.device)
+    if gains.shape != (frames.shape[0],) or not bool((gains > 0).all()):
+        raise InvalidInputError("a bracket needs one positive exposure per frame",
+                                hint="the frames' shutter/ISO/aperture tags give them")
+    planes = to_planes(frames.float())
+    ref = int(torch.argsort(gains)[len(gains) // 2]) if reference is None else int(reference)
+    gains = gains / gains[ref]
+    disps, stats = _align_all(planes, ref, tile, norm=gains, saturation=saturation)
+    warped = torch.stack([planes[z] if disps[z] is None else warp_planes(planes[z], disps[z], tile=tile,
+                                                                                          align_tile=tile)
+                          for z in range(planes.shape[0])])
+    g = gains[:, None, None, None]
+    x = warped / g
+    s, r = shot.to(x)[None, :, None, None], read.to(x)[None, :, None, None]
+    var = (s * warped.clamp_min(0) + r) / (g * g)
+    # a sample counts when even its noise could not have reached white: noise near white is clipped
+    # one-sidedly, so samples just under it are biased low (4 σ of the noise at white)
+    ok = warped < saturation - 4.0 * torch.sqrt(s + r)
+    # the anchor each sample is checked against: the reference, or where it clipped the least-exposed frame
+    least = int(gains.argmin())
+    anchor = torch.where(ok[ref], x[ref], x[least])
+    anchor_var = torch.where(ok[ref], var[ref], var[least])
+    agree = (x - anchor).abs() <= deghost * torch.sqrt(var + anchor_var)
+    # one decision per 2×2 site block, and a disagreement spreads to its 3×3 neighbours: ghosts have edges
+    disagree = (~agree).any(1, keepdim=True).float()
+    agree = (torch.nn.functional.max_pool2d(disagree, 3, 1, 1) == 0).expand_as(agree)
+    use = ok & agree
+    use[ref] = use[ref] | ok[ref]
+    w = torch.where(use, 1.0 / var.clamp_min(1e-12), torch.zeros_like(var))
+    num, den = (w * x).sum(0), w.sum(0)
+    merged = torch.where(den > 0, num / den.clamp_min(1e-30), x[least])  # everything clipped: the shortest frame
+    for st, z in zip(stats, range(len(stats)), strict=True):
+        st["gain"] = float(gains[z])
+        st["used_fraction"] = float(use[z].float().mean())
+    return from_planes(merged), {"reference": ref, "frames": stats}

@@ -1,0 +1,127 @@
+"""Tile alignment of a Bayer burst, coarse to fine (Hasinoff et al. 2016, "Burst photography for high
+dynamic range and low-light imaging on mobile cameras", §4).
+
+Conventions: a Bayer mosaic ``(H, W)`` is split into its four CFA planes ``(4, H/2, W/2)``
+(:func:`to_planes`, row-major 2×2 sites); alignment runs on the 2×2-binned grey image (the planes'
+mean), so a displacement of one *plane* pixel is two mosaic pixels and keeps the CFA phase.
+Displacements are ``(ty, tx, 2)`` float (dy, dx) in plane pixels, one per reference tile of size
+``tile`` at stride ``tile`` (the merge's half-overlapping tiles read the nearest ones).
+
+Search (per level of a Gaussian pyramid of the grey image, downsampling ×2, ×4, ×4 as in HDR+):
+every tile tries the ``(2r+1)²`` offsets around the upsampled coarser estimate; the cost is L2 at
+the coarse levels and L1 at the finest; the finest level is refined to sub-pixel by fitting a 2D
+quadratic to the 3×3 costs around the minimum (HDR+ §4.2). Ties (a flat or clipped tile fits every
+offset) go to the smallest move. Torch, device-generic; not differentiable (an arg-min).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def to_planes(mosaic: torch.Tensor) -> torch.Tensor:
+    """``(..., H, W)`` Bayer → ``(..., 4, H/2, W/2)`` CFA planes (sites (0,0), (0,1), (1,0), (1,1))."""
+    h, w = mosaic.shape[-2] // 2 * 2, mosaic.shape[-1] // 2 * 2
+    m = mosaic[..., :h, :w]
+    return torch.stack([m[..., 0::2, 0::2], m[..., 0::2, 1::2], m[..., 1::2, 0::2], m[..., 1::2, 1::2]], -3)
+
+
+def from_planes(planes: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`to_planes`: ``(..., 4, h, w)`` → ``(..., 2h, 2w)``."""
+    *lead, _, h, w = planes.shape
+    out = planes.new_empty(*lead, 2 * h, 2 * w)
+    out[..., 0::2, 0::2], out[..., 0::2, 1::2] = planes[..., 0, :, :], planes[..., 1, :, :]
+    out[..., 1::2, 0::2], out[..., 1::2, 1::2] = planes[..., 2, :, :], planes[..., 3, :, :]
+    return out
+
+
+def _gauss_down(x: torch.Tensor, factor: int) -> torch.Tensor:
+    """Blur (σ ≈ factor/2) and decimate ``(N, 1, H, W)`` by ``factor``."""
+    if factor == 1:
+        return x
+    import kornia
+
+    s = 0.5 * factor
+    k = 2 * int(2 * s) + 1
+    return kornia.filters.gaussian_blur2d(x, (k, k), (s, s), border_type="reflect")[..., ::factor, ::factor]
+
+
+def _tile_costs(ref: torch.Tensor, alt: torch.Tensor, base: torch.Tensor, tile: int, radius: int,
+                norm: str) -> torch.Tensor:
+    """Cost ``(ty, tx, 2r+1, 2r+1)`` of each reference tile against ``alt`` at ``base + offset``."""
+    h, w = ref.shape
+    ty, tx = h // tile, w // tile
+    ys = torch.arange(ty, device=ref.device)[:, None] * tile
+    xs = torch.arange(tx, device=ref.device)[None, :] * tile
+    iy = torch.arange(tile, device=ref.device)
+    ref_t = ref[: ty * tile, : tx * tile].reshape(ty, tile, tx, tile).permute(0, 2, 1, 3)  # (ty, tx, T, T)
+    pad = radius + int(base.abs().max().item()) + 1
+    altp = F.pad(alt[None, None], (pad, pad, pad, pad), mode="replicate")[0, 0]
+    costs = ref.new_empty(ty, tx, 2 * radius + 1, 2 * radius + 1)
+    by, bx = base[..., 0].long(), base[..., 1].long()
+    for a, dy in enumerate(range(-radius, radius + 1)):
+        for b, dx in enumerate(range(-radius, radius + 1)):
+            y0 = (ys + by + dy + pad)[:, :, None, None] + iy[None, None, :, None]
+            x0 = (xs + bx + dx + pad)[:, :, None, None] + iy[None, None, None, :]
+            d = ref_t - altp[y0, x0]
+            costs[:, :, a, b] = (d * d).sum((-1, -2)) if norm == "l2" else d.abs().sum((-1, -2))
+    return costs
+
+
+def _subpixel(costs: torch.Tensor, best: torch.Tensor, radius: int) -> torch.Tensor:
+    """Sub-pixel offset ``(ty, tx, 2)`` in [-0.5, 0.5] from a 2D quadratic fit to the 3×3 costs
+    around the integer minimum (least squares, as HDR+ §4.2); 0 at the search border."""
+    ty, tx = costs.shape[:2]
+    by, bx = best[..., 0] + radius, best[..., 1] + radius
+    inside = (by > 0) & (by < 2 * radius) & (bx > 0) & (bx < 2 * radius)
+    byc, bxc = by.clamp(1, 2 * radius - 1), bx.clamp(1, 2 * radius - 1)
+    off = torch.arange(-1, 2, device=costs.device)
+    ii = torch.arange(ty, device=costs.device)[:, None, None, None]
+    jj = torch.arange(tx, device=costs.device)[None, :, None, None]
+    patch = costs[ii, jj, (byc[..., None, None] + off[:, None]), (bxc[..., None, None] + off[None, :])]  # (ty,tx,3,3)
+    y, x = torch.meshgrid(off.to(costs), off.to(costs), indexing="ij")
+    basis = torch.stack([x * x, y * y, x * y, x, y, torch.ones_like(x)], -1).reshape(9, 6)  # f = a x² + b y² + ...
+    coef = (torch.linalg.pinv(basis.double()) @ patch.reshape(ty, tx, 9, 1).double())[..., 0]  # (ty, tx, 6)
+    a, b, c, d, e = coef[..., 0], coef[..., 1], coef[..., 2], coef[..., 3], coef[..., 4]
+    det = 4 * a * b - c * c
+    ok = inside & (det > 1e-12) & (a > 0) & (b > 0)
+    sx = torch.where(ok, (c * e - 2 * b * d) / det.clamp_min(1e-12), torch.zeros_like(a))
+    sy = torch.where(ok, (c * d - 2 * a * e) / det.clamp_min(1e-12), torch.zeros_like(a))
+    return torch.stack([sy, sx], -1).clamp(-0.5, 0.5).to(costs.dtype)
+
+
+def align_tiles(reference: torch.Tensor, alternate: torch.Tensor, *, tile: int = 16, radius: int = 4,
+                factors: tuple[int, ...] = (1, 2, 4, 4), subpixel: bool = True) -> torch.Tensor:
+    """Displacements ``(H//tile, W//tile, 2)`` (dy, dx, plane pixels) that map each ``tile``×``tile``
+    tile of the grey ``reference (H, W)`` onto ``alternate (H, W)`` (module doc)."""
+    ref, alt = reference[None, None].float(), alternate[None, None].float()
+    pyr_r, pyr_a = [ref], [alt]
+    for f in factors[1:]:
+        pyr_r.append(_gauss_down(pyr_r[-1], f))
+        pyr_a.append(_gauss_down(pyr_a[-1], f))
+    disp, t_prev = None, 1
+    for level in range(len(factors) - 1, -1, -1):
+        r, a = pyr_r[level][0, 0], pyr_a[level][0, 0]
+        t = tile if level == 0 else max(tile // 2, 8)
+        ty, tx = r.shape[0] // t, r.shape[1] // t
+        if ty == 0 or tx == 0:
+            continue
+        if disp is None:
+            base = torch.zeros(ty, tx, 2, device=r.device)
+        else:  # the coarser estimate, scaled up, read by each tile's centre
+            up = factors[level + 1]  # this level's pixels per coarser-level pixel
+            iy = (((torch.arange(ty, device=r.device) + 0.5) * t / up) // t_prev).long().clamp(0, disp.shape[0] - 1)
+            ix = (((torch.arange(tx, device=r.device) + 0.5) * t / up) // t_prev).long().clamp(0, disp.shape[1] - 1)
+            base = (disp[iy][:, ix] * up).round()
+        costs = _tile_costs(r, a, base, t, radius, "l1" if level == 0 else "l2")
+        # ties (flat or clipped tiles, where every offset fits) go to the smallest move
+        off = torch.arange(-radius, radius + 1, device=r.device, dtype=costs.dtype)
+        tie = 1.0 + 1e-4 * (off[:, None] ** 2 + off[None, :] ** 2)
+        flat = (costs * tie + 1e-12 * tie).reshape(ty, tx, -1).argmin(-1)
+        best = torch.stack([flat // (2 * radius + 1) - radius, flat % (2 * radius + 1) - radius], -1)
+        disp, t_prev = base + best.to(base), t
+        if level == 0 and subpixel:  # the quadratic fit on L2 costs around the L1 minimum (HDR+ §4.2)
+            l2 = _tile_costs(r, a, disp, t, 1, "l2")
+            disp = disp + _subpixel(l2, torch.zeros_like(best), 1)
+    return disp

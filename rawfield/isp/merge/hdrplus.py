@@ -1,0 +1,145 @@
+"""Merging an aligned Bayer burst in the frequency domain (Hasinoff et al. 2016 §5) and warping
+frames by tile displacements.
+
+Tiles of ``T×T`` plane pixels at stride ``T/2`` are windowed by the raised cosine
+``w(x) = ½ − ½ cos(2π(x + ½)/T)`` (its half-overlapping copies sum to exactly 1, so overlap-add
+reconstructs the image). For each tile, each CFA plane and each alternate frame ``z`` (its tile
+moved by the alignment: integer part by gathering, sub-pixel part as a Fourier phase ramp):
+
+    D_z = T_0 − T_z,   A_z = |D_z|² / (|D_z|² + c σ²),   T̃ = (1/N) Σ_z [T_z + A_z D_z]
+
+(eq. 6–7 of the paper, pairwise robust Wiener), plus a tile-level test (:func:`merge_planes`'s
+``reject``) that hands a tile with motion back to the reference: ``σ²`` is the noise variance of a DFT coefficient of
+the windowed tile, ``Σ w² · (shot · mean + read)`` from the noise model at the tile's mean signal;
+``c`` is the robustness (larger: more averaging, more ghosting risk; the default 32 — our ``σ²`` is
+one frame's, the difference of two carries ``2σ²`` — keeps 8 static frames within 0.4 dB of their
+plain mean while a moved region falls back to the reference). Where an alternate differs
+from the reference by much more than the noise (motion, misalignment) ``A → 1`` and the reference
+wins. Arrays are torch ``(N, 4, h, w)`` planes (see :mod:`.align`), device-generic.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+
+def raised_cosine(tile: int, device=None, dtype=torch.float32) -> torch.Tensor:
+    """``(T, T)`` separable raised-cosine window whose half-overlapping copies sum to 1."""
+    x = torch.arange(tile, device=device, dtype=dtype)
+    w = 0.5 - 0.5 * torch.cos(2 * math.pi * (x + 0.5) / tile)
+    return w[:, None] * w[None, :]
+
+
+def _grid(h: int, w: int, tile: int, device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Origins (in the unpadded plane) of the half-overlapping merge tiles covering ``h × w``."""
+    s = tile // 2
+    ys = torch.arange(-s, h, s, device=device)
+    xs = torch.arange(-s, w, s, device=device)
+    return ys, xs
+
+
+SUBPIXEL_DEADZONE = 0.1
+"""Sub-pixel parts below this (plane px) are taken as 0: the estimate's own noise on a still frame
+(~0.05 px) would otherwise cost ~5% of the noise reduction; larger ones are real motion."""
+
+
+def _disp_for(disp: torch.Tensor, ys: torch.Tensor, xs: torch.Tensor, tile: int, align_tile: int) -> torch.Tensor:
+    """The alignment displacement ``(my, mx, 2)`` read at each merge tile's centre."""
+    iy = ((ys + tile // 2) // align_tile).clamp(0, disp.shape[0] - 1)
+    ix = ((xs + tile // 2) // align_tile).clamp(0, disp.shape[1] - 1)
+    d = disp[iy][:, ix]
+    whole = torch.round(d)
+    frac = d - whole
+    return whole + torch.where(frac.abs() < SUBPIXEL_DEADZONE, torch.zeros_like(frac), frac)
+
+
+def _gather(planes: torch.Tensor, ys: torch.Tensor, xs: torch.Tensor, offs: torch.Tensor, tile: int,
+            pad: int) -> torch.Tensor:
+    """Tiles ``(C, my, mx, T, T)`` of padded ``planes (C, H+2p, W+2p)`` at origins + integer offsets."""
+    t = torch.arange(tile, device=planes.device)
+    oy = offs[..., 0].long() if offs is not None else 0
+    ox = offs[..., 1].long() if offs is not None else 0
+    y = (ys[:, None] + oy + pad)[:, :, None, None] + t[None, None, :, None]
+    x = (xs[None, :] + ox + pad)[:, :, None, None] + t[None, None, None, :]
+    y = y.clamp(0, planes.shape[-2] - 1)
+    x = x.clamp(0, planes.shape[-1] - 1)
+    return planes[:, y, x]
+
+
+def _shift_phase(tile: int, frac: torch.Tensor) -> torch.Tensor:
+    """Fourier factor ``(my, mx, T, T)`` moving a tile by ``+frac`` (so tile(p) ← tile(p + frac))."""
+    k = torch.fft.fftfreq(tile, device=frac.device)
+    ky, kx = k[None, None, :, None], k[None, None, None, :]
+    ph = 2 * math.pi * (ky * frac[..., 0, None, None] + kx * frac[..., 1, None, None])
+    return torch.polar(torch.ones_like(ph), ph)
+
+
+def _overlap_add(tiles: torch.Tensor, ys: torch.Tensor, xs: torch.Tensor, h: int, w: int, tile: int) -> torch.Tensor:
+    """Sum windowed tiles ``(C, my, mx, T, T)`` back into ``(C, h, w)``."""
+    c, my, mx = tiles.shape[:3]
+    s = tile // 2
+    out = tiles.new_zeros(c, (my + 1) * s, (mx + 1) * s)
+    for a in range(2):  # the tiles at stride T fall on disjoint blocks: add them in two interleaved passes each way
+        for b in range(2):
+            sub = tiles[:, a::2, b::2]
+            ny, nx = sub.shape[1], sub.shape[2]
+            blk = sub.permute(0, 1, 3, 2, 4).reshape(c, ny * tile, nx * tile)
+            out[:, a * s : a * s + ny * tile, b * s : b * s + nx * tile] += blk
+    return out[:, s : s + h, s : s + w]
+
+
+def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, reference: int, shot: torch.Tensor,
+                 read: torch.Tensor, tile: int = 16, align_tile: int = 16, robustness: float = 32.0,
+                 reject: tuple[float, float] = (1.3, 2.0)) -> torch.Tensor:
+    """Robust frequency-domain merge (module doc) of ``planes (N, 4, h, w)`` (normalised, 0 = black)
+    with per-frame displacements ``disps[n] (ty, tx, 2)`` (None for the reference) → ``(4, h, w)``.
+    ``shot``/``read`` ``(4,)``: per-plane noise (variance = shot·x + read) of one frame. ``reject``:
+    a tile whose difference energy is more than ``reject[0]`` times what noise explains starts to
+    fall back to the reference, fully at ``reject[1]`` (motion the alignment could not follow)."""
+    n, c, h, w = planes.shape
+    dev = planes.device
+    pad = tile + int(max((d.abs().max().item() for d in disps if d is not None), default=0.0)) + 2
+    ys, xs = _grid(h, w, tile, dev)
+    win = raised_cosine(tile, dev, planes.dtype)
+    ref_p = F.pad(planes[reference][None], (pad, pad, pad, pad), mode="replicate")[0]
+    ref_t = _gather(ref_p, ys, xs, None, tile, pad) * win  # (C, my, mx, T, T)
+    ref_f = torch.fft.fft2(ref_t)
+    mean = ref_t.sum((-1, -2)) / win.sum()  # windowed mean signal per tile and plane
+    sigma2 = ((shot[:, None, None] * mean.clamp_min(0) + read[:, None, None]) * (win * win).sum())[..., None, None]
+    acc = ref_f.clone()
+    for z in range(n):
+        if z == reference:
+            continue
+        d = _disp_for(disps[z], ys, xs, tile, align_tile)
+        whole = torch.round(d)
+        alt_p = F.pad(planes[z][None], (pad, pad, pad, pad), mode="replicate")[0]
+        alt_t = _gather(alt_p, ys, xs, whole, tile, pad)
+        alt_f = torch.fft.fft2(torch.fft.ifft2(torch.fft.fft2(alt_t) * _shift_phase(tile, d - whole)).real * win)
+        diff = ref_f - alt_f
+        mag = diff.real**2 + diff.imag**2
+        a = mag / (mag + robustness * sigma2)
+        # tile-level rejection: noise alone gives E|D|² = 2σ² per coefficient; a tile whose difference
+        # energy is well above that holds motion or a failed alignment, and falls back to the reference
+        excess = mag.sum((-1, -2), keepdim=True) / (2.0 * sigma2 * tile * tile)
+        a = torch.maximum(a, ((excess - reject[0]) / (reject[1] - reject[0])).clamp(0.0, 1.0))
+        acc = acc + alt_f + a * diff
+    merged = torch.fft.ifft2(acc / n).real
+    return _overlap_add(merged, ys, xs, h, w, tile)
+
+
+def warp_planes(planes: torch.Tensor, disp: torch.Tensor, *, tile: int = 16, align_tile: int = 16) -> torch.Tensor:
+    """One frame's planes ``(4, h, w)`` moved onto the reference by the displacements ``disp``
+    (windowed tiles, integer gather + sub-pixel phase, overlap-add)."""
+    c, h, w = planes.shape
+    pad = tile + int(disp.abs().max().item()) + 2
+    ys, xs = _grid(h, w, tile, planes.device)
+    win = raised_cosine(tile, planes.device, planes.dtype)
+    d = _disp_for(disp, ys, xs, tile, align_tile)
+    whole = torch.round(d)
+    p = F.pad(planes[None], (pad, pad, pad, pad), mode="replicate")[0]
+    t = _gather(p, ys, xs, whole, tile, pad)
+    t = torch.fft.ifft2(torch.fft.fft2(t) * _shift_phase(tile, d - whole)).real * win
+    return _overlap_add(t, ys, xs, h, w, tile)

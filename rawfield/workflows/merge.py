@@ -1,0 +1,169 @@
+"""The merge workflow (``rawfield merge``): a folder of raws → one merged DNG (or linear EXR) and a
+JSON sidecar, with :mod:`rawfield.isp.merge` doing the maths.
+
+Burst (default): one exposure, handheld; the reference's metadata, a NoiseProfile for the merged
+noise (the frame's divided by the number of frames: the static-scene limit), the reference's black
+and white levels. Bracket (``hdr=True``): frames of different exposures (shutter × ISO / N² from the
+files); the float merge (reference units, values above 1 where the reference clipped) is stored
+scaled into 16 bits with ``BaselineExposure`` raised by the scale, so a raw editor shows it at the
+reference's brightness. The noise model comes from a calibration profile, else the reference's DNG
+NoiseProfile, else an estimate from the reference frame (Immerkær 1996 per CFA plane, taken as
+signal-independent — stated in the sidecar).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rawfield.errors import BurstError, InvalidInputError
+
+
+def _site_noise(raw, profile: str | Path | None) -> tuple[torch.Tensor, torch.Tensor, str]:
+    """Per 2×2 site (row-major) shot/read variances of one frame, and where they came from."""
+    from rawfield.isp.cfa import channel_index_np
+
+    cidx = channel_index_np(raw.cfa).reshape(-1)
+    md = raw.metadata
+    if profile is not None:
+        from rawfield.calibration.profile import load_profile, noise_model
+
+        m = noise_model(load_profile(profile), md.iso)
+        source = f"calibration profile {profile}"
+        shot, read = np.asarray(m.shot)[cidx], np.asarray(m.read)[cidx]
+    elif md.noise_profile:
+        pairs = md.noise_profile if len(md.noise_profile) >= 3 else md.noise_profile * 3
+        shot = np.array([pairs[c][0] for c in cidx])
+        read = np.array([pairs[c][1] for c in cidx])
+        source = "DNG NoiseProfile of the reference"
+    else:
+        from rawfield.isp.merge.align import to_planes
+        from rawfield.isp.noise import noise_sigma
+
+        planes = to_planes(raw.normalised()[0])
+        read = np.array([noise_sigma(planes[i : i + 1]) ** 2 for i in range(4)])
+        shot = np.zeros(4)
+        source = "estimated from the reference frame (Immerkær 1996, signal-independent)"
+    return torch.as_tensor(shot, dtype=torch.float32), torch.as_tensor(read, dtype=torch.float32), source
+
+
+def merge(folder: str | Path, output: str | Path, *, reference: int | str = "auto", tile: int = 16,
+          robustness: float = 32.0, hdr: bool = False, fmt: str | None = None, profile: str | Path | None = None,
+          device: str | None = None, progress=None) -> dict:
+    """Merge the raws of ``folder`` into ``output`` (``.dng``, or ``.exr`` / ``fmt="exr"`` for the
+    scene-linear developed image). Returns the sidecar record (also written beside the output).
+
+    Raises:
+        BurstError: fewer than 2 frames, mixed cameras/sizes/CFAs (naming the file), a bracket without
+            exposure metadata, LinearRaw frames (nothing to merge in the mosaic domain).
+    """
+    from rawfield._fs import atomic_path
+    from rawfield.capture.burst import Burst
+    from rawfield.isp.merge import merge_bracket, merge_burst
+    from rawfield.radiance.train import resolve_device
+
+    folder, output = Path(folder), Path(output)
+    fmt = fmt or ("exr" if output.suffix.lower() == ".exr" else "dng")
+    if fmt not in ("dng", "exr"):
+        raise InvalidInputError(f"unknown format {fmt!r}", hint="use dng or exr")
+    say = progress or (lambda m: None)
+    t0 = time.perf_counter()
+    burst = Burst.from_folder(folder)
+    if len(burst) < 2:
+        raise BurstError(f"{len(burst)} frame(s): a merge needs at least 2", path=folder,
+                         hint="capture a burst of 2 or more frames")
+    if burst.frames[0].cfa is None:
+        raise BurstError("LinearRaw frames have no mosaic to merge", path=burst.frames[0].path,
+                         hint="merge Bayer raws; develop LinearRaw files directly")
+    gains = burst.gains
+    if hdr and (np.allclose(gains, 1.0) or any(f.metadata.exposure_time is None for f in burst.frames)):
+        raise BurstError("a bracket merge needs frames of different exposures, with shutter/ISO in their metadata",
+                         path=folder, hint="merge without --hdr for a burst of one exposure")
+    dev = resolve_device(device)
+    say(f"reading {len(burst)} frames")
+    raws = [burst[i] for i in range(len(burst))]
+    frames = torch.stack([r.normalised()[0] for r in raws]).to(dev)
+    ref = None if reference == "auto" else int(reference)
+    if ref is not None and not 0 <= ref < len(raws):
+        raise InvalidInputError(f"--reference {ref}", hint=f"use auto or 0..{len(raws) - 1}")
+    noise_raw = raws[ref if ref is not None else 0]
+    shot, read, noise_source = _site_noise(noise_raw, profile)
+    say("aligning and merging" + (" the bracket" if hdr else ""))
+    with torch.no_grad():
+        if hdr:
+            merged, stats = merge_bracket(frames, torch.as_tensor(gains), shot=shot, read=read, reference=ref,
+                                          tile=tile)
+        else:
+            merged, stats = merge_burst(frames, shot=shot, read=read, reference=ref, tile=tile,
+                                        robustness=robustness)
+    rraw = raws[stats["reference"]]
+    m = merged.cpu().numpy().astype(np.float64)
+    scale = max(float(m.max()), 1.0) if hdr else 1.0
+    n = len(raws)
+    record = {"input": str(folder), "output": str(output), "format": fmt, "mode": "bracket" if hdr else "burst",
+              "reference": burst.names[stats["reference"]], "reference_index": stats["reference"],
+              "frames": [{**s, "name": burst.names[s["frame"]]} for s in stats["frames"]],
+              "tile": tile, "robustness": None if hdr else robustness, "noise_source": noise_source,
+              "noise_shot_per_site": shot.tolist(), "noise_read_per_site": read.tolist(),
+              "hdr_scale": scale, "baseline_exposure_added": math.log2(scale), "device": str(dev)}
+    if fmt == "dng":
+        _write_dng(output, m / scale, rraw, shot / (n if not hdr else scale), read / (n if not hdr else scale**2),
+                   math.log2(scale), hdr)
+    else:
+        _write_exr(output, m, rraw)
+    record["seconds"] = time.perf_counter() - t0
+    sidecar = output.with_suffix(".json")
+    with atomic_path(sidecar, ".json") as tmp:
+        Path(tmp).write_text(json.dumps(record, indent=2))
+    return record
+
+
+def _write_dng(path: Path, x: np.ndarray, raw, shot: torch.Tensor, read: torch.Tensor, extra_ev: float,
+               hdr: bool) -> None:
+    """The merged normalised mosaic ``x (H, W)`` as a 16-bit DNG with the reference's metadata."""
+    from rawfield.capture.dng import write_dng
+    from rawfield.isp.cfa import channel_index_np
+
+    black = np.reshape(raw.black_level_2x2(), (2, 2))
+    white = 65535 if hdr else int(round(raw.white_level_max()))
+    if hdr:
+        black = np.zeros((2, 2))
+    h, w = x.shape
+    bmap = np.tile(black, (h // 2, w // 2))
+    counts = np.clip(np.round(bmap + x * (white - bmap)), 0, 65535).astype(np.uint16)
+    md = raw.metadata
+    cal = md.calibration
+    cidx = channel_index_np(raw.cfa).reshape(-1)
+    per_channel = [(float(np.mean(shot.numpy()[cidx == c])), float(np.mean(read.numpy()[cidx == c]))) for c in range(3)]
+    kw = {}
+    if cal is not None:
+        kw["color_matrix"] = cal.colour_matrices[0]
+        kw["calibration_illuminant"] = 21 if abs(cal.illuminant_cct[0] - 6504) < 300 else 17
+        if len(cal.colour_matrices) > 1:
+            kw["color_matrix2"] = cal.colour_matrices[1]
+            kw["calibration_illuminant2"] = 21 if abs(cal.illuminant_cct[1] - 6504) < 300 else 17
+    write_dng(path, counts, cfa=raw.cfa, black_level=black, white_level=white,
+              as_shot_neutral=None if md.as_shot_wb is None else 1.0 / np.asarray(md.as_shot_wb),
+              exposure_time=md.exposure_time, iso=md.iso, f_number=md.f_number, focal_length=md.focal_length,
+              noise_profile=per_channel, baseline_exposure=(md.baseline_exposure or 0.0) + extra_ev,
+              make=md.make or "rawfield", model=md.model or "merged", orientation=md.orientation, **kw)
+
+
+def _write_exr(path: Path, x: np.ndarray, raw) -> None:
+    """The merged mosaic developed scene-linear (the reference's white balance and colour) as EXR."""
+    from rawfield.capture.raw import RawImage
+    from rawfield.isp.config import get_preset
+    from rawfield.isp.process import develop
+    from rawfield.workflows.develop import _chromaticities
+
+    img = RawImage(x[None].astype(np.float32), np.zeros((1, 1, 1), np.float32), np.ones((1, 1, 1), np.float32),
+                   raw.cfa, raw.metadata, None)
+    lin = develop(img, get_preset("linear"), baseline_exposure=False)
+    from rawfield.imageio import write_image
+
+    write_image(path, lin, attributes={"chromaticities": _chromaticities("srgb")})
