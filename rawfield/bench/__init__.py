@@ -5,7 +5,8 @@ Sections (:data:`SECTIONS`): ``demosaic`` (Kodak24 CPSNR against ms/MP, ours and
 colour-demosaicing, OpenCV, LibRaw), ``develop`` (throughput against rawpy, ``--jobs`` scaling),
 ``radiance`` (PSNR against training seconds per field and sampler, render time, refocus against
 lens samples), ``shutter`` (RawNeRF's shutter-speed table), ``fourier`` (Fourier features against
-σ), ``calibration`` (noise error against frames, CCM ΔE2000 against method). ``quick`` runs every
+σ), ``calibration`` (noise error against frames, CCM ΔE2000 against method), ``merge`` (burst
+align-and-merge PSNR against the single frame and the plain mean, ms/MP/frame). ``quick`` runs every
 section at tiny sizes (minutes, in CI); full mode is the real measurement.
 """
 
@@ -20,14 +21,16 @@ from rawfield.bench.report import Section, write_report
 
 def _sections() -> dict[str, Callable[..., Section]]:
     from rawfield.bench.isp import calibration_section, demosaic_section, develop_section
+    from rawfield.bench.merge import merge_section
     from rawfield.bench.radiance import fourier_section, radiance_section
     from rawfield.bench.shutter import shutter_section
 
     return {"demosaic": demosaic_section, "develop": develop_section, "radiance": radiance_section,
-            "shutter": shutter_section, "fourier": fourier_section, "calibration": calibration_section}
+            "shutter": shutter_section, "fourier": fourier_section, "calibration": calibration_section,
+            "merge": merge_section}
 
 
-SECTIONS = ("demosaic", "develop", "radiance", "shutter", "fourier", "calibration")
+SECTIONS = ("demosaic", "develop", "radiance", "shutter", "fourier", "calibration", "merge")
 
 
 def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None = None, scene: Path | None = None,

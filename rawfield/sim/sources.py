@@ -95,7 +95,7 @@ def handheld_motion(frames: int, shake: float, seed: int = 0) -> list[dict]:
 
 def moved(radiance: torch.Tensor, dy: float, dx: float, angle_deg: float = 0.0) -> torch.Tensor:
     """``radiance (3, H, W)`` seen by a camera moved by ``(dy, dx)`` pixels and rolled by ``angle``
-    about the centre (bilinear, borders replicated; kornia ``warp_affine``)."""
+    about the centre (bicubic, borders replicated; kornia ``warp_affine``)."""
     import kornia
 
     h, w = radiance.shape[-2:]
@@ -103,7 +103,7 @@ def moved(radiance: torch.Tensor, dy: float, dx: float, angle_deg: float = 0.0) 
     m = kornia.geometry.transform.get_rotation_matrix2d(centre, torch.tensor([float(angle_deg)]), torch.ones(1, 2))
     m[:, 0, 2] += float(dx)
     m[:, 1, 2] += float(dy)
-    return kornia.geometry.transform.warp_affine(radiance[None], m, (h, w), mode="bilinear",
+    return kornia.geometry.transform.warp_affine(radiance[None], m, (h, w), mode="bicubic",
                                                  padding_mode="border", align_corners=True)[0]
 
 

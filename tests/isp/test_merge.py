@@ -20,7 +20,8 @@ def texture(seed: int = 0) -> torch.Tensor:
     """A textured linear scene ``(3, H, W)``: band-limited random detail in [0.05, 0.65]."""
     g = torch.Generator().manual_seed(seed)
     x = torch.rand(1, 3, H // 6, W // 6, generator=g)
-    return torch.nn.functional.interpolate(x, size=(H, W), mode="bicubic", align_corners=False)[0].clamp(0, 1) * 0.6 + 0.05
+    up = torch.nn.functional.interpolate(x, size=(H, W), mode="bicubic", align_corners=False)[0]
+    return up.clamp(0, 1) * 0.6 + 0.05
 
 
 def shift(img: torch.Tensor, dy: float, dx: float) -> torch.Tensor:
