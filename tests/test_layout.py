@@ -47,6 +47,9 @@ def test_isp_imports_no_capture_radiance_or_calibration():
 def test_every_package_imports_only_downwards():
     """The layers form a strict order, so there is no import cycle between packages."""
     for pkg, used in DEPS.items():
+        if pkg == "__main__":  # python -m rawfield: the CLI's entry point, above everything
+            assert used == {"cli"}, used
+            continue
         if pkg not in LAYERS:  # ground modules (errors, metrics, imageio, ...) use nothing above isp
             assert used <= {"errors", "_fs", "_lazy", "isp"}, (pkg, used)
             continue
