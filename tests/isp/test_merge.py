@@ -88,9 +88,8 @@ def test_a_shaken_burst_merges_within_1_db_of_a_still_one_and_a_moving_region_do
 def test_bracket_merge_is_unbiased_across_the_exposure_range():
     """Three exposures (1, 1/4, 1/16 of the reference light) of a textured ramp that the reference
     clips: the merge follows the truth (each column's mean), above white too. The issue's target is
-    1%; this holds 6% (measured 5.5% worst, where the reference starts to clip: some tiles of the
-    noisy short frames misalign there; 2.5% with alignment off) — a miss, guarded here so it does
-    not get worse."""
+    1%; this holds 4% (measured 2.8% worst, where the reference starts to clip; 2.5% with alignment
+    off) — a miss, guarded here so it does not get worse."""
     ramp = torch.linspace(0.02, 3.0, W)[None, None, :] * (0.75 + 0.5 * texture(11).mean(0, keepdim=True))
     ramp = ramp.expand(3, H, W).contiguous()
     g = torch.Generator().manual_seed(7)
@@ -100,7 +99,7 @@ def test_bracket_merge_is_unbiased_across_the_exposure_range():
     col = merged[8:-8].mean(0)
     truth = mosaic(ramp, "RGGB")[0][8:-8].mean(0)
     rel = ((col - truth) / truth).abs()[8:-8]
-    assert float(rel.max()) <= 0.06, float(rel.max())
+    assert float(rel.max()) <= 0.04, float(rel.max())
     assert float(rel.median()) <= 0.01  # unbiased over most of the range
     assert stats["frames"][0]["used_fraction"] < 0.5  # the reference's clipped half was dropped
 

@@ -49,24 +49,31 @@ def _gauss_down(x: torch.Tensor, factor: int) -> torch.Tensor:
 
 def _tile_costs(ref: torch.Tensor, alt: torch.Tensor, base: torch.Tensor, tile: int, radius: int,
                 norm: str) -> torch.Tensor:
-    """Cost ``(ty, tx, 2r+1, 2r+1)`` of each reference tile against ``alt`` at ``base + offset``."""
+    """Cost ``(ty, tx, 2r+1, 2r+1)`` of each reference tile against ``alt`` at ``base + offset``.
+
+    Each tile's search window ``(T+2r)²`` of ``alt`` is gathered once; L2 costs then come from a
+    grouped correlation (``ΣR² − 2 ΣR·A + ΣA²``), L1 costs from slices of the windows."""
     h, w = ref.shape
     ty, tx = h // tile, w // tile
-    ys = torch.arange(ty, device=ref.device)[:, None] * tile
-    xs = torch.arange(tx, device=ref.device)[None, :] * tile
-    iy = torch.arange(tile, device=ref.device)
-    ref_t = ref[: ty * tile, : tx * tile].reshape(ty, tile, tx, tile).permute(0, 2, 1, 3)  # (ty, tx, T, T)
+    n, span = ty * tx, tile + 2 * radius
+    dev = ref.device
+    ref_t = ref[: ty * tile, : tx * tile].reshape(ty, tile, tx, tile).permute(0, 2, 1, 3).reshape(n, tile, tile)
     pad = radius + int(base.abs().max().item()) + 1
     altp = F.pad(alt[None, None], (pad, pad, pad, pad), mode="replicate")[0, 0]
-    costs = ref.new_empty(ty, tx, 2 * radius + 1, 2 * radius + 1)
-    by, bx = base[..., 0].long(), base[..., 1].long()
-    for a, dy in enumerate(range(-radius, radius + 1)):
-        for b, dx in enumerate(range(-radius, radius + 1)):
-            y0 = (ys + by + dy + pad)[:, :, None, None] + iy[None, None, :, None]
-            x0 = (xs + bx + dx + pad)[:, :, None, None] + iy[None, None, None, :]
-            d = ref_t - altp[y0, x0]
-            costs[:, :, a, b] = (d * d).sum((-1, -2)) if norm == "l2" else d.abs().sum((-1, -2))
-    return costs
+    oy = (torch.arange(ty, device=dev)[:, None] * tile + base[..., 0].long() - radius + pad).reshape(n)
+    ox = (torch.arange(tx, device=dev)[None, :] * tile + base[..., 1].long() - radius + pad).reshape(n)
+    k = torch.arange(span, device=dev)
+    win = altp[(oy[:, None, None] + k[None, :, None]), (ox[:, None, None] + k[None, None, :])]  # (n, span, span)
+    if norm == "l2":
+        cross = F.conv2d(win[None], ref_t[:, None], groups=n)[0]  # (n, 2r+1, 2r+1)
+        box = F.conv2d((win * win)[None], torch.ones(n, 1, tile, tile, device=dev, dtype=win.dtype), groups=n)[0]
+        costs = (ref_t * ref_t).sum((-1, -2))[:, None, None] - 2 * cross + box
+    else:
+        costs = ref.new_empty(n, 2 * radius + 1, 2 * radius + 1)
+        for a in range(2 * radius + 1):
+            for b in range(2 * radius + 1):
+                costs[:, a, b] = (ref_t - win[:, a : a + tile, b : b + tile]).abs().sum((-1, -2))
+    return costs.reshape(ty, tx, 2 * radius + 1, 2 * radius + 1)
 
 
 def _subpixel(costs: torch.Tensor, best: torch.Tensor, radius: int) -> torch.Tensor:
@@ -92,9 +99,11 @@ def _subpixel(costs: torch.Tensor, best: torch.Tensor, radius: int) -> torch.Ten
 
 
 def align_tiles(reference: torch.Tensor, alternate: torch.Tensor, *, tile: int = 16, radius: int = 4,
-                factors: tuple[int, ...] = (1, 2, 4, 4), subpixel: bool = True) -> torch.Tensor:
+                factors: tuple[int, ...] = (1, 2, 4, 4), subpixel: bool = True,
+                keep_margin: float = 0.02) -> torch.Tensor:
     """Displacements ``(H//tile, W//tile, 2)`` (dy, dx, plane pixels) that map each ``tile``×``tile``
-    tile of the grey ``reference (H, W)`` onto ``alternate (H, W)`` (module doc)."""
+    tile of the grey ``reference (H, W)`` onto ``alternate (H, W)`` (module doc). A tile whose best
+    move lowers its L1 cost by less than ``keep_margin`` against no move stays put."""
     ref, alt = reference[None, None].float(), alternate[None, None].float()
     pyr_r, pyr_a = [ref], [alt]
     for f in factors[1:]:
@@ -121,6 +130,13 @@ def align_tiles(reference: torch.Tensor, alternate: torch.Tensor, *, tile: int =
         flat = (costs * tie + 1e-12 * tie).reshape(ty, tx, -1).argmin(-1)
         best = torch.stack([flat // (2 * radius + 1) - radius, flat % (2 * radius + 1) - radius], -1)
         disp, t_prev = base + best.to(base), t
+        if level == 0:  # a move must earn its keep: no clear gain over staying put (noise, flat or clipped
+            # tiles) keeps the tile where it is
+            zero = _tile_costs(r, a, torch.zeros_like(disp), t, 0, "l1")[..., 0, 0]
+            found = costs.reshape(ty, tx, -1).gather(-1, flat[..., None])[..., 0]
+            still = found > (1.0 - keep_margin) * zero
+            disp = torch.where(still[..., None], torch.zeros_like(disp), disp)
+            best = torch.where(still[..., None], torch.zeros_like(best), best)
         if level == 0 and subpixel:  # the quadratic fit on L2 costs around the L1 minimum (HDR+ §4.2)
             l2 = _tile_costs(r, a, disp, t, 1, "l2")
             disp = disp + _subpixel(l2, torch.zeros_like(best), 1)
