@@ -120,7 +120,17 @@ def merge_bracket(frames: torch.Tensor, gains: torch.Tensor, *, shot: torch.Tens
     use[ref] = use[ref] | ok[ref]
     w = torch.where(use, 1.0 / var.clamp_min(1e-12), torch.zeros_like(var))
     num, den = (w * x).sum(0), w.sum(0)
-    merged = torch.where(den > 0, num / den.clamp_min(1e-30), x[least])  # everything clipped: the shortest frame
+    est = torch.where(den > 0, num / den.clamp_min(1e-30), x[least])  # everything clipped: the shortest frame
+    # Second pass, unbiased: weights and the near-white test read the pooled estimate, not each sample
+    # (weighting a sample by its own 1/variance, or keeping it because it came out low, biases low).
+    mu = est[None] * g  # each frame's expected raw value
+    var_mu = (s * mu.clamp_min(0) + r) / (g * g)
+    fits = (mu + 4.0 * torch.sqrt(s * mu.clamp_min(0) + r) < saturation) & (warped < saturation)
+    use = fits & agree
+    use[ref] = use[ref] | (fits[ref] & ok[ref])
+    w = torch.where(use, 1.0 / var_mu.clamp_min(1e-12), torch.zeros_like(var_mu))
+    num, den = (w * x).sum(0), w.sum(0)
+    merged = torch.where(den > 0, num / den.clamp_min(1e-30), est)
     for st, z in zip(stats, range(len(stats)), strict=True):
         st["gain"] = float(gains[z])
         st["used_fraction"] = float(use[z].float().mean())
