@@ -8,7 +8,9 @@
 - :func:`merge_bracket`: frames with relative exposures ``gains (N,)`` → a float mosaic in units of
   the reference exposure: aligned (on exposure-normalised images), then per pixel an inverse-variance
   weighted mean of ``frame / gain`` over the unsaturated samples (more than 4 noise σ under white:
-  the one-sided clip biases samples just below it); where a frame disagrees with the
+  the one-sided clip biases samples just below it), in two passes — the second takes the weights
+  and the near-white test from the first pass's pooled estimate, not from each sample's own noisy
+  value (which would favour low samples); where a frame disagrees with the
   reference beyond ``deghost`` noise σ it is dropped (the reference wins: no ghosts).
 
 Any CFA order (the planes are the 2×2 sites; the noise is given per site), saturation kept (the
