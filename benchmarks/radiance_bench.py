@@ -1,11 +1,12 @@
-"""Radiance benchmark: field throughput, and PSNR against training seconds on lego.
+"""Radiance benchmark: field throughput, and held-out PSNR against training steps and seconds on lego.
 
-1. forward+backward points/s and seconds per step of each field (``fast`` planes, ``hash``, the
-   paper ``mlp``);
+1. forward+backward points/s of each field (``planes``, ``hash``, the paper ``mlp``);
 2. lego at ``--size`` px (../shared/data/multiview/lego; views 0–89 train, 90–99 held out, white
-   background): each field trained for equal wall-clock budgets, PSNR (sRGB, 8-bit truth) on the
-   held-out views after each budget; each preset trains with its own sampling settings. The
-   markdown states the first budget by which ``fast`` reaches the paper MLP's final PSNR.
+   background): each model trained to the same cumulative step budgets ``--steps`` (the learning
+   rate decays over the last one), PSNR (sRGB, 8-bit) on the same held-out views after each, with
+   seconds and steps/s. ``--models fast,mlp`` adds the paper MLP set up to train (256 rays × 64+64
+   samples, a transparent start); the markdown then states, on each model's own curve, the seconds
+   to reach the MLP's best PSNR.
 ``--quick`` uses tiny budgets. Writes ``radiance_bench.json`` and ``radiance_bench.md``.
 """
 
@@ -43,23 +44,26 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--size", type=int, default=100)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
-    ap.add_argument("--eval-views", type=int, default=10, help="held-out views scored (the MLP renders slowly)")
-    ap.add_argument("--mlp-eval-views", type=int, default=2)
+    ap.add_argument("--views", type=int, default=10, help="held-out views scored, the same for every model")
+    ap.add_argument("--steps", default="500,1000,2000,4000,6000", help="cumulative step budgets")
+    ap.add_argument("--models", default="fast", help="fast and/or mlp, comma-separated")
     args = ap.parse_args()
-    from rawfield.bench.data import LEGO, scene_views, train_curve
+    from rawfield.bench.data import LEGO, scene_views, seconds_to, train_curve
     from rawfield.radiance import get_preset
 
     res: dict = {"date": time.strftime("%Y-%m-%d %H:%M"), "threads": torch.get_num_threads(), "size": args.size}
     res["throughput"] = {n: throughput(n, 8192 if args.quick else 65536) for n in ("planes", "hash", "mlp")}
-    budgets = [5, 10] if args.quick else [24, 30, 60, 120, 240]
-    res["budgets_s"] = budgets
+    budgets = [20, 40] if args.quick else [int(v) for v in args.steps.split(",")]
+    res["budgets_steps"] = budgets
+    models = {"fast": get_preset("fast").replace(loss="l2", background=1.0),
+              "mlp": get_preset("paper").replace(loss="l2", background=1.0, batch_rays=256, coarse_samples=64,
+                                                 fine_samples=64, density_shift=-5.0)}
     if LEGO.exists():  # views 0–89 train, the last 10 held out
         cams, imgs, tcams, timgs, aabb, _, _ = scene_views(args.size, 90, 10, LEGO)
+        n = 2 if args.quick else args.views
         curves = {}
-        for name, preset in (("fast", "fast"), ("mlp", "paper")):
-            cfg = get_preset(preset).replace(loss="l2", background=1.0, steps=10**6)  # constant learning rates
-            n = 2 if args.quick else (args.eval_views if name == "fast" else args.mlp_eval_views)
-            curve = train_curve(cfg, cams, imgs, aabb, tcams[:n], timgs[:n], budgets,
+        for name in args.models.split(","):
+            curve = train_curve(models[name], cams, imgs, aabb, tcams[:n], timgs[:n], budgets,
                                 log=lambda p, name=name: print(name, p, flush=True))
             curve[-1].pop("model")
             curves[name] = curve
@@ -68,15 +72,16 @@ def main() -> None:
              "| field | fwd+bwd points/s |", "|---|---|"]
     lines += [f"| {k} | {v['points_per_s']:.0f} |" for k, v in res["throughput"].items()]
     if "lego" in res:
-        lines += ["", "| field | " + " | ".join(f"{b} s" for b in budgets) + " |", "|---|" + "---|" * len(budgets)]
+        lines += ["", "| model | " + " | ".join(f"{b} steps" for b in budgets) + " |", "|---|" + "---|" * len(budgets)]
         for k, c in res["lego"].items():
             lines.append(f"| {k} ({c[0]['views']} views) | "
-                         + " | ".join(f"{p['psnr']:.2f} dB ({p['steps']} steps)" for p in c) + " |")
-        target = res["lego"]["mlp"][-1]["psnr"]
-        hit = next((p for p in res["lego"]["fast"] if p["psnr"] >= target), None)
-        lines += ["", f"fast reaches the mlp's {budgets[-1]} s PSNR ({target:.2f} dB) "
-                  + (f"at {hit['seconds']} s ({hit['psnr']:.2f} dB, {hit['steps']} steps; first budget point)"
-                     if hit else "within none of the budgets")]
+                         + " | ".join(f"{p['psnr']:.2f} dB ({p['seconds']:.0f} s, {p['steps_per_s']:.1f} steps/s)"
+                                      for p in c) + " |")
+        if "mlp" in res["lego"] and "fast" in res["lego"]:
+            target = max(p["psnr"] for p in res["lego"]["mlp"])
+            t_f, t_m = seconds_to(res["lego"]["fast"], target), seconds_to(res["lego"]["mlp"], target)
+            lines += ["", f"to the MLP's best PSNR ({target:.2f} dB): mlp {t_m:.0f} s, fast "
+                      + (f"{t_f:.1f} s ({t_m / t_f:.0f}× sooner)" if t_f else "never within its budget")]
     write_results(args.out, "radiance_bench", res, lines)
 
 
