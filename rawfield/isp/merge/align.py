@@ -8,10 +8,11 @@ Displacements are ``(ty, tx, 2)`` float (dy, dx) in plane pixels, one per refere
 ``tile`` at stride ``tile`` (the merge's half-overlapping tiles read the nearest ones).
 
 Search (per level of a Gaussian pyramid of the grey image, downsampling ×2, ×4, ×4 as in HDR+):
-every tile tries the ``(2r+1)²`` offsets around the upsampled coarser estimate; the cost is L2 at
-the coarse levels and L1 at the finest; the finest level is refined to sub-pixel by fitting a 2D
-quadratic to the 3×3 costs around the minimum (HDR+ §4.2). Ties (a flat or clipped tile fits every
-offset) go to the smallest move. Torch, device-generic; not differentiable (an arg-min).
+every tile tries the ``(2r+1)²`` offsets around the upsampled coarser estimate (``r`` = 1 at the
+finest level, which only refines); the cost is L2 at the coarse levels and L1 at the finest; the
+finest level is refined to sub-pixel by fitting a 2D quadratic to the 3×3 L2 costs around the
+minimum (HDR+ §4.2); a tile keeps still unless its best move lowers its cost by 2%. Ties (a flat
+or clipped tile fits every offset) go to the smallest move. Torch, device-generic; not differentiable (an arg-min).
 """
 
 from __future__ import annotations
@@ -123,12 +124,13 @@ def align_tiles(reference: torch.Tensor, alternate: torch.Tensor, *, tile: int =
             iy = (((torch.arange(ty, device=r.device) + 0.5) * t / up) // t_prev).long().clamp(0, disp.shape[0] - 1)
             ix = (((torch.arange(tx, device=r.device) + 0.5) * t / up) // t_prev).long().clamp(0, disp.shape[1] - 1)
             base = (disp[iy][:, ix] * up).round()
-        costs = _tile_costs(r, a, base, t, radius, "l1" if level == 0 else "l2")
+        rad = 1 if level == 0 and len(factors) > 1 else radius  # the finest level refines by ±1 (HDR+)
+        costs = _tile_costs(r, a, base, t, rad, "l1" if level == 0 else "l2")
         # ties (flat or clipped tiles, where every offset fits) go to the smallest move
-        off = torch.arange(-radius, radius + 1, device=r.device, dtype=costs.dtype)
+        off = torch.arange(-rad, rad + 1, device=r.device, dtype=costs.dtype)
         tie = 1.0 + 1e-4 * (off[:, None] ** 2 + off[None, :] ** 2)
         flat = (costs * tie + 1e-12 * tie).reshape(ty, tx, -1).argmin(-1)
-        best = torch.stack([flat // (2 * radius + 1) - radius, flat % (2 * radius + 1) - radius], -1)
+        best = torch.stack([flat // (2 * rad + 1) - rad, flat % (2 * rad + 1) - rad], -1)
         disp, t_prev = base + best.to(base), t
         if level == 0:  # a move must earn its keep: no clear gain over staying put (noise, flat or clipped
             # tiles) keeps the tile where it is

@@ -15,7 +15,8 @@ the windowed tile, ``Σ w² · (shot · mean + read)`` from the noise model at t
 one frame's, the difference of two carries ``2σ²`` — keeps 8 static frames within 0.4 dB of their
 plain mean while a moved region falls back to the reference). Where an alternate differs
 from the reference by much more than the noise (motion, misalignment) ``A → 1`` and the reference
-wins. Arrays are torch ``(N, 4, h, w)`` planes (see :mod:`.align`), device-generic.
+wins. Real FFTs (half spectra) throughout. Arrays are torch ``(N, 4, h, w)`` planes (see
+:mod:`.align`), device-generic.
 """
 
 from __future__ import annotations
@@ -70,9 +71,9 @@ def _gather(planes: torch.Tensor, ys: torch.Tensor, xs: torch.Tensor, offs: torc
 
 
 def _shift_phase(tile: int, frac: torch.Tensor) -> torch.Tensor:
-    """Fourier factor ``(my, mx, T, T)`` moving a tile by ``+frac`` (so tile(p) ← tile(p + frac))."""
-    k = torch.fft.fftfreq(tile, device=frac.device)
-    ky, kx = k[None, None, :, None], k[None, None, None, :]
+    """Real-FFT factor ``(my, mx, T, T/2+1)`` moving a tile by ``+frac`` (tile(p) ← tile(p + frac))."""
+    ky = torch.fft.fftfreq(tile, device=frac.device)[None, None, :, None]
+    kx = torch.fft.rfftfreq(tile, device=frac.device)[None, None, None, :]
     ph = 2 * math.pi * (ky * frac[..., 0, None, None] + kx * frac[..., 1, None, None])
     return torch.polar(torch.ones_like(ph), ph)
 
@@ -106,7 +107,11 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
     win = raised_cosine(tile, dev, planes.dtype)
     ref_p = F.pad(planes[reference][None], (pad, pad, pad, pad), mode="replicate")[0]
     ref_t = _gather(ref_p, ys, xs, None, tile, pad) * win  # (C, my, mx, T, T)
-    ref_f = torch.fft.fft2(ref_t)
+    ref_f = torch.fft.rfft2(ref_t)  # real tiles: half the spectrum (Hermitian)
+    count = torch.full((tile // 2 + 1,), 2.0, device=dev, dtype=planes.dtype)  # each column stands for itself
+    count[0] = 1.0  # and its mirror, except the first and (even T) the Nyquist column
+    if tile % 2 == 0:
+        count[-1] = 1.0
     mean = ref_t.sum((-1, -2)) / win.sum()  # windowed mean signal per tile and plane
     sigma2 = ((shot[:, None, None] * mean.clamp_min(0) + read[:, None, None]) * (win * win).sum())[..., None, None]
     acc = ref_f.clone()
@@ -117,16 +122,19 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
         whole = torch.round(d)
         alt_p = F.pad(planes[z][None], (pad, pad, pad, pad), mode="replicate")[0]
         alt_t = _gather(alt_p, ys, xs, whole, tile, pad)
-        alt_f = torch.fft.fft2(torch.fft.ifft2(torch.fft.fft2(alt_t) * _shift_phase(tile, d - whole)).real * win)
+        frac = d - whole
+        if bool((frac != 0).any()):  # sub-pixel part as a phase ramp, before the window
+            alt_t = torch.fft.irfft2(torch.fft.rfft2(alt_t) * _shift_phase(tile, frac), s=(tile, tile))
+        alt_f = torch.fft.rfft2(alt_t * win)
         diff = ref_f - alt_f
         mag = diff.real**2 + diff.imag**2
         a = mag / (mag + robustness * sigma2)
         # tile-level rejection: noise alone gives E|D|² = 2σ² per coefficient; a tile whose difference
         # energy is well above that holds motion or a failed alignment, and falls back to the reference
-        excess = mag.sum((-1, -2), keepdim=True) / (2.0 * sigma2 * tile * tile)
+        excess = (mag * count).sum((-1, -2), keepdim=True) / (2.0 * sigma2 * tile * tile)
         a = torch.maximum(a, ((excess - reject[0]) / (reject[1] - reject[0])).clamp(0.0, 1.0))
         acc = acc + alt_f + a * diff
-    merged = torch.fft.ifft2(acc / n).real
+    merged = torch.fft.irfft2(acc / n, s=(tile, tile))
     return _overlap_add(merged, ys, xs, h, w, tile)
 
 
@@ -141,5 +149,5 @@ def warp_planes(planes: torch.Tensor, disp: torch.Tensor, *, tile: int = 16, ali
     whole = torch.round(d)
     p = F.pad(planes[None], (pad, pad, pad, pad), mode="replicate")[0]
     t = _gather(p, ys, xs, whole, tile, pad)
-    t = torch.fft.ifft2(torch.fft.fft2(t) * _shift_phase(tile, d - whole)).real * win
+    t = torch.fft.irfft2(torch.fft.rfft2(t) * _shift_phase(tile, d - whole), s=(tile, tile)) * win
     return _overlap_add(t, ys, xs, h, w, tile)
