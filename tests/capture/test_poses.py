@@ -157,3 +157,29 @@ def test_bracketed_burst_previews_match_and_register(tmp_path):
     means = [read_image(p)[0].mean() for p in previews]
     assert max(means) / min(means) < 1.1  # without the normalisation every other frame is a stop darker
     assert len(estimate_poses(burst, tmp_path / "work")) == 8
+
+
+def test_llff_and_colmap_readings_of_the_beer_capture_agree(shared):
+    """The real phone capture in LLFF layout with its COLMAP model (../shared/data/multiview/beer):
+    after a similarity alignment of the camera centres, rotations agree within 0.5° and centres
+    within 1% of the capture's radius. (Their focal lengths differ by up to 4.3% on some frames: the
+    two files of the capture disagree there, which the pose test does not depend on.)"""
+    from rawfield.capture.poses import from_colmap, from_llff
+
+    beer = shared("multiview", "beer")
+    llff, colmap = from_llff(beer / "poses_bounds.npy"), from_colmap(beer / "sparse" / "0")
+    assert sorted(llff.names) == sorted(colmap.names) and len(colmap) == 71
+    idx = [llff.names.index(n) for n in colmap.names]
+    r_l, t_l = llff.c2w[idx, :, :3], llff.c2w[idx, :, 3]
+    r_c, t_c = colmap.c2w[:, :, :3], colmap.c2w[:, :, 3]
+    mu_c, mu_l = t_c.mean(0), t_l.mean(0)
+    u, sv, vt = np.linalg.svd((t_l - mu_l).T @ (t_c - mu_c) / len(t_c))  # Umeyama 1991
+    d = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    rot = u @ d @ vt
+    scale = np.trace(np.diag(sv) @ d) / (t_c - mu_c).var(0).sum()
+    centres = scale * (t_c - mu_c) @ rot.T + mu_l
+    radius = np.linalg.norm(t_l - mu_l, axis=1).max()
+    assert np.linalg.norm(centres - t_l, axis=1).max() <= 0.01 * radius
+    cos = [(np.trace(a.T @ (rot @ b)) - 1) / 2 for a, b in zip(r_l, r_c, strict=True)]
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() <= 0.5
+    np.testing.assert_allclose(llff.intrinsics[idx], colmap.intrinsics, rtol=0.05)
