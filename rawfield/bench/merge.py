@@ -71,5 +71,7 @@ def merge_section(out: Path, quick: bool) -> Section:
                             rows))
     sec.notes.append(f"√{frames} would be +{10 * math.log10(frames):.1f} dB; the plain mean ghosts under shake; "
                      "targets: ≥ +7 dB at ISO 3200, ≤ 100 ms/MP/frame")
+    sec.notes.append("the merge is given the sensor's noise as the simulated DNG's NoiseProfile states it (the "
+                     "simulator's model at that ISO): a calibration, as a camera's own profile would be")
     sec.data = {"rows": data, "frames": frames, "shake_px": shake}
     return sec

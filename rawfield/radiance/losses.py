@@ -43,6 +43,13 @@ def ldr_l2_loss(pred_ldr: torch.Tensor, target_ldr: torch.Tensor, mask: torch.Te
     return _masked_mean((pred_ldr - target_ldr) ** 2, mask)
 
 
+def observed_psnr(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """PSNR (dB, peak 1, a 0-dim tensor on the device: no host sync) over the measured channels
+    only (``mask``), unclamped — the unmeasured Bayer channels of a ray say nothing about the render."""
+    mse = (((pred - target) * mask) ** 2).sum() / mask.sum().clamp_min(1.0)
+    return -10.0 * torch.log10(mse.clamp_min(1e-20))
+
+
 def _rawnerf(pred, target, mask, noise):
     return rawnerf_loss(pred, target, mask)
 

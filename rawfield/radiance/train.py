@@ -19,7 +19,7 @@ import torch
 
 from rawfield.errors import ConfigError, InvalidInputError, unknown_method
 from rawfield.radiance.cameras import Camera, bayer_mask, pixel_rays
-from rawfield.radiance.losses import LOSSES
+from rawfield.radiance.losses import LOSSES, observed_psnr
 from rawfield.radiance.model import RadianceConfig, RadianceModel
 
 
@@ -225,9 +225,8 @@ class Trainer:
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
         self.opt.step()
         self.step += 1
-        with torch.no_grad():  # PSNR over the observed (masked) channels only, unclamped
-            mse = (((pred - tgt) * m) ** 2).sum() / m.sum().clamp_min(1.0)
-            p = -10.0 * torch.log10(mse.clamp_min(1e-20))
+        with torch.no_grad():
+            p = observed_psnr(pred, tgt, m)
         return {"step": self.step, "loss": loss.detach(), "psnr": p}
 
     def _flush(self) -> None:
@@ -316,7 +315,10 @@ class Trainer:
         state = torch.load(Path(path), weights_only=False, map_location=self.device)
         self.model.load_checkpoint_state(state["model"], state.get("grid"))
         self.opt.load_state_dict(state["opt"])
-        self.gen.set_state(state["rng"].cpu())
+        try:
+            self.gen.set_state(state["rng"].cpu())
+        except RuntimeError:  # a checkpoint of another device type: its generator state does not fit this one
+            self.gen.manual_seed(self.cfg.seed + int(state["step"]))
         torch.set_rng_state(state["torch_rng"].cpu())
         self.step = state["step"]
         self.samples_per_ray = state.get("samples_per_ray", self.samples_per_ray)

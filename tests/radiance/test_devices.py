@@ -63,14 +63,24 @@ def test_device_names():
 
 
 def test_psnr_is_over_the_observed_channels_only():
-    """A perfect prediction of the measured Bayer channel scores the same whatever the unmeasured
-    channels hold (the old figure averaged them in and read ~5 dB high)."""
+    """A prediction exact on the measured Bayer channel scores the same whatever the unmeasured
+    channels hold (the old figure averaged them in, clamped, and read ~5 dB high); the value is the
+    hand-computed PSNR of the measured samples."""
+    from rawfield.radiance.losses import observed_psnr
+
+    g = torch.Generator().manual_seed(0)
+    tgt = torch.rand(64, 3, generator=g) * 1.5  # HDR targets: no clamping at 1
+    mask = torch.zeros(64, 3)
+    mask[torch.arange(64), torch.randint(0, 3, (64,), generator=g)] = 1.0
+    pred = tgt + 0.01 * torch.randn(64, 3, generator=g) * mask
+    a = observed_psnr(pred, tgt, mask)
+    b = observed_psnr(pred + 5.0 * (1 - mask), tgt, mask)  # garbage where nothing was measured
+    err = (pred - tgt)[mask.bool()]
+    assert float(a) == pytest.approx(-10 * torch.log10((err**2).mean()).item(), rel=1e-5)
+    assert float(a) == float(b)
     rays = _rays(2, 8)
     tr = Trainer(get_preset("fast").replace(**CFG), rays, SCENE.aabb, device="cpu")
-    rec = tr.train_step()
-    m = rays.masks
-    assert bool(((m.sum(-1)) == 1).all())  # one measured channel per Bayer ray
-    assert float(rec["psnr"]) < 60 and torch.isfinite(rec["psnr"])
+    assert tr.train_step()["psnr"].dim() == 0  # a device tensor: read by the host at the log cadence
 
 
 def _rank(rank: int, world: int, init: str, rays: RayBatchSource, cfg, out: str) -> None:
