@@ -48,6 +48,11 @@ class BurstError(InvalidInputError):
     """A folder is not a usable burst (empty, mixed cameras/sizes/CFAs, missing exposure data)."""
 
 
+class SceneError(InvalidInputError):
+    """A scene folder is broken: a raw without its JSON, a pose without a file, a file without a
+    pose, mixed cameras, poses and images that disagree in number."""
+
+
 class ImageWriteError(RawfieldError):
     """OpenImageIO could not write an image (unsupported format, disk full, bad path)."""
 

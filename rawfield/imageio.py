@@ -7,13 +7,16 @@ uint8, uint16 or float32 (EXR is stored as half or float). Tensors elsewhere are
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rawfield import _lazy
 from rawfield._fs import atomic_path
 from rawfield.errors import ImageWriteError, InvalidInputError
+
+if TYPE_CHECKING:
+    import torch
 
 FORMATS = {"exr": ".exr", "tiff": ".tif", "png": ".png", "jpg": ".jpg"}
 
@@ -65,6 +68,17 @@ def write_image(path: str | Path, pixels: np.ndarray, *, attributes: dict[str, A
     return path
 
 
+def image_size(path: str | Path) -> tuple[int, int]:
+    """``(width, height)`` of an image file from its header (no pixels decoded)."""
+    oiio = _lazy.oiio()
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise InvalidInputError(f"cannot read image: {oiio.geterror()}", path=path)
+    spec = inp.spec()
+    inp.close()
+    return int(spec.width), int(spec.height)
+
+
 def read_image(path: str | Path, float32: bool = False) -> tuple[np.ndarray, dict[str, Any]]:
     """Read an image with OIIO → ``(pixels (H, W, C), attributes)``; native dtype unless ``float32``."""
     oiio = _lazy.oiio()
@@ -79,6 +93,37 @@ def read_image(path: str | Path, float32: bool = False) -> tuple[np.ndarray, dic
     finally:
         inp.close()
     return np.asarray(pixels), attrs
+
+
+def load_linear(path: str | Path, *, background: float = 1.0, max_size: int | None = None) -> torch.Tensor:
+    """Linear ``(3, H, W)`` float32 tensor from an image file: 8/16-bit files are taken as
+    sRGB-encoded and decoded to linear, float files (EXR) as linear; RGBA is composited over the
+    linear grey ``background``; ``max_size`` area-downscales so the longer side fits."""
+    import torch
+    import torch.nn.functional as F
+
+    from rawfield.isp.encode import decode
+
+    path = Path(path)
+    if not path.is_file():
+        raise InvalidInputError("image not found", path=path, hint="check the path")
+    pixels, _ = read_image(path)
+    a = np.asarray(pixels)
+    is_int = np.issubdtype(a.dtype, np.integer)
+    x = torch.from_numpy(a.astype(np.float32) / (np.iinfo(a.dtype).max if is_int else 1.0)).permute(2, 0, 1)
+    if x.shape[0] == 1:
+        x = x.expand(3, -1, -1)
+    alpha = x[3:4] if x.shape[0] == 4 else None
+    rgb = x[:3].contiguous()
+    if is_int:
+        rgb = decode(rgb, "srgb")
+    if alpha is not None:
+        rgb = rgb * alpha + background * (1 - alpha)
+    if max_size and max(rgb.shape[-2:]) > max_size:
+        s = max_size / max(rgb.shape[-2:])
+        size = (max(1, round(rgb.shape[-2] * s)), max(1, round(rgb.shape[-1] * s)))
+        rgb = F.interpolate(rgb[None], size=size, mode="area")[0]
+    return rgb.clamp_min(0).contiguous()
 
 
 def write_video(path: str | Path, frames: list[np.ndarray], fps: int = 24) -> Path:

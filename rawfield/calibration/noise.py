@@ -211,3 +211,96 @@ def calibrate_files(paths) -> dict:
         fit = fit_burst(frames, first.cfa, iso=iso, clip=(low, 1.0))
         profiles.append(fit.to_json())
     return {"camera": camera, "profiles": profiles}
+
+
+def fit_frames(frames: list[np.ndarray], cfa: str, *, n_bins: int = 32, max_level: float = 0.9,
+               iso: float | None = None, min_pixels: int = 2000) -> NoiseFit:
+    """Fit shot/read noise from single frames ``(H, W)`` (normalised Bayer, any content, e.g. the
+    views of a multi-view burst, where a temporal fit is impossible). Per Bayer plane, a Laplacian
+    residual ``r = (4p − Σ 4 neighbours) / √20`` (unit noise gain; a smooth signal cancels) and the
+    3×3 local mean ``m``; pixels are binned by ``m`` and each bin's variance is the robust
+    ``median(r²) / 0.4549`` (the median of a χ²₁ is 0.4549), so edges and texture in a bin weigh
+    little (after Foi et al. 2008, who fit the same line to local estimates). An estimate, looser
+    than a burst or flat-field calibration: texture still biases it up a little."""
+    means, vars_, chans = [], [], []
+    for f in frames:
+        f = np.asarray(f, np.float64)
+        if f.ndim != 2 or min(f.shape) < 8:
+            raise CalibrationError(f"need (H, W) frames of at least 8x8, got {f.shape}")
+        chan = _channel_index(cfa, *f.shape)
+        for dy in (0, 1):
+            for dx in (0, 1):
+                p = f[dy::2, dx::2]
+                c = chan[dy::2, dx::2][1:-1, 1:-1]
+                lap = 4 * p[1:-1, 1:-1] - p[:-2, 1:-1] - p[2:, 1:-1] - p[1:-1, :-2] - p[1:-1, 2:]
+                box = sum(p[1 + a : p.shape[0] - 1 + a, 1 + b : p.shape[1] - 1 + b]
+                          for a in (-1, 0, 1) for b in (-1, 0, 1)) / 9.0
+                means.append(box.ravel())
+                vars_.append((lap / np.sqrt(20.0)).ravel() ** 2)
+                chans.append(c.ravel())
+    mean, r2, chan = np.concatenate(means), np.concatenate(vars_), np.concatenate(chans)
+    shot, read, bins = {}, {}, {}
+    for ci, name in enumerate(CHANNELS):
+        sel = (chan == ci) & (mean < max_level)
+        m, v = mean[sel], r2[sel]
+        if m.size < min_pixels:
+            raise CalibrationError(f"channel {name}: only {m.size} usable pixels", hint="use larger frames")
+        edges = np.unique(np.quantile(m, np.linspace(0, 1, n_bins + 1)))
+        idx = np.clip(np.searchsorted(edges, m, side="right") - 1, 0, len(edges) - 2)
+        rows = []
+        for k in range(len(edges) - 1):
+            inb = idx == k
+            if inb.sum() >= max(min_pixels // n_bins, 8):
+                rows.append((float(m[inb].mean()), float(np.median(v[inb]) / 0.4549), int(inb.sum())))
+        if len(rows) < 3 or rows[-1][0] - rows[0][0] < 0.02:
+            raise CalibrationError(f"channel {name}: the frames do not span enough levels to fit the noise",
+                                   hint="give a calibration profile (--profile) or frames with a DNG NoiseProfile")
+        bm, bv, bc = (np.array(x, dtype=np.float64) for x in zip(*rows, strict=True))
+        shot[name], read[name] = _wls_line(bm, bv, bc)
+        bins[name] = rows
+    return NoiseFit(shot, read, iso, len(frames), bins)
+
+
+def frame_noise_models(burst, profile: str | dict | None = None) -> tuple[list, list[int], dict]:
+    """Noise of each frame of a :class:`~rawfield.capture.burst.Burst`, in the units of its loaded
+    (normalised, binned) frames, for the ``nll`` loss. From, in order: a calibration ``profile``
+    (path or dict; its entry nearest each frame's ISO), the DNG NoiseProfile of every frame, or an
+    estimate from the frames themselves (:func:`fit_frames`). One model per ISO, so a bracketed
+    burst at two ISOs gets two. 2×2 binning averages 4 samples: a profile's or a NoiseProfile's
+    variances are divided by 4 (an estimate is made on the binned frames already).
+
+    Returns ``(models, ids, record)``: ``models[ids[i]]`` is frame ``i``'s
+    :class:`~rawfield.isp.noise.NoiseModel`; ``record`` says the source and the model per ISO."""
+    from rawfield.calibration.profile import load_profile, noise_entry, noise_model
+    from rawfield.isp.noise import NoiseModel
+
+    isos = [f.metadata.iso for f in burst.frames]
+    keys = sorted(set(isos), key=lambda v: v or 0.0)
+    div = 4.0 if burst.binning == 2 else 1.0
+    by_iso: dict = {}
+    if profile is not None:
+        prof = load_profile(profile) if not isinstance(profile, dict) else profile
+        source = f"profile {profile}" if not isinstance(profile, dict) else "profile"
+        for iso in keys:
+            m = noise_model(prof, iso)
+            by_iso[iso] = NoiseModel(shot=[v / div for v in m.shot], read=[v / div for v in m.read])
+    elif all(f.metadata.noise_profile for f in burst.frames):
+        source = "dng NoiseProfile"
+        for iso in keys:
+            f = burst.frames[isos.index(iso)]
+            m = NoiseModel.from_dng(f.metadata.noise_profile)
+            by_iso[iso] = NoiseModel(shot=[v / div for v in m.shot], read=[v / div for v in m.read])
+    else:
+        source = "estimate from the frames"
+        if burst.frames[0].cfa is None:
+            raise CalibrationError("cannot estimate the noise of frames without a CFA",
+                                   hint="give a calibration profile (--profile)")
+        for iso in keys:
+            idx = [i for i, v in enumerate(isos) if v == iso][:8]
+            fit = fit_frames([burst[i].normalised()[0].numpy() for i in idx], burst.frames[0].cfa, iso=iso)
+            by_iso[iso] = fit.model()
+    models = [by_iso[k] for k in keys]
+    ids = [keys.index(v) for v in isos]
+    record = {"source": source, "binning": burst.binning,
+              "models": [noise_entry(m, k, isos.count(k)) for k, m in zip(keys, models, strict=True)]}
+    return models, ids, record

@@ -35,7 +35,7 @@ def poses_cli(
     from rawfield.workflows.radiance import Run, poses_for
 
     r = Run(run or _default_run(folder))
-    _, poses = poses_for(folder, r, poses_from=poses_from, max_size=max_size, recompute=True,
+    _, _, poses = poses_for(folder, r, poses_from=poses_from, max_size=max_size, recompute=True,
                          progress=lambda m: console.print(f"  {m}"))
     st = poses.stats
     err = st.get("mean_reprojection_error_px")
@@ -47,12 +47,18 @@ def poses_cli(
 
 @report_errors
 def train_cli(
-    folder: Annotated[Path, typer.Argument(help="Folder of raw files (one camera).")],
+    folder: Annotated[Path, typer.Argument(help="Scene folder: RawNeRF (raw/ + sparse/0), transforms*.json, "
+                                          "COLMAP (sparse/0 + images/), LLFF (poses_bounds.npy + images/), "
+                                          "or a folder of raw files (posed by structure from motion).")],
     run: RunOpt,
     preset: Annotated[str, typer.Option(help="fast (CPU: factorised grid) or paper (the RawNeRF MLP).")] = "fast",
     steps: Annotated[int | None, typer.Option(help="Training steps (default: the preset's).")] = None,
     resume: Annotated[bool, typer.Option(help="Continue from the run's last checkpoint.")] = False,
-    loss: Annotated[str | None, typer.Option(help="rawnerf (weighted L2), l2, or nll (noise-aware).")] = None,
+    loss: Annotated[str | None, typer.Option(help="rawnerf (weighted L2), l2, or nll (noise-aware: noise from "
+                                             "--profile, else the DNG NoiseProfile, else estimated).")] = None,
+    profile: Annotated[Path | None, typer.Option(help="Calibration profile with the camera's noise (nll).")] = None,
+    layout: Annotated[str | None, typer.Option(help="Force a scene layout: rawnerf, transforms, colmap, llff, "
+                                               "raws (default: detected in that order).")] = None,
     binning: Binning = 1,
     poses_from: Annotated[Path | None, typer.Option("--poses", help="Import poses (COLMAP model, transforms.json, "
                                                     "poses_bounds.npy) instead of estimating.")] = None,
@@ -61,7 +67,12 @@ def train_cli(
     nproc: Annotated[int, typer.Option(help="Processes (ranks): > 1 relaunches under torchrun (one per GPU, or "
                                             "gloo on CPU), as torchrun --nproc_per_node=N -m rawfield train.")] = 1,
 ) -> None:
-    """Train a radiance field on the linear raw burst (poses estimated first when missing)."""
+    """Train a radiance field on a scene's linear raw frames (or image files).
+
+    The layout is detected in this order: RawNeRF/multinerf (raw/*.dng + *.json, sparse/0; raw/train
+    and raw/test for test scenes), transforms*.json (nerfstudio/instant-ngp/Blender; DNG file_paths
+    allowed), COLMAP (sparse/0 + images/), LLFF (poses_bounds.npy + images*/), a folder of raws.
+    Held-out (test) frames are not trained on. Poses of a plain raw folder are estimated first."""
     import os
     import sys
 
@@ -73,7 +84,8 @@ def train_cli(
     settings = {"loss": loss} if loss else None
     rank0 = os.environ.get("RANK", "0") == "0"
     summary = train(folder, run, preset=preset, steps=steps, resume=resume, binning=binning, poses_from=poses_from,
-                    max_size=max_size, settings=settings, device=device, progress=rank0,
+                    max_size=max_size, settings=settings, device=device, progress=rank0, layout=layout,
+                    profile=profile,
                     log=(lambda m: console.print(f"  {m}")) if rank0 else None)
     if not rank0:
         return

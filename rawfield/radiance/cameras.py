@@ -32,18 +32,22 @@ class Camera:
     cfa: str | None = None
     gain: float = 1.0
     """Linear exposure of this view relative to the reference frame (1 for the reference)."""
+    binning: int = 1
+    """1, or 2 for a mosaic binned by :func:`rawfield.capture.burst.bin2x2` (intrinsics already halved)."""
 
     @classmethod
-    def from_dict(cls, c: dict, *, cfa: str | None = None, gain: float = 1.0) -> Camera:
+    def from_dict(cls, c: dict, *, cfa: str | None = None, gain: float = 1.0, binning: int = 1) -> Camera:
         """From a camera dict (``width height fx fy cx cy c2w distortion``, as
         :meth:`rawfield.capture.poses.Poses.camera` returns)."""
         return cls(int(c["width"]), int(c["height"]), float(c["fx"]), float(c["fy"]), float(c["cx"]), float(c["cy"]),
-                   np.asarray(c["c2w"], dtype=np.float64), tuple(c.get("distortion", (0.0,) * 4)), cfa, gain)
+                   np.asarray(c["c2w"], dtype=np.float64), tuple(c.get("distortion", (0.0,) * 4)), cfa, gain,
+                   int(binning))
 
     def scaled(self, s: float) -> Camera:
-        """The same view at ``s`` times the resolution (intrinsics scaled)."""
+        """The same view at ``s`` times the resolution (intrinsics scaled; ``binning`` 1: a rescaled
+        render camera is not a binned mosaic)."""
         return Camera(max(1, round(self.width * s)), max(1, round(self.height * s)), self.fx * s, self.fy * s,
-                      self.cx * s, self.cy * s, self.c2w, self.distortion, self.cfa, self.gain)
+                      self.cx * s, self.cy * s, self.c2w, self.distortion, self.cfa, self.gain, 1)
 
 
 def _undistort(xd: torch.Tensor, yd: torch.Tensor, dist, iterations: int = 10) -> tuple[torch.Tensor, torch.Tensor]:
@@ -58,13 +62,23 @@ def _undistort(xd: torch.Tensor, yd: torch.Tensor, dist, iterations: int = 10) -
     return x, y
 
 
-def pixel_rays(cam: Camera, ys: torch.Tensor, xs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """World-space origins and unit directions ``(R, 3)`` float32 through pixel centres ``(ys, xs)``,
-    on the device of ``ys`` (computed in float64 on the CPU: MPS has no float64)."""
+def pixel_rays(cam: Camera, ys: torch.Tensor, xs: torch.Tensor, *,
+               cfa_sites: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """World-space origins and unit directions ``(R, 3)`` float32 through pixels ``(ys, xs)``
+    (integer ``(R,)``) of ``cam``, on the device of ``ys`` (computed in float64 on the CPU: MPS has
+    no float64). Rays pass through pixel centres (``+ 0.5`` px), except with ``cfa_sites`` on a
+    binned mosaic (``cam.binning == 2``, ``cam.cfa`` set): there each ray passes through the centroid
+    of its four source pixels, ``x + 0.5 + (0.25 - 0.5 (x % 2))`` binned px, likewise ``y``
+    (:func:`~rawfield.capture.burst.bin2x2` averages full-res centres ``4k + p + 0.5`` and
+    ``4k + p + 2.5`` for phase ``p``: mean ``4k + p + 1.5`` full = ``2k + p/2 + 0.75`` binned)."""
     device = ys.device
-    ys, xs = ys.cpu(), xs.cpu()
-    u = (xs.to(torch.float64) + 0.5 - cam.cx) / cam.fx
-    v = (ys.to(torch.float64) + 0.5 - cam.cy) / cam.fy
+    xs, ys = xs.cpu().to(torch.float64), ys.cpu().to(torch.float64)
+    px, py = xs + 0.5, ys + 0.5
+    if cfa_sites and cam.cfa is not None and cam.binning == 2:
+        px = px + (0.25 - 0.5 * torch.remainder(torch.floor(xs), 2))
+        py = py + (0.25 - 0.5 * torch.remainder(torch.floor(ys), 2))
+    u = (px - cam.cx) / cam.fx
+    v = (py - cam.cy) / cam.fy
     if any(cam.distortion):
         u, v = _undistort(u, v, cam.distortion)
     d_cam = torch.stack([u, v, torch.ones_like(u)], -1)

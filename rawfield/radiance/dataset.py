@@ -14,10 +14,12 @@ from rawfield.errors import PoseEstimationError
 from rawfield.radiance.cameras import Camera
 
 
-def camera_from_pose(poses, i: int, frame) -> Camera:
+def camera_from_pose(poses, i: int, frame, *, binning: int = 1) -> Camera:
     """Pose ``i`` of :class:`~rawfield.capture.poses.Poses` as a radiance :class:`Camera` at
-    the size of ``frame`` (a :class:`~rawfield.capture.burst.Frame`), with its CFA and gain."""
-    return Camera.from_dict(poses.camera(i, frame.width, frame.height), cfa=frame.cfa, gain=frame.gain)
+    the size of ``frame`` (a :class:`~rawfield.capture.burst.Frame`), with its CFA, gain and the
+    burst's ``binning``."""
+    return Camera.from_dict(poses.camera(i, frame.width, frame.height), cfa=frame.cfa, gain=frame.gain,
+                            binning=binning)
 
 
 def burst_frames(burst, poses, names: list[str] | None = None) -> tuple[list[Camera], list[torch.Tensor]]:
@@ -35,6 +37,6 @@ def burst_frames(burst, poses, names: list[str] | None = None) -> tuple[list[Cam
     for n in wanted:
         k = burst.names.index(n)
         raw = burst[k]
-        cams.append(camera_from_pose(poses, poses.index(n), burst.frames[k]))
+        cams.append(camera_from_pose(poses, poses.index(n), burst.frames[k], binning=burst.binning))
         images.append(raw.normalised())
     return cams, images

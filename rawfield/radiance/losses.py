@@ -27,12 +27,16 @@ def rawnerf_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | 
 
 
 def noise_nll_loss(pred: torch.Tensor, target: torch.Tensor, noise, mask: torch.Tensor | None = None) -> torch.Tensor:
-    """Negative log-likelihood of the noisy raw target under the sensor noise model
-    (:class:`rawfield.isp.noise.NoiseModel`, per channel ``var = a·x + b`` at the render), our
-    addition to RawNeRF; the render is clipped at 1 as in :func:`rawnerf_loss`."""
+    """Negative log-likelihood of the noisy raw target under the sensor noise model, per channel
+    ``var = a·x + b`` at the render, our addition to RawNeRF; the render is clipped at 1 as in
+    :func:`rawnerf_loss`. ``noise``: a :class:`rawfield.isp.noise.NoiseModel` (all rays), or
+    ``(a, b)`` tensors broadcastable to ``pred`` (e.g. ``(R, 3)``: each ray's frame's model)."""
     clipped = pred.clamp(max=1.0)
-    a = torch.tensor(noise.shot, dtype=pred.dtype, device=pred.device)
-    b = torch.tensor(noise.read, dtype=pred.dtype, device=pred.device)
+    if isinstance(noise, tuple):
+        a, b = (t.to(pred.dtype) for t in noise)
+    else:
+        a = torch.tensor(noise.shot, dtype=pred.dtype, device=pred.device)
+        b = torch.tensor(noise.read, dtype=pred.dtype, device=pred.device)
     var = (a * clipped.clamp_min(0.0) + b).clamp_min(1e-10)
     nll = 0.5 * ((clipped - target) ** 2 / var + torch.log(var))
     return _masked_mean(nll, mask)

@@ -26,7 +26,8 @@ from rawfield.radiance.model import RadianceConfig, RadianceModel
 @dataclass
 class RayBatchSource:
     """All training rays: origins/dirs ``(R, 3)``, targets ``(R, 3)`` (measured channel only is
-    meaningful), masks ``(R, 3)``, linear exposure ``gain (R,)`` and exposure group ``(R,)``."""
+    meaningful), masks ``(R, 3)``, linear exposure ``gain (R,)``, exposure group ``(R,)`` and
+    ``noise_id (R,)``, the index of the ray's frame's noise model (:class:`Trainer` ``noise``)."""
 
     origins: torch.Tensor
     dirs: torch.Tensor
@@ -34,12 +35,14 @@ class RayBatchSource:
     masks: torch.Tensor
     gain: torch.Tensor
     group: torch.Tensor
+    noise_id: torch.Tensor | None = None
 
     @classmethod
-    def from_frames(cls, cameras: list[Camera], images: list[torch.Tensor]) -> RayBatchSource:
+    def from_frames(cls, cameras: list[Camera], images: list[torch.Tensor],
+                    noise_ids: list[int] | None = None) -> RayBatchSource:
         """``images[i]`` is ``(3, H, W)`` linear RGB (for a Bayer camera only the measured channel
         at each pixel counts, the others are masked) or ``(1, H, W)`` mosaic values (spread to the
-        measured channel)."""
+        measured channel). ``noise_ids[i]``: frame ``i``'s noise model index (default 0)."""
         if len(cameras) != len(images) or not cameras:
             raise InvalidInputError("need one image per camera, at least one")
         gains = sorted({c.gain for c in cameras}, reverse=True)
@@ -52,21 +55,24 @@ class RayBatchSource:
             ys, xs = torch.meshgrid(torch.arange(cam.height, device=dev), torch.arange(cam.width, device=dev),
                                     indexing="ij")
             ys, xs = ys.reshape(-1), xs.reshape(-1)
-            o, d = pixel_rays(cam, ys, xs)
+            o, d = pixel_rays(cam, ys, xs, cfa_sites=True)
             m = bayer_mask(cam, ys, xs)
             tgt = img.reshape(3, -1).T if img.shape[0] == 3 else img.reshape(-1, 1) * m
             n = o.shape[0]
+            nid = 0 if noise_ids is None else int(noise_ids[len(parts)])
             parts.append((o, d, tgt.float(), m, torch.full((n,), float(cam.gain), device=dev),
-                          torch.full((n,), gains.index(cam.gain), dtype=torch.long, device=dev)))
-        return cls(*(torch.cat([p[i] for p in parts]) for i in range(6)))
+                          torch.full((n,), gains.index(cam.gain), dtype=torch.long, device=dev),
+                          torch.full((n,), nid, dtype=torch.long, device=dev)))
+        return cls(*(torch.cat([p[i] for p in parts]) for i in range(7)))
 
     def __len__(self) -> int:
         return self.origins.shape[0]
 
     def to(self, device: torch.device | str) -> RayBatchSource:
         """The rays on ``device`` (resident there for the whole training)."""
+        nid = self.noise_id if self.noise_id is not None else torch.zeros_like(self.group)
         return RayBatchSource(*(t.to(device) for t in (self.origins, self.dirs, self.targets, self.masks, self.gain,
-                                                        self.group)))
+                                                        self.group, nid)))
 
 
 def lr_at(step: int, cfg: RadianceConfig) -> float:
@@ -143,10 +149,18 @@ class Trainer:
             raise unknown_method("loss", cfg.loss, list(LOSSES))
         if cfg.loss == "nll" and noise is None:
             raise ConfigError("the nll loss needs the sensor noise model", hint="pass noise=NoiseModel(...)")
-        self.cfg, self.noise, self.log_every = cfg, noise, max(int(log_every), 1)
+        self.cfg, self.log_every = cfg, max(int(log_every), 1)
         self.device = resolve_device(device)
         self.rank, self.world = _world()
         self.rays = rays.to(self.device)
+        self.noise = None  # (shot (K, 3), read (K, 3)) on the device, row k for noise_id k
+        if noise is not None:
+            models = list(noise) if isinstance(noise, list | tuple) else [noise]
+            if int(self.rays.noise_id.max()) >= len(models):
+                raise InvalidInputError(f"rays name noise model {int(self.rays.noise_id.max())}, "
+                                        f"{len(models)} given", hint="give one NoiseModel per noise_id")
+            self.noise = tuple(torch.tensor([getattr(m, k) for m in models], dtype=torch.float32, device=self.device)
+                               for k in ("shot", "read"))
         torch.manual_seed(cfg.seed)
         n_groups = int(rays.group.max()) + 1
         with self.device:  # build on the device: no tensor of the model is ever made elsewhere
@@ -174,8 +188,9 @@ class Trainer:
         n = cfg.target_samples / max(self.samples_per_ray, 1.0)
         return int(min(max(n, cfg.batch_rays // 8), cfg.batch_rays))
 
-    def _loss(self, pred, target, mask):
-        return LOSSES[self.cfg.loss](pred, target, mask, self.noise)
+    def _loss(self, pred, target, mask, idx):
+        noise = None if self.noise is None else tuple(t[self.rays.noise_id[idx]] for t in self.noise)
+        return LOSSES[self.cfg.loss](pred, target, mask, noise)
 
     def _all_reduce_grads(self, samples: int) -> int:
         """Average gradients over ranks (one flat ``all_reduce``); returns the global sample count."""
@@ -213,9 +228,9 @@ class Trainer:
         scale = r.gain[idx][:, None] * model.gains(r.group[idx])
         pred = out["rgb"] * scale
         tgt, m = r.targets[idx], r.masks[idx]
-        loss = self._loss(pred, tgt, m)
+        loss = self._loss(pred, tgt, m, idx)
         if "coarse_rgb" in out:
-            loss = loss + self._loss(out["coarse_rgb"] * scale, tgt, m)
+            loss = loss + self._loss(out["coarse_rgb"] * scale, tgt, m, idx)
         for g in self.opt.param_groups:
             g["lr"] = lr_at(self.step, cfg) * g["lr_scale"]
         self.opt.zero_grad(set_to_none=True)

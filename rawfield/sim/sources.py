@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from rawfield.errors import InvalidInputError
+from rawfield.imageio import load_linear as load_image
 from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, simulate_capture, write_capture
 
 
@@ -28,33 +28,6 @@ class SceneView:
     name: str
     radiance: torch.Tensor
     camera: dict | None = None
-
-
-def load_image(path: str | Path, *, background: float = 1.0, max_size: int | None = None) -> torch.Tensor:
-    """Linear ``(3, H, W)`` float32 from an image file (see module doc)."""
-    from rawfield.imageio import read_image
-    from rawfield.isp.encode import decode
-
-    path = Path(path)
-    if not path.is_file():
-        raise InvalidInputError("image not found", path=path, hint="check the path")
-    pixels, _ = read_image(path)
-    a = np.asarray(pixels)
-    is_int = np.issubdtype(a.dtype, np.integer)
-    x = torch.from_numpy(a.astype(np.float32) / (np.iinfo(a.dtype).max if is_int else 1.0)).permute(2, 0, 1)
-    if x.shape[0] == 1:
-        x = x.expand(3, -1, -1)
-    alpha = x[3:4] if x.shape[0] == 4 else None
-    rgb = x[:3].contiguous()
-    if is_int:
-        rgb = decode(rgb, "srgb")
-    if alpha is not None:
-        rgb = rgb * alpha + background * (1 - alpha)
-    if max_size and max(rgb.shape[-2:]) > max_size:
-        s = max_size / max(rgb.shape[-2:])
-        size = (max(1, round(rgb.shape[-2] * s)), max(1, round(rgb.shape[-1] * s)))
-        rgb = F.interpolate(rgb[None], size=size, mode="area")[0]
-    return rgb.clamp_min(0).contiguous()
 
 
 def load_scene(path: str | Path, *, frames: int | None = None, background: float = 1.0,

@@ -65,20 +65,21 @@ def _jsonable(v):
 
 
 def poses_for(folder: str | Path, run: Run, *, binning: int = 1, poses_from: str | Path | None = None,
-              max_size: int = 1000, recompute: bool = False, progress=None):
-    """The burst of ``folder`` and its normalised poses, estimated from the raws (or imported from
-    ``poses_from``) once and kept in ``run/poses/poses.json``."""
-    from rawfield.capture.burst import Burst
+              max_size: int = 1000, recompute: bool = False, progress=None, layout: str | None = None):
+    """The scene in ``folder`` (any layout of :mod:`rawfield.capture.datasets`, detected unless
+    ``layout`` is given), its training frames (a burst at ``binning``) and the normalised poses of
+    all its frames, kept in ``run/poses/poses.json``. Poses come from the layout, else are imported
+    from ``poses_from``, else estimated from the raws by structure from motion. Returns
+    ``(dataset, burst, poses)``."""
+    from rawfield.capture.datasets import load_dataset
     from rawfield.capture.poses import Poses, estimate_poses, load_poses
     from rawfield.errors import PoseEstimationError
 
-    try:
-        full = Burst.from_folder(folder)  # poses from full-resolution previews, training on ``binning``
-    except InvalidInputError as exc:
-        raise PoseEstimationError(exc.message, path=exc.path, hint=exc.hint) from None
-    burst = full if binning == 1 else Burst.from_folder(folder, binning=binning)
+    ds = load_dataset(folder, layout)
+    burst = ds.burst("train", binning)
     if run.poses_path.is_file() and not recompute and poses_from is None:
-        return burst, Poses.load(run.poses_path)
+        return ds, burst, Poses.load(run.poses_path)
+    full = burst if binning == 1 else ds.burst("train", 1)  # poses and previews at full resolution
     if poses_from is not None:
         poses = load_poses(poses_from)
         common = [n for n in burst.names if n in poses.names]
@@ -91,6 +92,8 @@ def poses_for(folder: str | Path, run: Run, *, binning: int = 1, poses_from: str
             c = poses.camera(i, f.width, f.height)
             poses.intrinsics[i] = (c["fx"], c["fy"], c["cx"], c["cy"])
             poses.sizes[i] = (f.width, f.height)
+    elif ds.poses is not None:
+        poses = ds.poses
     else:
         if len(burst) < 3:
             raise PoseEstimationError(f"{len(burst)} frame(s); structure from motion needs at least 3",
@@ -99,11 +102,17 @@ def poses_for(folder: str | Path, run: Run, *, binning: int = 1, poses_from: str
     poses = poses.normalised()
     run.poses_dir.mkdir(parents=True, exist_ok=True)
     poses.save(run.poses_path)
-    return burst, poses
+    return ds, burst, poses
 
 
 def _colour(burst) -> dict:
-    """White balance and camera→linear-sRGB matrix of the reference (longest-exposure) frame."""
+    """White balance and camera→linear-sRGB matrix of the reference (longest-exposure) frame
+    (identity for image frames, which are linear sRGB already)."""
+    from rawfield.capture.datasets import ImageFrames
+
+    if isinstance(burst, ImageFrames):
+        return {"reference": burst.names[0], "wb": [1.0, 1.0, 1.0], "matrix": np.eye(3).tolist(), "space": "srgb",
+                "notes": ["image frames: linear sRGB, no white balance or colour matrix"]}
     from rawfield.isp.config import get_preset
     from rawfield.isp.pipeline import Pipeline
 
@@ -116,8 +125,13 @@ def _colour(burst) -> dict:
 def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", steps: int | None = None,
           resume: bool = False, binning: int = 1, poses_from: str | Path | None = None, max_size: int = 1000,
           settings: dict | None = None, seconds: float | None = None, progress: bool = True, log=None,
-          device: str | None = None) -> dict:
-    """Poses (if needed), rays, and training of a radiance field on the burst in ``folder``.
+          device: str | None = None, layout: str | None = None, profile: str | Path | None = None) -> dict:
+    """Poses (if needed), rays, and training of a radiance field on the scene in ``folder`` (any
+    layout of :mod:`rawfield.capture.datasets`; its training split; ``layout`` forces one).
+
+    The ``nll`` loss takes each frame's noise from the calibration ``profile``, else the frames' DNG
+    NoiseProfile, else an estimate from the frames (:func:`rawfield.calibration.noise.frame_noise_models`:
+    one model per ISO); ``run.json`` records the source under ``noise``.
 
     ``device``: auto (CUDA when present), cpu, cuda[:N], mps. Under ``torchrun`` every rank runs
     this: rank 0 estimates or imports the poses and writes the run folder, the others wait for it
@@ -153,31 +167,42 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
             cfg = cfg.replace(steps=steps)
     say("poses")
     if rank == 0:
-        burst, poses = poses_for(folder, run, binning=binning, poses_from=poses_from, max_size=max_size, progress=say)
+        ds, burst, poses = poses_for(folder, run, binning=binning, poses_from=poses_from, max_size=max_size,
+                                     progress=say, layout=layout)
     if world > 1:
         import torch.distributed as dist
 
         dist.barrier()  # rank 0 has written poses.json
         if rank != 0:
-            burst, poses = poses_for(folder, run, binning=binning, max_size=max_size)
+            ds, burst, poses = poses_for(folder, run, binning=binning, max_size=max_size, layout=layout)
     from rawfield.radiance.dataset import burst_frames
 
-    say(f"loading {len(poses)} posed frames")
+    say(f"loading {len(burst)} posed frames")
     cams, images = burst_frames(burst, poses)
+    noise, noise_ids, noise_record = None, None, None
+    if cfg.loss == "nll":
+        from rawfield.calibration.noise import frame_noise_models
+
+        models, ids, noise_record = frame_noise_models(burst, profile)
+        by_name = dict(zip(burst.names, ids, strict=True))
+        noise, noise_ids = models, [by_name[n] for n in burst.names if n in poses.names]
+        say(f"noise for the nll loss: {noise_record['source']} ({len(models)} model(s))")
     aabb = torch.as_tensor(poses.bounds(), dtype=torch.float32)
     if rank == 0 and not resume:
-        run.write_info({"input": str(Path(folder).resolve()), "binning": binning, "preset": preset,
+        run.write_info({"input": str(Path(folder).resolve()), "layout": ds.layout, "binning": binning, "preset": preset,
+                        "test_frames": ds.names("test"),
+                        "ground_truth": None if ds.ground_truth is None else str(ds.ground_truth),
                         "config": asdict(cfg), "aabb": aabb.tolist(), "frames": burst.names,
                         "gains": burst.gains.tolist(), "camera": burst.camera,
                         "focal_length_mm": burst.frames[0].metadata.focal_length, "colour": _colour(burst),
                         "train_size": [cams[0].width, cams[0].height], "near": poses.near,
                         "far": poses.far, "pose_stats": poses.stats,
-                        "created": time.strftime("%Y-%m-%d %H:%M:%S")})
+                        "noise": noise_record, "created": time.strftime("%Y-%m-%d %H:%M:%S")})
     elif rank == 0:
         info["config"] = asdict(cfg)
         run.write_info(info)
-    rays = RayBatchSource.from_frames(cams, images)
-    trainer = Trainer(cfg, rays, aabb, device=dev)
+    rays = RayBatchSource.from_frames(cams, images, noise_ids)
+    trainer = Trainer(cfg, rays, aabb, noise=noise, device=dev)
     if resume:
         trainer.load(run.checkpoint)
     t0 = time.perf_counter()

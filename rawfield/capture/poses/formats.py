@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rawfield.capture.burst import RAW_EXTENSIONS
 from rawfield.capture.poses.model import OPENGL_TO_OPENCV, Poses
 from rawfield.errors import InvalidInputError, PoseEstimationError
 
@@ -65,13 +66,14 @@ def from_colmap(model, *, source: str = "colmap") -> Poses:
                  source=source, stats=stats)
 
 
-def read_transforms(path: str | Path) -> tuple[Path, list[dict]]:
+def read_transforms(path: str | Path, *, strict: bool = False) -> tuple[Path, list[dict]]:
     """Parse ``transforms*.json`` (Blender / instant-ngp / nerfstudio; OpenGL axes), the one parser
     of the format. ``path`` is the file or a folder holding one. Returns the file and one record per
     frame whose image exists: ``image`` (path), ``c2w (3, 4)`` OpenCV, ``width height fx fy cx cy``
     (pixels; from ``fl_x/fl_y/cx/cy/w/h`` or ``camera_angle_x/_y``, top level or per frame; the size
     read from the image header when not given) and ``distortion (k1, k2, p1, p2)``.
-    Frames whose image is missing are skipped with a warning."""
+    Frames whose image is missing are skipped with a warning (``strict``: an error naming it).
+    ``file_path`` may name a raw file (a DNG): its size is then read from the raw header."""
     from rawfield._lazy import oiio
 
     path = Path(path)
@@ -91,11 +93,19 @@ def read_transforms(path: str | Path) -> tuple[Path, list[dict]]:
         if img.suffix == "" and not img.is_file():
             img = img.with_suffix(".png")
         if not img.is_file():
+            if strict:
+                raise InvalidInputError(f"frame {fr['file_path']!r} has a pose but no file", path=path,
+                                        hint=f"put {img.name} beside the transforms file or drop the frame")
             skipped.append(fr["file_path"])
             continue
         get = {**meta, **fr}.get
         w, h = get("w"), get("h")
-        if w is None or h is None:
+        if (w is None or h is None) and img.suffix.lower() in RAW_EXTENSIONS:
+            from rawfield.capture.raw import read_raw_header
+
+            hd = read_raw_header(img)
+            w, h = hd.width, hd.height
+        elif w is None or h is None:
             inp = oiio().ImageInput.open(str(img))
             w, h = inp.spec().width, inp.spec().height
             inp.close()
@@ -200,3 +210,62 @@ def load_poses(path: str | Path) -> Poses:
     ``poses_bounds.npy`` (or a folder holding one)."""
     path = Path(path)
     return FORMATS[detect_format(path)][1](path)
+
+
+# --------------------------------------------------------------------------------------- writers
+
+
+def to_colmap(poses: Poses, folder: str | Path, files: list[str] | None = None) -> Path:
+    """Write ``poses`` as a COLMAP sparse model (``cameras/images/points3D.bin``, one PINHOLE or
+    OPENCV camera per frame) through pycolmap. ``files`` are the image names stored in the model
+    (default ``<name>.png``); the sparse points, if any, are written without tracks."""
+    import pycolmap
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rec = pycolmap.Reconstruction()
+    for i, name in enumerate(poses.names):
+        (w, h), (fx, fy, cx, cy), dist = poses.sizes[i], poses.intrinsics[i], poses.distortion[i]
+        model, params = (("PINHOLE", [fx, fy, cx, cy]) if not np.any(dist)
+                         else ("OPENCV", [fx, fy, cx, cy, *dist]))
+        rec.add_camera_with_trivial_rig(pycolmap.Camera(model=model, width=int(w), height=int(h),
+                                                        params=[float(p) for p in params], camera_id=i + 1))
+        w2c = np.linalg.inv(np.vstack([poses.c2w[i], [0, 0, 0, 1]]))
+        image = pycolmap.Image(name=files[i] if files else f"{name}.png", camera_id=i + 1, image_id=i + 1)
+        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(pycolmap.Rotation3d(w2c[:3, :3]), w2c[:3, 3]))
+    for p in [] if poses.points is None else poses.points:
+        rec.add_point3D(np.asarray(p, dtype=np.float64), pycolmap.Track(), np.zeros(3, dtype=np.uint8))
+    rec.write(str(folder))
+    return folder
+
+
+def to_llff(poses: Poses, path: str | Path, near: float | None = None, far: float | None = None) -> Path:
+    """Write ``poses_bounds.npy`` ``(N, 17)`` in LLFF's ``[down, right, back]`` axes (one focal per
+    frame: ``fx``); near/far per frame from the arguments or ``poses.near/far``."""
+    near = near if near is not None else poses.near
+    far = far if far is not None else poses.far
+    if near is None or far is None:
+        raise InvalidInputError("LLFF needs near/far bounds", hint="give near= and far=")
+    r, t = poses.c2w[:, :, :3], poses.c2w[:, :, 3]
+    hwf = np.stack([poses.sizes[:, 1], poses.sizes[:, 0], poses.intrinsics[:, 0]], -1)
+    m = np.concatenate([r[:, :, 1:2], r[:, :, 0:1], -r[:, :, 2:3], t[..., None], hwf[:, :, None]], -1)
+    out = np.concatenate([m.reshape(len(poses), 15), np.tile([near, far], (len(poses), 1))], 1)
+    path = Path(path)
+    np.save(path, out)
+    return path
+
+
+def to_transforms(poses: Poses, path: str | Path, files: list[str], extra: dict | None = None) -> Path:
+    """Write a nerfstudio-style ``transforms.json`` (OpenGL axes, per-frame ``fl_x fl_y cx cy w h``
+    and distortion) whose ``file_path``s are ``files`` (relative to the file's folder; DNGs
+    allowed). ``extra`` is merged into the top level (e.g. a record of how the frames were made)."""
+    frames = []
+    for i, f in enumerate(files):
+        (w, h), (fx, fy, cx, cy), (k1, k2, p1, p2) = poses.sizes[i], poses.intrinsics[i], poses.distortion[i]
+        c2w = np.vstack([poses.c2w[i], [0, 0, 0, 1]]) @ OPENGL_TO_OPENCV  # the matrix is its own inverse
+        frames.append({"file_path": f, "transform_matrix": c2w.tolist(), "w": int(w), "h": int(h), "fl_x": float(fx),
+                       "fl_y": float(fy), "cx": float(cx), "cy": float(cy), "k1": float(k1), "k2": float(k2),
+                       "p1": float(p1), "p2": float(p2)})
+    path = Path(path)
+    path.write_text(json.dumps({**(extra or {}), "camera_model": "OPENCV", "frames": frames}, indent=1))
+    return path
