@@ -24,6 +24,7 @@ empty bins are excluded; too little data raises :class:`CalibrationError` instea
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -213,45 +214,61 @@ def calibrate_files(paths) -> dict:
     return {"camera": camera, "profiles": profiles}
 
 
-def fit_frames(frames: list[np.ndarray], cfa: str, *, n_bins: int = 32, max_level: float = 0.9,
-               iso: float | None = None, min_pixels: int = 2000) -> NoiseFit:
-    """Fit shot/read noise from single frames ``(H, W)`` (normalised Bayer, any content, e.g. the
-    views of a multi-view burst, where a temporal fit is impossible). Per Bayer plane, a Laplacian
-    residual ``r = (4p − Σ 4 neighbours) / √20`` (unit noise gain; a smooth signal cancels) and the
-    3×3 local mean ``m``; pixels are binned by ``m`` and each bin's variance is the robust
-    ``median(r²) / 0.4549`` (the median of a χ²₁ is 0.4549), so edges and texture in a bin weigh
-    little (after Foi et al. 2008, who fit the same line to local estimates). An estimate, looser
-    than a burst or flat-field calibration: texture still biases it up a little."""
-    means, vars_, chans = [], [], []
+def _block_stats(f: np.ndarray, chan: np.ndarray, block: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per Bayer plane of ``f (H, W)``: the mean level and the mean squared Laplacian residual
+    ``r = (4p − Σ 4 neighbours) / √20`` (unit noise gain) of each ``block × block`` block, and the
+    blocks' CFA channel."""
+    out = []
+    for dy in (0, 1):
+        for dx in (0, 1):
+            p = f[dy::2, dx::2]
+            lap = (4 * p[1:-1, 1:-1] - p[:-2, 1:-1] - p[2:, 1:-1] - p[1:-1, :-2] - p[1:-1, 2:]) / np.sqrt(20.0)
+            h, w = lap.shape[0] // block * block, lap.shape[1] // block * block
+            shape = (h // block, block, w // block, block)
+            v = (lap[:h, :w] ** 2).reshape(shape).mean((1, 3))
+            m = p[1:-1, 1:-1][:h, :w].reshape(shape).mean((1, 3))
+            out.append((m.ravel(), v.ravel(), np.full(m.size, chan[dy, dx])))
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _quantile_of_pure_noise(q: float, block: int) -> float:
+    """The ``q`` quantile of :func:`_block_stats`'s block variance for unit white noise (Monte
+    Carlo, seeded): the factor that makes a low quantile an unbiased noise variance."""
+    g = np.random.default_rng(12345)
+    f = g.normal(0.0, 1.0, (1024, 1024))
+    return float(np.quantile(np.concatenate([v for _, v, _ in _block_stats(f, np.zeros((2, 2), int), block)]), q))
+
+
+def fit_frames(frames: list[np.ndarray], cfa: str, *, n_bins: int = 16, max_level: float = 0.9,
+               iso: float | None = None, quantile: float = 0.1, block: int = 4, min_blocks: int = 50) -> NoiseFit:
+    """Estimate shot/read noise from single frames ``(H, W)`` (normalised Bayer, any content, e.g.
+    the views of a multi-view burst, where a temporal fit is impossible). Per Bayer plane, blocks of
+    ``block²`` Laplacian residuals (a smooth signal cancels, noise keeps unit gain) are binned by
+    their mean level; texture and edges only add variance, so each bin's noise variance is a low
+    ``quantile`` of its blocks' variances divided by that quantile for pure noise (Monte Carlo),
+    and a weighted line ``var = shot·x + read`` is fitted through the bins (after Foi et al. 2008,
+    who fit the same line to local estimates). An estimate, looser than :func:`fit_burst`: on the
+    textured tabletop scene at ISO 3200 it lands within 15% of the truth, at ISO 400 the shot term
+    comes out ~2× high (texture dominates faint noise); prefer a profile or a DNG NoiseProfile."""
+    ratio = _quantile_of_pure_noise(quantile, block)
+    parts = []
     for f in frames:
         f = np.asarray(f, np.float64)
-        if f.ndim != 2 or min(f.shape) < 8:
-            raise CalibrationError(f"need (H, W) frames of at least 8x8, got {f.shape}")
-        chan = _channel_index(cfa, *f.shape)
-        for dy in (0, 1):
-            for dx in (0, 1):
-                p = f[dy::2, dx::2]
-                c = chan[dy::2, dx::2][1:-1, 1:-1]
-                lap = 4 * p[1:-1, 1:-1] - p[:-2, 1:-1] - p[2:, 1:-1] - p[1:-1, :-2] - p[1:-1, 2:]
-                box = sum(p[1 + a : p.shape[0] - 1 + a, 1 + b : p.shape[1] - 1 + b]
-                          for a in (-1, 0, 1) for b in (-1, 0, 1)) / 9.0
-                means.append(box.ravel())
-                vars_.append((lap / np.sqrt(20.0)).ravel() ** 2)
-                chans.append(c.ravel())
-    mean, r2, chan = np.concatenate(means), np.concatenate(vars_), np.concatenate(chans)
+        if f.ndim != 2 or min(f.shape) < 4 * block:
+            raise CalibrationError(f"need (H, W) frames of at least {4 * block}x{4 * block}, got {f.shape}")
+        parts += _block_stats(f, _channel_index(cfa, 2, 2), block)
+    mean, var, chan = (np.concatenate([p[i] for p in parts]) for i in range(3))
     shot, read, bins = {}, {}, {}
     for ci, name in enumerate(CHANNELS):
         sel = (chan == ci) & (mean < max_level)
-        m, v = mean[sel], r2[sel]
-        if m.size < min_pixels:
-            raise CalibrationError(f"channel {name}: only {m.size} usable pixels", hint="use larger frames")
+        m, v = mean[sel], var[sel]
+        if m.size < 3 * min_blocks:
+            raise CalibrationError(f"channel {name}: only {m.size} usable blocks", hint="use larger frames")
         edges = np.unique(np.quantile(m, np.linspace(0, 1, n_bins + 1)))
         idx = np.clip(np.searchsorted(edges, m, side="right") - 1, 0, len(edges) - 2)
-        rows = []
-        for k in range(len(edges) - 1):
-            inb = idx == k
-            if inb.sum() >= max(min_pixels // n_bins, 8):
-                rows.append((float(m[inb].mean()), float(np.median(v[inb]) / 0.4549), int(inb.sum())))
+        rows = [(float(m[idx == k].mean()), float(np.quantile(v[idx == k], quantile) / ratio), int((idx == k).sum()))
+                for k in range(len(edges) - 1) if (idx == k).sum() >= min_blocks]
         if len(rows) < 3 or rows[-1][0] - rows[0][0] < 0.02:
             raise CalibrationError(f"channel {name}: the frames do not span enough levels to fit the noise",
                                    hint="give a calibration profile (--profile) or frames with a DNG NoiseProfile")

@@ -13,7 +13,8 @@ from rawfield.cli._common import console, report_errors
 
 @report_errors
 def simulate_cli(
-    source: Annotated[Path, typer.Argument(help="An image (PNG/JPEG/EXR) or a scene folder with transforms*.json.")],
+    source: Annotated[Path, typer.Argument(help="An image (PNG/JPEG/EXR) or a posed scene folder of images "
+                                          "(transforms*.json, COLMAP sparse/0 + images/, LLFF).")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Folder for the DNGs.")],
     frames: Annotated[int, typer.Option(help="Frames of an image; views of a scene (0 = all).")] = 8,
     shutter: Annotated[str, typer.Option(help='Exposure time: 1/60, 0.5, 2 or 2" (seconds).')] = "1/100",

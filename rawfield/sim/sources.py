@@ -32,26 +32,24 @@ class SceneView:
 
 def load_scene(path: str | Path, *, frames: int | None = None, background: float = 1.0,
                max_size: int | None = None) -> list[SceneView]:
-    """An image file → one view; a folder with ``transforms*.json`` (or that file) → its views in
-    order (missing images skipped; parsed by :func:`rawfield.capture.poses.read_transforms`), at
-    most ``frames`` views."""
-    from rawfield.capture.poses.formats import read_transforms
+    """An image file → one view; a scene folder of image files with poses (any posed layout of
+    :mod:`rawfield.capture.datasets`: ``transforms*.json``, COLMAP, LLFF) → its training views in
+    order with their cameras at the loaded size, at most ``frames`` views."""
+    from rawfield.capture.datasets import load_dataset
 
     path = Path(path)
     if path.is_file() and path.suffix.lower() != ".json":
         return [SceneView(path.stem, load_image(path, background=background, max_size=max_size))]
-    if path.is_dir() and not list(path.glob("transforms*.json")):
-        raise InvalidInputError("not an image and no transforms*.json in the folder", path=path,
-                                hint="give an image file or a NeRF-style scene folder")
-    _, records = read_transforms(path)
+    ds = load_dataset(path.parent if path.is_file() else path)
+    if ds.poses is None or ds.kind != "image":
+        raise InvalidInputError(f"a {ds.layout} scene of {ds.kind} files without poses cannot be simulated", path=path,
+                                hint="give an image, or a scene of images with poses (transforms, COLMAP, LLFF)")
     views = []
-    for fr in records[:frames]:
-        img = load_image(fr["image"], background=background, max_size=max_size)
+    for name in ds.names("train")[:frames]:
+        fr = ds.frame(name)
+        img = load_image(fr.path, background=background, max_size=max_size)
         h, w = img.shape[-2:]
-        sx, sy = w / fr["width"], h / fr["height"]
-        cam = {"width": w, "height": h, "fx": fr["fx"] * sx, "fy": fr["fy"] * sy, "cx": fr["cx"] * sx,
-               "cy": fr["cy"] * sy, "c2w": fr["c2w"], "distortion": fr["distortion"]}
-        views.append(SceneView(fr["image"].stem, img, cam))
+        views.append(SceneView(name, img, ds.poses.camera(ds.poses.index(name), w, h)))
     return views
 
 
@@ -97,7 +95,9 @@ def simulate_burst(views: list[SceneView], outdir: str | Path, sensor: Sensor, s
     """Write DNGs of scene ``views``: one frame per view of a multi-view set, or ``frames`` frames
     (new noise each, seeds ``settings.seed + i``) of a single view, each moved by ``motion[i]``
     (:func:`handheld_motion`) and with a square moving ``moving_step`` px per frame when given. Files
-    are ``outdir/<view>_<i>.dng`` (one view) or ``outdir/<n>_<view>.dng`` (a set), in capture order."""
+    are ``outdir/<view>_<i>.dng`` (one view) or ``outdir/<n>_<view>.dng`` (a set), in capture order.
+    A set's true cameras go beside them in ``outdir/transforms.json`` (``file_path``s = the DNGs),
+    so ``rawfield train outdir`` uses them instead of estimating poses."""
     outdir = Path(outdir)
     jobs = [(v, i) for v in views for i in range(frames if len(views) == 1 else 1)]
     paths = []
@@ -112,4 +112,14 @@ def simulate_burst(views: list[SceneView], outdir: str | Path, sensor: Sensor, s
         cap = simulate_capture(Scene(radiance), sensor, st)
         name = f"{view.name}_{i:03d}.dng" if len(views) == 1 else f"{n:03d}_{view.name}.dng"
         paths.append(write_capture(outdir / name, cap, sensor))
+    if len(views) > 1 and all(v.camera is not None for v in views):
+        from rawfield.capture.poses import Poses, to_transforms
+
+        cams = [v.camera for v in views]
+        poses = Poses([p.stem for p in paths], np.stack([c["c2w"] for c in cams]),
+                      np.asarray([(c["width"], c["height"]) for c in cams], dtype=np.int64),
+                      np.asarray([(c["fx"], c["fy"], c["cx"], c["cy"]) for c in cams]),
+                      np.asarray([c["distortion"] for c in cams]))
+        to_transforms(poses, outdir / "transforms.json", [p.name for p in paths],
+                      {"rawfield": {"simulated": True, "shutter": settings.shutter, "iso": settings.iso}})
     return paths

@@ -19,7 +19,7 @@ import numpy as np
 
 from rawfield.capture.burst import RAW_EXTENSIONS
 from rawfield.capture.poses.model import OPENGL_TO_OPENCV, Poses
-from rawfield.errors import InvalidInputError, PoseEstimationError
+from rawfield.errors import InvalidInputError, PoseEstimationError, SceneError
 
 _COLMAP_MODELS = {  # model → (fx, fy, cx, cy, k1, k2, p1, p2) as indices into params (None: 0)
     "SIMPLE_PINHOLE": (0, 0, 1, 2, None, None, None, None),
@@ -94,7 +94,7 @@ def read_transforms(path: str | Path, *, strict: bool = False) -> tuple[Path, li
             img = img.with_suffix(".png")
         if not img.is_file():
             if strict:
-                raise InvalidInputError(f"frame {fr['file_path']!r} has a pose but no file", path=path,
+                raise SceneError(f"frame {fr['file_path']!r} has a pose but no file", path=path,
                                         hint=f"put {img.name} beside the transforms file or drop the frame")
             skipped.append(fr["file_path"])
             continue

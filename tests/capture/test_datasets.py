@@ -1,0 +1,187 @@
+"""Scene layouts (rawfield.capture.datasets): a miniature scene of each layout written with the
+project's own writers (DNG, exiftool-style JSON, a COLMAP model through pycolmap, LLFF, transforms)
+and read back; broken scenes give a SceneError naming the file; the real beer capture imports."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from rawfield.capture.datasets import detect_layout, load_dataset, read_exiftool_json
+from rawfield.capture.dng import write_dng
+from rawfield.capture.poses import Poses, to_colmap, to_llff, to_transforms
+from rawfield.errors import SceneError
+
+W, H = 48, 32
+SHUTTERS = ["1/30", 0.25, "0.5", '2"']  # exiftool writes numbers or strings; long shutters included
+
+
+def _poses(names: list[str]) -> Poses:
+    g = np.random.default_rng(0)
+    c2w = []
+    for i in range(len(names)):
+        a = 0.2 * i
+        r = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+        c2w.append(np.concatenate([r, g.normal(0, 1, (3, 1))], 1))
+    n = len(names)
+    return Poses(names, np.stack(c2w), np.tile([W, H], (n, 1)), np.tile([40.0, 41.0, W / 2 + 0.3, H / 2 - 0.2], (n, 1)),
+                 np.zeros((n, 4)), g.normal(0, 1, (20, 3)))
+
+
+def _dng(path, i: int, model: str = "Mini", cfa: str = "GBRG"):
+    g = np.random.default_rng(i)
+    data = (g.integers(600, 4000, (H, W))).astype(np.uint16)
+    return write_dng(path, data, cfa=cfa, black_level=np.array([[510, 512], [514, 516]]), white_level=16383,
+                     exposure_time=0.01, iso=100, model=model, noise_profile=[(1e-4, 1e-6)])
+
+
+def _exiftool(path, shutter, iso=400):
+    path.write_text(json.dumps([{"SourceFile": path.with_suffix(".dng").name, "ShutterSpeed": shutter, "ISO": iso,
+                                 "FNumber": 1.8, "BlackLevel": "510 512 514 516", "WhiteLevel": 16383}]))
+
+
+def _rawnerf_scene(root, test: bool = False):
+    names = [f"IMG_{i:04d}" for i in range(4)]
+    raw = root / "raw"
+    folders = {n: raw / ("test" if test and i == 3 else "train") if test else raw for i, n in enumerate(names)}
+    for i, n in enumerate(names):
+        folders[n].mkdir(parents=True, exist_ok=True)
+        _dng(folders[n] / f"{n}.dng", i)
+        _exiftool(folders[n] / f"{n}.json", SHUTTERS[i])
+    poses = _poses(names)
+    to_colmap(poses, root / "sparse" / "0", [f"{n}.JPG" for n in names])
+    to_llff(poses, root / "poses_bounds.npy", near=0.5, far=9.0)
+    if test:
+        (root / "hdrplus_test").mkdir()
+        _dng(root / "hdrplus_test" / "merged.dng", 9)
+    return names, poses
+
+
+def test_exiftool_json_values_as_numbers_or_strings(tmp_path):
+    for value, seconds in (("1/30", 1 / 30), (0.25, 0.25), ("0.5", 0.5), ('2"', 2.0), ("1/8000", 1 / 8000)):
+        _exiftool(tmp_path / "a.json", value, iso="400")
+        e = read_exiftool_json(tmp_path / "a.json")
+        assert e["shutter"] == pytest.approx(seconds) and e["iso"] == 400 and e["f_number"] == 1.8
+        assert e["black_level"] == [510, 512, 514, 516] and e["white_level"] == 16383
+    (tmp_path / "b.json").write_text("[{}, {}]")
+    with pytest.raises(SceneError, match="one-element"):
+        read_exiftool_json(tmp_path / "b.json")
+
+
+def test_rawnerf_scene_round_trip(tmp_path):
+    names, truth = _rawnerf_scene(tmp_path)
+    assert detect_layout(tmp_path) == "rawnerf"
+    ds = load_dataset(tmp_path)
+    assert ds.layout == "rawnerf" and ds.names() == names and ds.kind == "raw" and ds.ground_truth is None
+    np.testing.assert_allclose(ds.poses.c2w, truth.c2w, atol=1e-9)
+    np.testing.assert_allclose(ds.poses.intrinsics, truth.intrinsics)
+    assert (ds.poses.near, ds.poses.far) == (0.5, 9.0)
+    burst = ds.burst()
+    exposure = np.array([1 / 30, 0.25, 0.5, 2.0])  # from the JSON, not the DNG's 0.01 s
+    np.testing.assert_allclose(burst.gains, exposure / exposure.max())
+    raw = burst[0]  # the DNG itself: its Bayer order and per-channel black, not RGGB and one black
+    assert raw.cfa == "GBRG" and sorted(np.unique(raw.black.numpy()).tolist()) == [510, 512, 514, 516]
+
+
+def test_rawnerf_test_scene_splits_and_ground_truth(tmp_path):
+    names, _ = _rawnerf_scene(tmp_path, test=True)
+    ds = load_dataset(tmp_path)
+    assert ds.names("train") == names[:3] and ds.names("test") == names[3:]
+    assert ds.ground_truth == tmp_path / "hdrplus_test" / "merged.dng"
+    train, test = ds.burst("train"), ds.burst("test")
+    assert len(train) == 3 and test.names == names[3:]
+    assert test.gains[0] == pytest.approx(2.0 / 0.5)  # relative to the longest *training* exposure
+
+
+@pytest.mark.parametrize("breakage", ["missing json", "pose without raw", "raw without pose", "mixed cameras"])
+def test_broken_rawnerf_scenes_name_the_file(tmp_path, breakage):
+    names, _ = _rawnerf_scene(tmp_path)
+    raw = tmp_path / "raw"
+    culprit = {"missing json": names[1], "pose without raw": "sparse", "raw without pose": "IMG_9999",
+               "mixed cameras": names[2]}[breakage]
+    if breakage == "missing json":
+        (raw / f"{names[1]}.json").unlink()
+    elif breakage == "pose without raw":
+        (raw / f"{names[3]}.dng").unlink()
+        (raw / f"{names[3]}.json").unlink()
+    elif breakage == "raw without pose":
+        _dng(raw / "IMG_9999.dng", 7)
+        _exiftool(raw / "IMG_9999.json", "1/10")
+    else:
+        _dng(raw / f"{names[2]}.dng", 2, model="Other")
+    with pytest.raises(SceneError) as err:
+        load_dataset(tmp_path)
+    assert culprit in str(err.value.path) + err.value.message, (breakage, err.value)
+
+
+def test_transforms_scene_with_dng_frames(tmp_path):
+    names = [f"v{i}" for i in range(3)]
+    truth = _poses(names)
+    for i, n in enumerate(names):
+        _dng(tmp_path / f"{n}.dng", i, cfa="RGGB")
+    to_transforms(truth, tmp_path / "transforms.json", [f"{n}.dng" for n in names])
+    assert detect_layout(tmp_path) == "transforms"
+    ds = load_dataset(tmp_path)
+    assert ds.kind == "raw" and ds.names() == names
+    np.testing.assert_allclose(ds.poses.c2w, truth.c2w, atol=1e-12)
+    np.testing.assert_allclose(ds.poses.intrinsics, truth.intrinsics)
+    (tmp_path / "v1.dng").unlink()
+    with pytest.raises(SceneError, match="has a pose but no file"):
+        load_dataset(tmp_path)
+
+
+def test_blender_test_split_is_held_out(tmp_path):
+    from rawfield.imageio import write_image
+
+    truth = _poses(["r_0", "r_1", "r_2"])
+    for n in ("r_0", "r_1", "r_2"):
+        write_image(tmp_path / f"{n}.png", np.full((H, W, 3), 128, np.uint8))
+    to_transforms(truth.subset(["r_0", "r_1"]), tmp_path / "transforms_train.json", ["r_0.png", "r_1.png"])
+    to_transforms(truth.subset(["r_0", "r_2"]), tmp_path / "transforms_test.json", ["r_0.png", "r_2.png"])
+    ds = load_dataset(tmp_path)
+    assert ds.names("train") == ["r_0", "r_1"] and ds.names("test") == ["test_r_0", "r_2"]
+    frames = ds.burst()
+    img = frames[0].normalised()
+    assert tuple(img.shape) == (3, H, W) and frames.gains.tolist() == [1.0, 1.0]
+    assert float(img.mean()) == pytest.approx(((128 / 255 + 0.055) / 1.055) ** 2.4, rel=1e-3)  # sRGB → linear
+
+
+def test_colmap_and_llff_scenes_of_images(tmp_path):
+    from rawfield.imageio import write_image
+
+    names = [f"{i:03d}" for i in range(4)]
+    truth = _poses(names)
+    (tmp_path / "images").mkdir()
+    for n in names:
+        write_image(tmp_path / "images" / f"{n}.jpg", np.full((H, W, 3), 90, np.uint8))
+    to_colmap(truth, tmp_path / "sparse" / "0", [f"{n}.jpg" for n in names])
+    assert detect_layout(tmp_path) == "colmap"
+    ds = load_dataset(tmp_path)
+    np.testing.assert_allclose(ds.poses.c2w, truth.c2w, atol=1e-9)
+    assert ds.kind == "image" and ds.names() == names
+    shutil.rmtree(tmp_path / "sparse")
+    to_llff(truth, tmp_path / "poses_bounds.npy", near=1.0, far=5.0)
+    assert detect_layout(tmp_path) == "llff"
+    ds = load_dataset(tmp_path)  # LLFF's [down, right, back] axes back to OpenCV
+    np.testing.assert_allclose(ds.poses.c2w, truth.c2w, atol=1e-12)
+    np.testing.assert_allclose(ds.poses.intrinsics[:, 0], truth.intrinsics[:, 0])
+    (tmp_path / "images" / "003.jpg").unlink()
+    with pytest.raises(SceneError, match="4 poses for 3 images"):
+        load_dataset(tmp_path)
+
+
+def test_a_folder_without_a_layout_is_refused(tmp_path):
+    (tmp_path / "notes.txt").write_text("hello")
+    with pytest.raises(SceneError, match="no raw files and no scene layout"):
+        load_dataset(tmp_path)
+
+
+def test_beer_reads_as_colmap_and_as_llff(shared):
+    beer = shared("multiview", "beer")
+    assert detect_layout(beer) == "colmap"  # COLMAP is the source; LLFF's file is derived from it
+    col, llff = load_dataset(beer), load_dataset(beer, "llff")
+    assert col.kind == llff.kind == "image" and len(col.frames) == len(llff.frames) == 71
+    assert col.names() == llff.names() and llff.poses.near > 0 and llff.poses.far > llff.poses.near

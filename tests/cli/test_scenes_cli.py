@@ -1,0 +1,64 @@
+"""Scenes through the CLI: `rawfield simulate` of a COLMAP / LLFF scene writes DNGs with their true
+cameras (transforms.json), and `rawfield train --loss nll` runs on them with the DNGs' NoiseProfile."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from rawfield.cli import app
+from rawfield.imageio import write_image
+
+runner = CliRunner()
+
+
+def _image_scene(root, layout: str):
+    from rawfield.capture.poses import Poses, to_colmap, to_llff
+
+    g = np.random.default_rng(0)
+    names = [f"{i:03d}" for i in range(4)]
+    (root / "images").mkdir(parents=True)
+    for n in names:
+        write_image(root / "images" / f"{n}.png", g.integers(20, 230, (64, 96, 3)).astype(np.uint8))
+    c2w = np.stack([np.concatenate([np.eye(3), [[0.1 * i], [0.0], [0.0]]], 1) for i in range(4)])
+    poses = Poses(names, c2w, np.tile([96, 64], (4, 1)), np.tile([80.0, 80.0, 48.0, 32.0], (4, 1)), np.zeros((4, 4)))
+    if layout == "colmap":
+        to_colmap(poses, root / "sparse" / "0", [f"{n}.png" for n in names])
+    else:
+        to_llff(poses, root / "poses_bounds.npy", near=1.0, far=4.0)
+    return poses
+
+
+@pytest.mark.parametrize("layout", ["colmap", "llff"])
+def test_simulate_a_posed_scene_keeps_its_true_cameras(tmp_path, layout):
+    from rawfield.capture.datasets import load_dataset
+
+    truth = _image_scene(tmp_path / "scene", layout)
+    res = runner.invoke(app, ["simulate", str(tmp_path / "scene"), "-o", str(tmp_path / "dngs"), "--frames", "0",
+                              "--iso", "1600", "--shutter", "1/400"])
+    assert res.exit_code == 0, res.output
+    ds = load_dataset(tmp_path / "dngs")
+    assert ds.layout == "transforms" and ds.kind == "raw" and len(ds.frames) == 4
+    np.testing.assert_allclose(ds.poses.c2w, truth.c2w, atol=1e-12)
+    np.testing.assert_allclose(ds.poses.intrinsics, truth.intrinsics)
+    assert ds.frames[0].shutter == pytest.approx(1 / 400) and ds.frames[0].iso == 1600
+
+
+def test_train_nll_on_dngs_uses_their_noise_profile_and_true_poses(tmp_path):
+    _image_scene(tmp_path / "scene", "colmap")
+    assert runner.invoke(app, ["simulate", str(tmp_path / "scene"), "-o", str(tmp_path / "dngs"), "--frames", "0",
+                               "--iso", "3200"]).exit_code == 0
+    res = runner.invoke(app, ["train", str(tmp_path / "dngs"), "-o", str(tmp_path / "run"), "--loss", "nll",
+                              "--steps", "6", "--device", "cpu"])
+    assert res.exit_code == 0, res.output
+    info = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert info["layout"] == "transforms" and info["config"]["loss"] == "nll"
+    assert info["noise"]["source"] == "dng NoiseProfile" and len(info["noise"]["models"]) == 1
+    assert info["noise"]["models"][0]["iso"] == 3200
+    poses = json.loads((tmp_path / "run" / "poses" / "poses.json").read_text())
+    assert poses["source"] == "transforms"  # the simulator's cameras, not structure from motion
+    log = [json.loads(line) for line in (tmp_path / "run" / "logs" / "train.jsonl").read_text().splitlines()]
+    assert log and all(np.isfinite(r["loss"]) for r in log)
