@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from rawfield.errors import InvalidInputError
+
 SHARED_DATA = Path(os.environ.get("RAWFIELD_SHARED_DATA",
                                   Path(__file__).resolve().parents[2].parent / "shared" / "data")).resolve()
 """``../shared/data`` beside the checkout (override with ``RAWFIELD_SHARED_DATA``); may not exist."""
@@ -69,13 +71,31 @@ def demosaic_cpsnr(methods: dict[str, Callable[[np.ndarray], np.ndarray]], image
 
 
 def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None):
-    """``(train_cams, train_imgs, test_cams, test_imgs, aabb, name, background)``: a NeRF scene folder
-    (``transforms*.json``; lego by default when present, white background; the last ``n_test``
-    views held out) or the built-in :class:`~rawfield.sim.scenes.Tabletop` (black surroundings).
+    """``(train_cams, train_imgs, test_cams, test_imgs, aabb, name, background)``: a scene folder of
+    any posed layout of :mod:`rawfield.capture.datasets` (poses normalised, the scene box from them;
+    its test split held out, else the last ``n_test`` views), lego by default when present (white
+    background, its ±1.5 box), or the built-in :class:`~rawfield.sim.scenes.Tabletop` (black surroundings).
     Images ``(3, H, W)`` linear, cameras :class:`~rawfield.radiance.cameras.Camera` without a CFA."""
     from rawfield.radiance.cameras import Camera
 
     folder = scene or LEGO
+    if scene is not None and folder.resolve() != LEGO.resolve():  # any posed layout, normalised poses
+        from rawfield.capture.datasets import load_dataset
+        from rawfield.imageio import load_linear
+
+        ds = load_dataset(folder)
+        if ds.poses is None or ds.kind != "image":
+            raise InvalidInputError("a benchmark scene needs image frames with poses", path=folder,
+                                    hint="give a transforms, COLMAP or LLFF scene of images")
+        poses = ds.poses.normalised()
+        held = ds.names("test")
+        names = ds.names("train")[: n_train + (0 if held else n_test)] + held[:n_test]
+        n_test = min(n_test, len(held)) if held else min(n_test, max(len(names) - 3, 1))
+        imgs = [load_linear(ds.frame(n).path, background=1.0, max_size=size) for n in names]
+        cams = [Camera.from_dict(poses.camera(poses.index(n), im.shape[-1], im.shape[-2]))
+                for n, im in zip(names, imgs, strict=True)]
+        aabb = torch.as_tensor(poses.bounds(), dtype=torch.float32)
+        return cams[:-n_test], imgs[:-n_test], cams[-n_test:], imgs[-n_test:], aabb, folder.name, 0.0
     if folder.exists():
         from rawfield.sim.sources import load_scene
 

@@ -17,7 +17,8 @@ def bench_cli(
     quick: Annotated[bool, typer.Option("--quick/--full", help="Tiny sizes (minutes) or the real measurement.")] = True,
     output: Annotated[Path, typer.Option("-o", "--output", help="Folder for bench.json, bench.md, plots.")] = Path(
         "bench_output"),
-    scene: Annotated[Path | None, typer.Option(help="Multi-view scene (transforms*.json): radiance, shutter.")] = None,
+    scene: Annotated[Path | None, typer.Option(help="Posed scene of images, any layout (transforms, COLMAP, "
+                                               "LLFF): radiance, shutter.")] = None,
     merge: Annotated[bool, typer.Option(help="Keep the other sections of an existing report in -o.")] = False,
     size: Annotated[int | None, typer.Option(help="shutter: image size (longer side, px).")] = None,
     seconds: Annotated[float | None, typer.Option(help="shutter: training seconds per cell.")] = None,

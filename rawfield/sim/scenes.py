@@ -96,12 +96,15 @@ def arc_cameras(n: int, width: int = 160, height: int = 120, radius: float = 3.2
 
 
 def write_tabletop_burst(outdir, *, frames: int = 16, width: int = 320, height: int = 240, iso: float = 800.0,
-                         shutter: float | None = None, bracket: bool = False, seed: int = 0):
+                         shutter: float | None = None, bracket: bool = False, seed: int = 0,
+                         true_cameras: bool = False):
     """Simulate a low-light raw burst of :class:`Tabletop` from :func:`arc_cameras` (6° apart, at
     most 100° in all) and write it as
     DNGs ``outdir/frame_NNN.dng`` (the project's noise model at ``iso``; ``shutter`` default keeps
-    the scene at the reference brightness, ``bracket`` alternates it with one stop less).
-    Returns ``(paths, cameras, clean)`` — the true cameras and clean linear renders ``(3, H, W)``."""
+    the scene at the reference brightness, ``bracket`` alternates it with one stop less);
+    ``true_cameras`` also writes them as ``outdir/transforms.json`` (``rawfield train`` then uses
+    them instead of structure from motion). Returns ``(paths, cameras, clean)`` — the true cameras
+    and clean linear renders ``(3, H, W)``."""
     from pathlib import Path
 
     from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, simulate_capture, write_capture
@@ -119,4 +122,11 @@ def write_tabletop_burst(outdir, *, frames: int = 16, width: int = 320, height: 
         paths.append(write_capture(outdir / f"frame_{i:03d}.dng", cap, sensor,
                                    datetime=f"2026:01:01 12:00:{i:02d}" if i < 60 else None))
         clean.append(img)
+    if true_cameras:
+        from rawfield.capture.poses import Poses, to_transforms
+
+        poses = Poses([p.stem for p in paths], np.stack([c.c2w for c in cams]),
+                      np.asarray([(c.width, c.height) for c in cams], dtype=np.int64),
+                      np.asarray([(c.fx, c.fy, c.cx, c.cy) for c in cams]), np.asarray([c.distortion for c in cams]))
+        to_transforms(poses, outdir / "transforms.json", [p.name for p in paths], {"rawfield": {"scene": "tabletop"}})
     return paths, cams, clean

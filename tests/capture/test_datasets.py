@@ -185,3 +185,38 @@ def test_beer_reads_as_colmap_and_as_llff(shared):
     col, llff = load_dataset(beer), load_dataset(beer, "llff")
     assert col.kind == llff.kind == "image" and len(col.frames) == len(llff.frames) == 71
     assert col.names() == llff.names() and llff.poses.near > 0 and llff.poses.far > llff.poses.near
+
+
+def test_scene_box_without_points_surrounds_what_the_cameras_see():
+    """An object-centred capture without sparse points (a simulated burst's transforms.json): the
+    box holds the point the cameras look at, not just the cameras; with near/far (LLFF) it holds
+    every frustum between them."""
+    from rawfield.sim.scenes import arc_cameras
+
+    cams = arc_cameras(8, 64, 48)
+    poses = Poses([str(i) for i in range(8)], np.stack([c.c2w for c in cams]), np.tile([64, 48], (8, 1)),
+                  np.tile([cams[0].fx, cams[0].fy, 32, 24], (8, 1)), np.zeros((8, 4)))
+    lo, hi = poses.bounds()
+    assert np.all(lo < -1.0) and np.all(hi[[0, 2]] > 1.0)  # the tabletop (radius 1.3 about the origin) is inside
+    poses.near, poses.far = 1.0, 4.0
+    lo, hi = poses.bounds()
+    for c in poses.c2w:  # the far centre of every frustum
+        p = c[:, 3] + 4.0 * c[:, 2]
+        assert np.all(p >= lo) and np.all(p <= hi)
+
+
+def test_bench_scene_views_of_a_colmap_scene(tmp_path):
+    from rawfield.bench.data import scene_views
+    from rawfield.imageio import write_image
+
+    names = [f"{i:03d}" for i in range(6)]
+    truth = _poses(names)
+    (tmp_path / "images").mkdir()
+    for n in names:
+        write_image(tmp_path / "images" / f"{n}.png", np.full((H, W, 3), 100, np.uint8))
+    to_colmap(truth, tmp_path / "sparse" / "0", [f"{n}.png" for n in names])
+    cams, imgs, tcams, timgs, aabb, name, _ = scene_views(32, 4, 2, tmp_path)
+    assert len(cams) == 4 and len(tcams) == 2 and tuple(imgs[0].shape) == (3, 21, 32)
+    assert cams[0].width == 32 and cams[0].fx == pytest.approx(40.0 * 32 / W)
+    centres = np.stack([c.c2w[:, 3] for c in cams + tcams])  # normalised: the points within radius ~1
+    assert np.linalg.norm(centres, axis=1).max() < 10 and aabb.shape == (2, 3)

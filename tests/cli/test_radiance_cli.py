@@ -26,7 +26,8 @@ def demo(tmp_path_factory):
     if not BIN.exists():
         pytest.skip("console script not installed in this environment")
     out = tmp_path_factory.mktemp("demo")
-    res = subprocess.run([str(BIN), "demo", "-o", str(out), "--frames", "8", "--seconds", "12"], capture_output=True,
+    res = subprocess.run([str(BIN), "demo", "-o", str(out), "--frames", "8", "--width", "320", "--height", "240",
+                          "--steps", "1500", "--seconds", "120"], capture_output=True,
                          text=True, env={**os.environ, "COLUMNS": "200"}, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "nanobind" not in res.stderr, res.stderr[-3000:]  # a clean exit: no leak report
@@ -40,19 +41,28 @@ def test_demo_writes_every_file_it_promises(demo):
     for f in (novel / "view.exr", novel / "view_ev+0.png", novel / "view_ev+2.png", novel / "view_ev-2.png",
               refocus / "view.exr", refocus / "view_ev+0.png", out / "contact_sheet.png",
               out / "run" / "run.json", out / "run" / "poses" / "poses.json", out / "run" / "checkpoints" / "last.pt",
-              out / "run" / "poses" / "sparse" / "0" / "images.bin", out / "run" / "logs" / "train.jsonl"):
+              out / "raws" / "transforms.json", out / "run" / "logs" / "train.jsonl", out / "demo.json"):
         assert f.is_file(), f
     exr, spec = read_image(novel / "view.exr")
     assert exr.shape == (120, 160, 4) and exr.dtype == np.float32  # RGB + depth (binned 2x2 training size)
     assert np.isfinite(exr).all() and float(exr[..., :3].max()) > 0.05
     sheet = read_image(out / "contact_sheet.png")[0]
-    assert sheet.shape == (120, 4 * 160, 3)
+    assert sheet.shape == (2 * 120, 3 * 160, 3)  # noisy input | render | truth / +2 EV | -2 EV | refocused
     plus2 = read_image(novel / "view_ev+2.png")[0].astype(float)
     minus2 = read_image(novel / "view_ev-2.png")[0].astype(float)
     assert plus2.mean() > read_image(novel / "view_ev+0.png")[0].mean() > minus2.mean()
     info = json.loads((out / "run" / "run.json").read_text())
-    assert info["pose_stats"]["registered"] == 8 and info["binning"] == 2
-    assert "results in" in stdout
+    assert info["layout"] == "transforms" and info["binning"] == 2  # the simulator's true cameras
+    assert "results in" in stdout and "noise-free capture" in stdout
+
+
+def test_demo_render_beats_its_noisy_input_against_the_known_ground_truth(demo):
+    """The scene is ours, so the novel view has a ground truth: the render must score above a noisy
+    input frame developed the same way (CI size: 8 frames at 160x120, 1500 steps)."""
+    out, _ = demo
+    doc = json.loads((out / "demo.json").read_text())
+    assert doc["render_size"] == [160, 120]
+    assert doc["psnr"]["render"] > doc["psnr"]["input"] + 2.0, doc["psnr"]
 
 
 def test_resume_render_refocus_reexpose(demo):

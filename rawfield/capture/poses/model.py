@@ -61,13 +61,22 @@ class Poses:
 
     def bounds(self, margin: float = 0.15) -> np.ndarray:
         """Axis-aligned box ``(2, 3)`` around the sparse points (0.5–99.5 percentiles, grown by
-        ``margin`` of its size); a box around the cameras' look-at region without points."""
+        ``margin`` of its size). Without points: the cameras' frusta between ``near`` and ``far``
+        when known (LLFF), else a cube around the point the cameras look at, of half-size 0.6× their
+        mean distance to it (an object-centred capture)."""
         if self.points is not None and len(self.points) >= 8:
             lo, hi = np.percentile(self.points, 0.5, 0), np.percentile(self.points, 99.5, 0)
+        elif self.near is not None and self.far is not None:
+            corners = []
+            for c2w, (w, h), (fx, fy, cx, cy) in zip(self.c2w, self.sizes, self.intrinsics, strict=True):
+                for u, v in ((0, 0), (w, 0), (0, h), (w, h)):
+                    ray = c2w[:, :3] @ np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
+                    corners += [c2w[:, 3] + ray * z for z in (self.near, self.far)]
+            lo, hi = np.min(corners, 0), np.max(corners, 0)
         else:
-            centres = self.c2w[:, :, 3]
-            r = np.linalg.norm(centres - centres.mean(0), axis=1).mean() if len(centres) > 1 else 1.0
-            lo, hi = centres.mean(0) - r, centres.mean(0) + r
+            centre = look_at_centre(self.c2w) if len(self.c2w) > 1 else self.c2w[0, :, 3] + self.c2w[0, :, 2]
+            r = 0.6 * float(np.linalg.norm(self.c2w[:, :, 3] - centre, axis=1).mean())
+            lo, hi = centre - r, centre + r
         pad = (hi - lo) * margin + 1e-6
         return np.stack([lo - pad, hi + pad])
 
