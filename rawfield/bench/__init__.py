@@ -39,7 +39,7 @@ def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None
     """Run the chosen sections (default all) into ``out``; returns the JSON and markdown paths.
     ``merge`` keeps the other sections of an existing ``out/bench.json`` (same mode), replacing
     the ones run now; each section states the date of the run that measured it. ``shutter``:
-    keyword arguments of the shutter section (``size``, ``seconds``, ``views``)."""
+    keyword arguments of the shutter section (``size``, ``steps``, ``views``, ``seeds``)."""
     import importlib.util
 
     from rawfield.errors import ConfigError, unknown_method
@@ -68,7 +68,7 @@ def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None
         t = time.perf_counter()
         kw = {"scene": scene} if s in ("radiance", "shutter") else {}
         if s == "shutter":
-            kw.update(shutter or {})
+            kw.update(shutter or {}, log=log)
         sec = table[s](out, quick, **kw)
         sec.seconds = time.perf_counter() - t
         sec.date = time.strftime("%Y-%m-%d %H:%M")

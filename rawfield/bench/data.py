@@ -70,11 +70,13 @@ def demosaic_cpsnr(methods: dict[str, Callable[[np.ndarray], np.ndarray]], image
     return scores
 
 
-def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None):
+def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None, *, builtin: bool = False):
     """``(train_cams, train_imgs, test_cams, test_imgs, aabb, name, background)``: a scene folder of
     any posed layout of :mod:`rawfield.capture.datasets` (poses normalised, the scene box from them;
-    its test split held out, else the last ``n_test`` views), lego by default when present (white
-    background, its ±1.5 box), or the built-in :class:`~rawfield.sim.scenes.Tabletop` (black surroundings).
+    its test split held out, else ``n_test`` views spread between ``n_train`` over the capture),
+    lego by default when present (white
+    background, its ±1.5 box), or (``builtin``, or without shared data) the built-in
+    :class:`~rawfield.sim.scenes.Tabletop` (black surroundings).
     Images ``(3, H, W)`` linear, cameras :class:`~rawfield.radiance.cameras.Camera` without a CFA."""
     from rawfield.radiance.cameras import Camera
 
@@ -88,15 +90,25 @@ def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None)
             raise InvalidInputError("a benchmark scene needs image frames with poses", path=folder,
                                     hint="give a transforms, COLMAP or LLFF scene of images")
         poses = ds.poses.normalised()
-        held = ds.names("test")
-        names = ds.names("train")[: n_train + (0 if held else n_test)] + held[:n_test]
-        n_test = min(n_test, len(held)) if held else min(n_test, max(len(names) - 3, 1))
-        imgs = [load_linear(ds.frame(n).path, background=1.0, max_size=size) for n in names]
-        cams = [Camera.from_dict(poses.camera(poses.index(n), im.shape[-1], im.shape[-2]))
-                for n, im in zip(names, imgs, strict=True)]
+        held, train = ds.names("test")[:n_test], ds.names("train")
+        if not held:  # no test split: views spread over the whole capture, every k-th held out (as LLFF's 1 in 8)
+            pick = np.linspace(0, len(train) - 1, min(n_train + n_test, len(train))).round().astype(int)
+            train = [train[i] for i in pick]
+            k = max(min(n_test, len(train) - 3), 1)
+            held_idx = set(np.linspace(1, len(train) - 2, k).round().astype(int).tolist())
+            held = [n for i, n in enumerate(train) if i in held_idx]
+            train = [n for i, n in enumerate(train) if i not in held_idx]
+        names = train[:n_train] + held
+
+        def view(n: str):
+            im = load_linear(ds.frame(n).path, background=1.0, max_size=size)
+            return Camera.from_dict(poses.camera(poses.index(n), im.shape[-1], im.shape[-2])), im
+
+        tr, te = [view(n) for n in names[: len(names) - len(held)]], [view(n) for n in held]
         aabb = torch.as_tensor(poses.bounds(), dtype=torch.float32)
-        return cams[:-n_test], imgs[:-n_test], cams[-n_test:], imgs[-n_test:], aabb, folder.name, 0.0
-    if folder.exists():
+        return ([c for c, _ in tr], [i for _, i in tr], [c for c, _ in te], [i for _, i in te], aabb, folder.name,
+                0.0)
+    if folder.exists() and not builtin:
         from rawfield.sim.sources import load_scene
 
         views = load_scene(folder, background=1.0, max_size=size, frames=n_train + n_test)

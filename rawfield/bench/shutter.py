@@ -1,39 +1,55 @@
-"""RawNeRF's shutter-speed experiment (Mildenhall et al. 2022, Table 1 layout) on any multi-view set.
+"""RawNeRF's shutter-speed experiment (Mildenhall et al. 2022, Table 1 and Fig. 7), simulated as a
+camera makes dark captures and scored as the paper's code scores them.
 
-1. The scene's clean linear views are unprocessed to raw (Brooks 2019; the default camera's
-   colour matrix and white balance, RGGB), exposed so the brightest value sits at 90% of white.
-2. Captures at shutter ∞ (noise-free), 1/7, 1/15, 1/30, 1/60, 1/120, 1/240 s with the project's
-   Poisson-Gaussian noise model: each column halves the light before the noise and restores the
-   brightness after it (an ISO gain ``2^k``: shot variance ×2^k, read variance ×4^k). The sensor is
-   scaled so that the noisy input at 1/7 s scores ``target_db`` (the paper's 23.33 dB); the noisy
-   input is scored on all three raw channels (no mosaic) so that it measures the noise alone.
-3. Per column, three fields are trained for the same wall-clock budget on the training views:
-   LDR NeRF (plain L2 on the noisy frames demosaiced, white-balanced, colour-corrected and
-   clipped to 8-bit sRGB), RawNeRF (its weighted L2 on the raw mosaics) and ours (the noise-aware
-   negative log-likelihood of the same mosaics under the sensor model at that ISO).
-4. Scoring on held-out views against the clean renders, the same for all: the prediction is taken
-   to raw space (LDR NeRF: sRGB decoded and the colour processing inverted), aligned per channel
-   by an affine least-squares fit to the clean raw, then processed to sRGB at a fixed exposure
-   (the clean view's 97th percentile at 0.9) and compared in 8-bit PSNR.
+1. **Scene.** Clean linear sRGB views of a posed scene (any layout of
+   :mod:`rawfield.capture.datasets`; ``beer``, a real phone capture, by default, lego as the
+   synthetic control) at twice the training size, unprocessed to camera raw (the default camera's
+   colour matrix and white balance) so the brightest value reaches 0.9 of white at 1/7 s.
+2. **Dark captures.** Fixed ISO; the light is the scene's × shutter / (1/7 s), so 1/240 s is 34×
+   darker and never reaches white. Each frame: exact Poisson photo-electrons + Gaussian read noise,
+   the black offset, 14-bit quantisation, clipped at 0 and white counts only (:class:`DarkSensor`),
+   then black-subtracted (negative values kept) and normalised; each frame records its exposure
+   ``shutter / (1/7 s)`` as its camera gain, so the model's exposure scaling brightens the render,
+   not the data. The raw methods train on the 2×2 Bayer-binned mosaics (rays through each channel's
+   site), LDR NeRF on the same captures demosaiced (Menon) at the capture size, box-downsampled 2×,
+   brightened by the same exposure and processed to 8-bit sRGB. Column ∞ is noise-free.
+3. **Sensor = a calibration.** The photo-electrons at white are set by bisection so the noisy input
+   at 1/7 s scores the paper's 23.33 dB under step 4's protocol (read noise 3 e⁻); every other column
+   follows from the physics.
+4. **Scoring, the same for every row, the noisy input included** (multinerf's protocol): in raw
+   space, a per-channel affine fit of the estimate on the ground truth, inverted
+   (``(est − b) / a``: noise is not shrunk toward the answer, unlike a regression of the truth on
+   the estimate), then the same white balance + colour matrix, exposure with the clean view's 97th
+   percentile at 0.9, clip, sRGB, 8 bits; PSNR and SSIM after a border crop. The noisy input is a
+   held-out view's capture developed like LDR NeRF's input.
+5. **Methods**, equal fixed step budgets with the learning rate decaying to its end value: LDR NeRF
+   (L2 on the 8-bit images), RawNeRF (its weighted L2), and the noise-aware NLL with noise
+   **estimated from the training frames** (:func:`rawfield.calibration.noise.fit_frames`), never
+   taken from the simulator. Mean ± std over seeds (noise and training seed).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from rawfield.bench.data import scene_views
+from rawfield.bench.data import SHARED_DATA, scene_views
 from rawfield.bench.report import Section, Table, plot_lines
-from rawfield.metrics import psnr, quantise_srgb8
 
-SHUTTERS = [("∞", None), ("1/7", 0), ("1/15", 1), ("1/30", 2), ("1/60", 3), ("1/120", 4), ("1/240", 5)]
+T_REF = 1 / 7
+SHUTTERS = [("∞", None), ("1/7", 1 / 7), ("1/15", 1 / 15), ("1/30", 1 / 30), ("1/60", 1 / 60), ("1/120", 1 / 120),
+            ("1/240", 1 / 240)]
 PAPER = {"noisy input": [None, 23.33, None, None, None, None, 7.18],
          "LDR NeRF": [33.16, 31.25, None, None, None, None, 14.87],
          "RawNeRF": [32.15, 32.11, None, None, None, None, 27.73]}
+METHODS = ("noisy input", "LDR NeRF", "RawNeRF", "ours (noise-aware NLL)")
+BEER = SHARED_DATA / "multiview" / "beer"
+LEGO = SHARED_DATA / "multiview" / "lego"
 
 
 class RawSpace:
@@ -46,7 +62,6 @@ class RawSpace:
 
         m = working_to_camera_matrix(DEFAULT_XYZ_TO_CAMERA, "srgb")
         m = m * (peak / (m @ np.ones(3)).max())  # sRGB white → raw with its largest channel at ``peak``
-        self.neutral = m @ np.ones(3)
         self.to_raw = torch.as_tensor(m, dtype=torch.float32)  # linear sRGB → camera raw
         self.to_srgb = torch.linalg.inv(self.to_raw)
 
@@ -59,131 +74,285 @@ class RawSpace:
         return torch.einsum("ij,j...->i...", self.to_srgb, x)
 
 
-def _q8(lin: torch.Tensor, gain: float) -> torch.Tensor:
-    return quantise_srgb8(lin * gain)
+@dataclass
+class DarkSensor:
+    """A sensor at one ISO: ``electrons`` photo-electrons at the white level, read noise
+    ``read_e`` electrons σ, black offset and white level in 14-bit counts."""
+
+    electrons: float
+    read_e: float = 3.0
+    black: int = 1024
+    white: int = 16383
+
+    def capture(self, signal: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """Normalised clean signal (0 = black, 1 = white; any shape) → the normalised capture:
+        ``(round(black + (Poisson(s·N)/N + read)·(white − black)).clip(0, white) − black) / (white − black)``.
+        Negative values after black subtraction are kept; only white and 0 counts clip."""
+        n = float(self.electrons)
+        e = torch.poisson(signal.clamp_min(0).double() * n, generator=generator)
+        v = e / n + torch.randn(signal.shape, generator=generator, dtype=torch.float64) * (self.read_e / n)
+        span = self.white - self.black
+        counts = torch.round(self.black + v * span).clamp(0, self.white)
+        return ((counts - self.black) / span).float()
 
 
-def _affine(pred: torch.Tensor, clean: torch.Tensor) -> torch.Tensor:
-    """Per-channel least-squares ``a·pred + b`` matching ``clean`` (``(3, H, W)``)."""
-    p, c = pred.reshape(3, -1).double(), clean.reshape(3, -1).double()
-    out = torch.empty_like(p)
+def align_affine(est: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """multinerf's direction: per channel fit ``est ≈ a·gt + b`` (least squares over the pixels of
+    ``(3, H, W)``) and return ``(est − b) / a``: the estimate's gain and offset removed, its noise
+    kept (a regression of ``gt`` on ``est`` would shrink pure noise toward the mean of ``gt``)."""
+    e, g = est.reshape(3, -1).double(), gt.reshape(3, -1).double()
+    out = torch.empty_like(e)
     for k in range(3):
-        a = torch.stack([p[k], torch.ones_like(p[k])], 1)
-        sol = torch.linalg.lstsq(a, c[k][:, None]).solution
-        out[k] = (a @ sol)[:, 0]
-    return out.reshape(pred.shape).float()
+        gc, ec = g[k] - g[k].mean(), e[k] - e[k].mean()
+        a = float((gc * ec).sum() / (gc * gc).sum().clamp_min(1e-20))
+        a = a if abs(a) > 1e-8 else 1e-8
+        out[k] = (e[k] - (e[k].mean() - a * g[k].mean())) / a
+    return out.reshape(est.shape).float()
 
 
-def _demosaic_rgb(mosaic: torch.Tensor, cfa: str = "RGGB") -> torch.Tensor:
-    from rawfield.isp.demosaic import demosaic
+class Scorer:
+    """Step 4 of the module doc for one held-out view: ``score(est_raw) -> (psnr, ssim)``."""
 
-    return demosaic(mosaic, cfa, "bilinear")
+    def __init__(self, space: RawSpace, clean_raw: torch.Tensor, crop: int) -> None:
+        from rawfield.metrics import quantise_srgb8
+
+        self.space, self.clean, self.crop = space, clean_raw, crop
+        lin = space.raw_to_srgb(clean_raw)
+        self.gain = 0.9 / max(float(torch.quantile(lin.reshape(-1), 0.97)), 1e-6)
+        self.q8 = lambda x: quantise_srgb8(self.space.raw_to_srgb(x) * self.gain)
+        self.ref = self._crop(self.q8(clean_raw))
+
+    def _crop(self, x: torch.Tensor) -> torch.Tensor:
+        c = self.crop
+        return x[:, c:-c, c:-c] if c else x
+
+    def score(self, est_raw: torch.Tensor) -> tuple[float, float]:
+        from rawfield.metrics import psnr, ssim
+
+        img = self._crop(self.q8(align_affine(est_raw, self.clean)))
+        return psnr(img, self.ref), ssim(img, self.ref)
+
+
+def _develop(mosaic2x: torch.Tensor) -> torch.Tensor:
+    """A capture ``(1, 2H, 2W)`` RGGB → camera RGB ``(3, H, W)``: Menon demosaic at the capture
+    size, box-downsampled 2× (LDR NeRF's input and the noisy-input row)."""
+    from rawfield.isp.demosaic import menon2007
+
+    return torch.nn.functional.avg_pool2d(menon2007(mosaic2x, "RGGB")[None], 2)[0]
+
+
+def _scene(scene: Path | None, size: int, n_train: int, n_test: int) -> dict:
+    """Cameras at the training size, clean raw at 2× (training) and 1× (held out); ``scene`` None:
+    the built-in tabletop."""
+    from rawfield.isp.cfa import mosaic
+
+    cams2, imgs2, tcams2, timgs2, aabb, name, bg = scene_views(2 * size, n_train, n_test, scene,
+                                                               builtin=scene is None)
+    h4, w4 = (imgs2[0].shape[-2] // 4) * 4, (imgs2[0].shape[-1] // 4) * 4  # binnable, even at 1×
+
+    def crop(x: torch.Tensor) -> torch.Tensor:
+        return x[:, :h4, :w4]
+
+    peak = max(float(torch.stack([crop(x).reshape(3, -1).max(1).values for x in imgs2]).max()), 1e-6)
+    space = RawSpace(0.9 / peak)  # the brightest scene value at 0.9 of white at 1/7 s
+
+    def cam1(c):
+        c = replace(c, width=w4, height=h4)
+        return replace(c.scaled(0.5), cfa=None)
+
+    clean2 = [space.srgb_to_raw(crop(x)) for x in imgs2]
+    test2 = [space.srgb_to_raw(crop(x)) for x in timgs2]
+    return {"name": name, "space": space, "aabb": aabb, "bg": bg, "cams": [cam1(c) for c in cams2],
+            "tcams": [cam1(c) for c in tcams2], "train_mosaics2": [mosaic(x, "RGGB") for x in clean2],
+            "test_mosaics2": [mosaic(x, "RGGB") for x in test2],
+            "test_clean": [torch.nn.functional.avg_pool2d(x[None], 2)[0] for x in test2], "size": (w4 // 2, h4 // 2)}
+
+
+def _calibrate(sc: dict, crop: int, target_db: float) -> DarkSensor:
+    """Bisect the photo-electrons at white so the noisy input at 1/7 s scores ``target_db``."""
+    scorers = [Scorer(sc["space"], c, crop) for c in sc["test_clean"]]
+
+    def db(electrons: float) -> float:
+        g = torch.Generator().manual_seed(99)
+        s = DarkSensor(electrons)
+        return float(np.mean([sco.score(_develop(s.capture(m, g)))[0]
+                              for m, sco in zip(sc["test_mosaics2"], scorers, strict=True)]))
+
+    lo, hi = math.log(1.0), math.log(1e6)
+    for _ in range(16):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if db(math.exp(mid)) > target_db else (mid, hi)
+    return DarkSensor(math.exp(0.5 * (lo + hi)))
+
+
+def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps: int, crop: int) -> dict:
+    """One column and seed: every method trained and scored; returns ``{method: (psnr, ssim)}``,
+    seconds per method and the NLL's estimated noise."""
+    from rawfield.calibration.noise import fit_frames
+    from rawfield.capture.burst import bin2x2
+    from rawfield.isp.encode import decode
+    from rawfield.metrics import quantise_srgb8
+    from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
+
+    space, scale = sc["space"], (1.0 if shutter is None else shutter / T_REF)
+    g = torch.Generator().manual_seed(10_000 * seed + int(round(1e4 * scale)))  # its own noise per column and seed
+
+    def capture(m2: torch.Tensor) -> torch.Tensor:
+        return m2 * scale if shutter is None else sensor.capture(m2 * scale, g)
+
+    caps = [capture(m) for m in sc["train_mosaics2"]]
+    scorers = [Scorer(space, c, crop) for c in sc["test_clean"]]
+    out: dict = {"noisy input": float("inf") if shutter is None else tuple(
+        float(v) for v in np.mean([s.score(_develop(capture(m)) / scale)
+                                   for m, s in zip(sc["test_mosaics2"], scorers, strict=True)], 0))}
+    bayer = [replace(c, cfa="RGGB", binning=2, gain=scale) for c in sc["cams"]]
+    mosaics = [bin2x2(c, "RGGB") for c in caps]
+    ldr_gain = float(np.median([s.gain for s in scorers]))
+    ldr = [quantise_srgb8(space.raw_to_srgb(_develop(c) / scale) * ldr_gain) for c in caps]
+    from rawfield.isp.noise import NoiseModel
+
+    fit = fit_frames([m[0].numpy() for m in mosaics], "RGGB", n_bins=8, min_blocks=4,
+                     block=2 if max(sc["size"]) < 96 else 4).model()
+    q = 1.0 / (sensor.white - sensor.black) / 2  # binned 14-bit quantisation: variance floor (step/2)² / 12·4
+    est = NoiseModel(shot=fit.shot, read=[max(r, q * q / 12) for r in fit.read])
+    raw_bg = tuple(space.srgb_to_raw(torch.full((3,), float(sc["bg"]))).tolist())
+    base = get_preset("fast").replace(steps=steps, seed=seed, background=raw_bg)
+    runs = {"LDR NeRF": (base.replace(loss="l2", background=min(sc["bg"] * ldr_gain, 1.0)), sc["cams"], ldr, None),
+            "RawNeRF": (base.replace(loss="rawnerf"), bayer, mosaics, None),
+            "ours (noise-aware NLL)": (base.replace(loss="nll"), bayer, mosaics, est)}
+    seconds = {}
+    for method, (cfg, cams, ims, noise) in runs.items():
+        t0 = time.perf_counter()
+        tr = Trainer(cfg, RayBatchSource.from_frames(cams, ims), sc["aabb"], noise=noise)
+        tr.train(progress=False)
+        scores = []
+        for cam, s in zip(sc["tcams"], scorers, strict=True):
+            pred = render_view(tr.model, cam)["rgb"]
+            if method == "LDR NeRF":  # 8-bit sRGB prediction → linear → raw at the reference exposure
+                pred = space.srgb_to_raw(decode(pred.clamp(0, 1), "srgb") / ldr_gain)
+            scores.append(s.score(pred))
+        out[method] = tuple(float(v) for v in np.mean(scores, 0))
+        seconds[method] = time.perf_counter() - t0
+    return {"scores": out, "seconds": seconds, "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
+
+
+def _fmt(vals: list[float]) -> str:
+    vals = [v for v in vals if math.isfinite(v)]
+    if not vals:
+        return "—"
+    return f"{np.mean(vals):.2f} ± {np.std(vals):.2f}" if len(vals) > 1 else f"{vals[0]:.2f}"
+
+
+def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: int, seeds: int,
+              shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None) -> dict:
+    """The experiment on one scene: ``{"name", "sensor", "columns", "rows": {method: [[psnr per seed]
+    per column]}, "ssim", "seconds", "noise"}``."""
+    sc = _scene(scene, size, *views)
+    crop = max(2, min(sc["size"]) // 32)
+    sensor = _calibrate(sc, crop, target_db)
+    rows = {m: [] for m in METHODS}
+    ssims = {m: [] for m in METHODS}
+    secs: list[float] = []
+    noise = []
+    for label, shutter in shutters:
+        cells = []
+        for seed in range(seeds):
+            cells.append(_cell(sc, sensor, shutter, seed, steps, crop))
+            if log:
+                log(f"shutter {sc['name']} {label} seed {seed}: " + ", ".join(
+                    f"{m} {v if isinstance(v, float) else v[0]:.2f}" for m, v in cells[-1]["scores"].items()))
+        for m in METHODS:
+            vals = [c["scores"][m] for c in cells]
+            rows[m].append([v if isinstance(v, float) else v[0] for v in vals])
+            ssims[m].append([v if isinstance(v, float) else v[1] for v in vals])
+        secs += [s for c in cells for s in c["seconds"].values()]
+        noise.append(cells[0]["noise_estimate"])
+    truth = {"shot": 1 / sensor.electrons, "read": (sensor.read_e / sensor.electrons) ** 2}
+    return {"name": sc["name"], "size": list(sc["size"]), "train_views": len(sc["cams"]),
+            "test_views": len(sc["tcams"]), "crop": crop, "columns": [lbl for lbl, _ in shutters],
+            "sensor": {"electrons_at_white": sensor.electrons, "read_e": sensor.read_e, **truth},
+            "rows": rows, "ssim": ssims, "seconds_per_cell": float(np.mean(secs)), "steps": steps, "seeds": seeds,
+            "noise_estimates": noise}
+
+
+def _targets(res: dict) -> list[str]:
+    """The issue's targets on the main scene, each stated hit or missed."""
+    cols, rows = res["columns"], res["rows"]
+
+    def mean(m: str, c: str) -> float:
+        return float(np.mean(rows[m][cols.index(c)]))
+
+    notes = []
+    if "1/240" in cols:
+        for m in ("RawNeRF", "ours (noise-aware NLL)"):
+            d = mean(m, "1/240") - mean("noisy input", "1/240")
+            notes.append(f"target {m} ≥ noisy input + 10 dB at 1/240 (paper +20.5): {d:+.2f} dB — "
+                         + ("hit" if d >= 10 else "missed"))
+    for c in [c for c in ("1/60", "1/120", "1/240") if c in cols]:
+        for m in ("RawNeRF", "ours (noise-aware NLL)"):
+            d = mean(m, c) - mean("LDR NeRF", c)
+            notes.append(f"target {m} ≥ LDR NeRF + 3 dB at {c}: {d:+.2f} dB — " + ("hit" if d >= 3 else "missed"))
+    if "∞" in cols:
+        for m in ("RawNeRF", "ours (noise-aware NLL)"):
+            d = mean(m, "∞") - mean("LDR NeRF", "∞")
+            notes.append(f"target {m} within 1 dB of LDR NeRF at ∞: {d:+.2f} dB — " + ("hit" if d >= -1 else "missed"))
+    return notes
 
 
 def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: int | None = None,
-                    seconds: float | None = None, views: tuple[int, int] | None = None,
-                    target_db: float = 23.33) -> Section:
-    """The experiment of the module doc. ``size`` (longer side, px), ``seconds`` (training per
-    cell) and ``views`` (training, held-out) default to tiny values in quick mode."""
-    from rawfield.isp.cfa import mosaic
-    from rawfield.isp.noise import NoiseModel
-    from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
-
-    size = size or (16 if quick else 48)
-    seconds = seconds or (0.8 if quick else 30.0)
-    n_train, n_test = views or ((10, 1) if quick else (40, 4))
-    cams, imgs, tcams, timgs, aabb, name, bg = scene_views(size, n_train, n_test, scene)
-    peak = max(float(torch.stack([x.reshape(3, -1).max(1).values for x in imgs]).max()), 1e-6)
-    space = RawSpace(0.9 / peak)  # the brightest scene value reaches 90% of the white level: no clipping
-    raw_train = [space.srgb_to_raw(x) for x in imgs]  # clean raw (3, H, W)
-    raw_test = [space.srgb_to_raw(x) for x in timgs]
-    gain = 0.9 / max(float(torch.quantile(torch.cat([t.reshape(-1) for t in timgs]), 0.97)), 1e-6)
-    clean8 = [_q8(t, gain) for t in timgs]
-    gen = torch.Generator().manual_seed(0)
-
-    def capture(raw_rgb: torch.Tensor, noise: NoiseModel | None) -> torch.Tensor:
-        m = mosaic(raw_rgb, "RGGB")
-        return m if noise is None else noise.sample(m, "RGGB", generator=gen, exact_poisson=False)
-
-    def noisy_input_psnr(noise: NoiseModel) -> float:
-        """The noise alone: all three raw channels captured (no mosaic, so no demosaic error at
-        these tiny sizes), processed like the renders."""
-        g = torch.Generator().manual_seed(1)
-        vals = []
-        for r, c8 in zip(raw_test, clean8, strict=True):
-            noisy = noise.sample(r, None, generator=g, exact_poisson=False)
-            vals.append(psnr(_q8(space.raw_to_srgb(noisy), gain), c8))
-        return float(np.mean(vals))
-
-    # sensor: read = 0.05·shot (a mid-ISO phone sensor ratio), scaled by bisection to the target at 1/7 s
-    lo, hi = math.log(1e-7), math.log(1.0)
-    for _ in range(18):
-        mid = 0.5 * (lo + hi)
-        if noisy_input_psnr(NoiseModel(shot=[math.exp(mid)] * 3, read=[0.05 * math.exp(mid)] * 3)) > target_db:
-            lo = mid
-        else:
-            hi = mid
-    shot = math.exp(0.5 * (lo + hi))
-    sensor = NoiseModel(shot=[shot] * 3, read=[0.05 * shot] * 3)
-
-    rows: dict[str, list] = {"noisy input": [], "LDR NeRF": [], "RawNeRF": [], "ours (noise-aware NLL)": []}
-    raw_bg = tuple(space.srgb_to_raw(torch.full((3,), float(bg))).tolist())  # the background's raw colour
-    base = get_preset("fast").replace(steps=10**6, background=raw_bg)
+                    steps: int | None = None, views: tuple[int, int] | None = None, seeds: int | None = None,
+                    target_db: float = 23.33, log=None) -> Section:
+    """The experiment of the module doc: on ``scene`` (else beer, with lego as the synthetic
+    control; the built-in tabletop without shared data). Quick mode: the built-in tabletop (unless
+    ``scene``) at 64 px, 3 columns, 1 seed."""
+    size = size or (64 if quick else 160)
+    steps = steps or (300 if quick else 1000)
+    seeds = seeds or (1 if quick else 3)
+    n_train, n_test = views or ((10, 2) if quick else (40, 5))
+    shutters = [SHUTTERS[0], SHUTTERS[1], SHUTTERS[-1]] if quick else SHUTTERS
+    if scene is not None:
+        scenes = [(scene, shutters)]
+    elif quick:
+        scenes = [(None, shutters)]
+    elif BEER.is_dir():
+        scenes = [(BEER, shutters)] + ([] if quick or not LEGO.is_dir() else
+                                       [(LEGO, [SHUTTERS[0], SHUTTERS[1], SHUTTERS[-1]])])
+    else:
+        scenes = [(None, shutters)]
     t_all = time.perf_counter()
-    for _, k in SHUTTERS:
-        noise = None if k is None else sensor.scaled(2.0**k)
-        rows["noisy input"].append(noisy_input_psnr(noise) if noise is not None else float("inf"))
-        mosaics = [capture(r, noise) for r in raw_train]
-        bayer = [_bayer_cam(c) for c in cams]
-        ldr_imgs = [_q8(space.raw_to_srgb(_demosaic_rgb(m)), 1.0) for m in mosaics]
-        runs = {"LDR NeRF": (base.replace(loss="l2", background=bg), [_lin_cam(c) for c in cams], ldr_imgs, None),
-                "RawNeRF": (base.replace(loss="rawnerf"), bayer, mosaics, None),
-                "ours (noise-aware NLL)": (base.replace(loss="nll"), bayer, mosaics,
-                                           noise or NoiseModel(shot=[1e-6] * 3, read=[1e-8] * 3))}
-        for method, (cfg, cc, ims, nm) in runs.items():
-            tr = Trainer(cfg, RayBatchSource.from_frames(cc, ims), aabb, noise=nm)
-            tr.train(seconds=seconds, progress=False)
-            scores = []
-            for cam, r, c8 in zip(tcams, raw_test, clean8, strict=True):
-                pred = render_view(tr.model, _lin_cam(cam))["rgb"]
-                if method == "LDR NeRF":  # sRGB prediction → linear → raw
-                    from rawfield.isp.encode import decode
-
-                    pred = space.srgb_to_raw(decode(pred.clamp(0, 1), "srgb"))
-                aligned = _affine(pred, r)
-                scores.append(psnr(_q8(space.raw_to_srgb(aligned), gain), c8))
-            rows[method].append(float(np.mean(scores)))
-    elapsed = time.perf_counter() - t_all
-    sec = Section("shutter", f"RawNeRF shutter-speed experiment on {name} at {size} px")
-    header = ["method"] + [lbl for lbl, _ in SHUTTERS]
-    table = [[m] + [("—" if math.isinf(v) else round(v, 2)) for v in vals] for m, vals in rows.items()]
-    table += [[f"paper: {m}"] + ["" if v is None else v for v in vals] for m, vals in PAPER.items()]
-    sec.tables.append(Table(f"Held-out PSNR (dB; {len(tcams)} views) after {seconds:g} s of training per cell, "
-                            f"{len(cams)} training views; sensor shot {shot:.3g}, read {0.05 * shot:.3g} at 1/7 s",
-                            header, table))
-    xs = [2**k for _, k in SHUTTERS if k is not None]
+    results = [run_scene(s, size=size, views=(n_train, n_test), steps=steps, seeds=seeds, shutters=cols,
+                         target_db=target_db, log=log) for s, cols in scenes]
+    main = results[0]
+    sec = Section("shutter", f"RawNeRF shutter-speed experiment on {main['name']}"
+                  + (f" (control: {', '.join(r['name'] for r in results[1:])})" if len(results) > 1 else ""))
+    for r in results:
+        header = ["method"] + r["columns"]
+        caption = (f"{r['name']}: held-out PSNR (dB, mean ± std over {r['seeds']} seeds; {r['test_views']} views "
+                   f"at {r['size'][0]}x{r['size'][1]}, border crop {r['crop']} px) after {r['steps']} steps per cell "
+                   f"({r['seconds_per_cell']:.0f} s a cell), {r['train_views']} training views; sensor (a calibration "
+                   f"to 23.33 dB at 1/7 s): {r['sensor']['electrons_at_white']:.0f} e⁻ at white, read 3 e⁻")
+        table = [[m] + [_fmt(v) for v in vals] for m, vals in r["rows"].items()]
+        if r is main:
+            table += [[f"paper: {m}"] + ["" if v is None else v for v in vals] for m, vals in PAPER.items()]
+        sec.tables.append(Table(caption, header, table))
+        sec.tables.append(Table(f"{r['name']}: held-out SSIM (mean over seeds)", header,
+                                [[m] + [("—" if not any(map(math.isfinite, v)) else round(float(np.mean(v)), 3))
+                                        for v in vals] for m, vals in r["ssim"].items()]))
+    xs = [T_REF / t for lbl, t in SHUTTERS if lbl in main["columns"] and t is not None]
     sec.plots.append(plot_lines(out / "shutter_psnr.png",
-                                {m: (xs, v[1:]) for m, v in rows.items()},
-                                title="PSNR against shutter speed (light ÷ 2 per step)",
+                                {m: (xs, [float(np.mean(v)) for v in vals[1:]]) for m, vals in main["rows"].items()},
+                                title=f"PSNR against shutter speed on {main['name']}",
                                 xlabel="light reduction vs 1/7 s (×)", ylabel="PSNR (dB)", logx=True))
     sec.notes += [
-        "postprocessing for every method: prediction → raw space, per-channel affine alignment to the clean raw, "
-        "white balance + colour matrix to linear sRGB, exposure so the clean 97th percentile maps to 0.9, clip, "
-        "sRGB, 8-bit",
-        f"{3 * len(SHUTTERS)} trainings in {elapsed:.0f} s; each column re-samples the noise with the same seed",
+        "every row scored the same way: raw-space per-channel affine fit of the estimate on the ground truth, "
+        "inverted (multinerf), then white balance + colour matrix, exposure with the clean 97th percentile at 0.9, "
+        "clip, sRGB, 8 bits; the noisy input is a held-out capture developed like LDR NeRF's input",
+        "dark captures: exact Poisson + read noise + black offset + 14-bit quantisation, clipped only at 0 and "
+        "white counts; each frame's exposure is its camera gain (the render is brightened, not the data)",
+        "the NLL's noise is estimated from the training frames (calibration.noise.fit_frames), not the simulator's",
+        f"{sum(len(r['columns']) * r['seeds'] * 3 for r in results)} trainings in {time.perf_counter() - t_all:.0f} s",
+        *_targets(main),
     ]
-    sec.data = {"rows": rows, "paper": PAPER, "shot": shot, "read": 0.05 * shot, "seconds": seconds, "size": size,
-                "scene": name}
+    sec.data = {"scenes": results, "rows": {m: [float(np.mean(v)) for v in vals] for m, vals in main["rows"].items()},
+                "paper": PAPER, "size": size, "steps": steps, "seeds": seeds, "scene": main["name"]}
     return sec
-
-
-def _bayer_cam(cam):
-    from dataclasses import replace
-
-    return replace(cam, cfa="RGGB")
-
-
-def _lin_cam(cam):
-    from dataclasses import replace
-
-    return replace(cam, cfa=None)

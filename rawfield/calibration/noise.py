@@ -269,7 +269,7 @@ def fit_frames(frames: list[np.ndarray], cfa: str, *, n_bins: int = 16, max_leve
         idx = np.clip(np.searchsorted(edges, m, side="right") - 1, 0, len(edges) - 2)
         rows = [(float(m[idx == k].mean()), float(np.quantile(v[idx == k], quantile) / ratio), int((idx == k).sum()))
                 for k in range(len(edges) - 1) if (idx == k).sum() >= min_blocks]
-        if len(rows) < 3 or rows[-1][0] - rows[0][0] < 0.02:
+        if len(rows) < 3 or rows[-1][0] <= rows[0][0]:
             raise CalibrationError(f"channel {name}: the frames do not span enough levels to fit the noise",
                                    hint="give a calibration profile (--profile) or frames with a DNG NoiseProfile")
         bm, bv, bc = (np.array(x, dtype=np.float64) for x in zip(*rows, strict=True))

@@ -21,14 +21,16 @@ def bench_cli(
                                                "LLFF): radiance, shutter.")] = None,
     merge: Annotated[bool, typer.Option(help="Keep the other sections of an existing report in -o.")] = False,
     size: Annotated[int | None, typer.Option(help="shutter: image size (longer side, px).")] = None,
-    seconds: Annotated[float | None, typer.Option(help="shutter: training seconds per cell.")] = None,
+    steps: Annotated[int | None, typer.Option(help="shutter: training steps per cell (the same for every method).")]
+    = None,
+    seeds: Annotated[int | None, typer.Option(help="shutter: seeds per cell (noise and training).")] = None,
     views: Annotated[str | None, typer.Option(help="shutter: TRAIN,TEST view counts (e.g. 40,4).")] = None,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
     from rawfield.errors import InvalidInputError
 
-    shutter: dict = {"size": size, "seconds": seconds}
+    shutter: dict = {"size": size, "steps": steps, "seeds": seeds}
     if views is not None:
         parts = views.split(",")
         if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):
