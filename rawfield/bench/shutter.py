@@ -77,12 +77,19 @@ class RawSpace:
 @dataclass
 class DarkSensor:
     """A sensor at one ISO: ``electrons`` photo-electrons at the white level, read noise
-    ``read_e`` electrons σ, black offset and white level in 14-bit counts."""
+    ``read_e`` electrons σ, white level in 14-bit counts and a black offset of at least 1024 counts
+    and 6 read-noise σ (as a camera sets it, so counts floor at 0 with probability < 1e-9 and
+    only white clips)."""
 
     electrons: float
     read_e: float = 3.0
-    black: int = 1024
     white: int = 16383
+    black: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.black:  # σ_counts = read_e / electrons · (white − black): solve black = 6 σ_counts
+            r = 6.0 * self.read_e / self.electrons
+            self.black = max(1024, math.ceil(r * self.white / (1.0 + r)))
 
     def capture(self, signal: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
         """Normalised clean signal (0 = black, 1 = white; any shape) → the normalised capture:
