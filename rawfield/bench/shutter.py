@@ -22,7 +22,11 @@ camera makes dark captures and scored as the paper's code scores them.
    the estimate), then the same white balance + colour matrix, exposure with the clean view's 97th
    percentile at 0.9, clip, sRGB, 8 bits; PSNR and SSIM after a border crop. The noisy input is a
    held-out view's capture developed like LDR NeRF's input.
-5. **Methods**, equal fixed step budgets with the learning rate decaying to its end value: LDR NeRF
+5. **Burst merge row** (the photographer's alternative when the viewpoint need not change): as
+   many captures at the held-out pose as there are training views (the same total light), noise
+   fitted from that burst, HDR+ align-and-merge (:func:`rawfield.isp.merge.merge_burst`),
+   developed and scored like the noisy input.
+6. **Methods**, equal fixed step budgets with the learning rate decaying to its end value: LDR NeRF
    (L2 on the 8-bit images), RawNeRF (its weighted L2), and the noise-aware NLL with noise
    **estimated from the training frames** (:func:`rawfield.calibration.noise.fit_frames`), never
    taken from the simulator. Mean ± std over seeds (noise and training seed).
@@ -47,7 +51,7 @@ SHUTTERS = [("∞", None), ("1/7", 1 / 7), ("1/15", 1 / 15), ("1/30", 1 / 30), (
 PAPER = {"noisy input": [None, 23.33, None, None, None, None, 7.18],
          "LDR NeRF": [33.16, 31.25, None, None, None, None, 14.87],
          "RawNeRF": [32.15, 32.11, None, None, None, None, 27.73]}
-METHODS = ("noisy input", "LDR NeRF", "RawNeRF", "ours (noise-aware NLL)")
+METHODS = ("noisy input", "burst merge (HDR+)", "LDR NeRF", "RawNeRF", "ours (noise-aware NLL)")
 BEER = SHARED_DATA / "multiview" / "beer"
 LEGO = SHARED_DATA / "multiview" / "lego"
 
@@ -148,6 +152,23 @@ def _develop(mosaic2x: torch.Tensor) -> torch.Tensor:
     return torch.nn.functional.avg_pool2d(menon2007(mosaic2x, "RGGB")[None], 2)[0]
 
 
+def _merged(sensor: DarkSensor, mosaic2x: torch.Tensor, n: int, g: torch.Generator) -> torch.Tensor:
+    """The photographer's alternative: ``n`` captures at the held-out pose (as many as there are
+    training views: the same total light), noise fitted from the burst itself (photon transfer,
+    :func:`rawfield.calibration.noise.fit_burst`), HDR+ align-and-merge, developed like the noisy input."""
+    from rawfield.calibration.noise import fit_burst
+    from rawfield.isp.merge import merge_burst
+
+    burst = torch.stack([sensor.capture(mosaic2x, g)[0] for _ in range(n)])
+    low = -sensor.black / (sensor.white - sensor.black)
+    fit = fit_burst(burst.numpy(), "RGGB", clip=(low, 1.0), min_pixels=200, n_bins=16, min_span=0.0)
+    site = [max(fit.shot[c], 0.0) for c in "RGGB"], [max(fit.read[c], 1e-12) for c in "RGGB"]
+    merged, _ = merge_burst(burst, shot=torch.tensor(site[0]), read=torch.tensor(site[1]), reference=0)
+    m = torch.zeros_like(mosaic2x)
+    m[0, : merged.shape[0], : merged.shape[1]] = merged
+    return _develop(m)
+
+
 def _scene(scene: Path | None, size: int, n_train: int, n_test: int) -> dict:
     """Cameras at the training size, clean raw at 2× (training) and 1× (held out); ``scene`` None:
     the built-in tabletop."""
@@ -212,6 +233,10 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
     out: dict = {"noisy input": float("inf") if shutter is None else tuple(
         float(v) for v in np.mean([s.score(_develop(capture(m)) / scale)
                                    for m, s in zip(sc["test_mosaics2"], scorers, strict=True)], 0))}
+    small = min(sc["test_mosaics2"][0].shape[-2:]) < 64  # the merge's pyramid needs 64 px
+    out["burst merge (HDR+)"] = float("inf") if shutter is None else float("nan") if small else tuple(
+        float(v) for v in np.mean([s.score(_merged(sensor, m * scale, len(caps), g) / scale)
+                                   for m, s in zip(sc["test_mosaics2"], scorers, strict=True)], 0))
     bayer = [replace(c, cfa="RGGB", binning=2, gain=scale) for c in sc["cams"]]
     mosaics = [bin2x2(c, "RGGB") for c in caps]
     ldr_gain = float(np.median([s.gain for s in scorers]))

@@ -129,12 +129,13 @@ def _fit_binned(mean: np.ndarray, var: np.ndarray, chan: np.ndarray, n_bins: int
 
 
 def fit_burst(frames: np.ndarray, cfa: str, *, n_bins: int = 64, max_level: float = 0.95, iso: float | None = None,
-              min_pixels: int = 2000, clip: tuple | None = None) -> NoiseFit:
+              min_pixels: int = 2000, clip: tuple | None = None, min_span: float = 0.05) -> NoiseFit:
     """Fit shot/read noise from a burst ``(N, H, W)`` of normalised Bayer frames of a static scene.
 
     ``clip = (low, high)``: the normalised values of 0 counts (a scalar or an ``(H, W)`` map,
     ``-black / (white - black)``) and of the white level (1); censored pixels and levels are then
-    left out (module doc)."""
+    left out (module doc). ``min_span``: the least range of levels to fit a line through (lower it
+    for dark bursts, whose levels all sit near black)."""
     f = np.asarray(frames, dtype=np.float64)
     if f.ndim != 3 or f.shape[0] < 2:
         raise CalibrationError(f"need a burst of at least 2 frames (N, H, W), got shape {f.shape}",
@@ -158,7 +159,7 @@ def fit_burst(frames: np.ndarray, cfa: str, *, n_bins: int = 64, max_level: floa
         var = np.where(touched[None], np.nan, var)  # a censored sample: the pixel says nothing reliable
         low = np.broadcast_to(low, mean.shape).ravel()
     chans = np.broadcast_to(chan, mean.shape).ravel()
-    shot, read, bins = _fit_binned(mean.ravel(), var.ravel(), chans, n_bins, max_level, min_pixels,
+    shot, read, bins = _fit_binned(mean.ravel(), var.ravel(), chans, n_bins, max_level, min_pixels, min_span,
                                    low=low, high=high, key=key.ravel())
     return NoiseFit(shot, read, iso, f.shape[0], bins)
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -14,9 +15,30 @@ from rawfield.cli import app
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
+    """The quick suite, with a spy on what the shutter section's NLL is given as noise."""
+    import rawfield.calibration.noise as noise_mod
+    import rawfield.radiance as radiance
+
     out = tmp_path_factory.mktemp("bench")
-    res = CliRunner().invoke(app, ["bench", "--quick", "-o", str(out)])
+    fits, given = [], []
+    real_fit, real_trainer = noise_mod.fit_frames, radiance.Trainer
+
+    def spy_fit(*a, **k):
+        fits.append(real_fit(*a, **k))
+        return fits[-1]
+
+    class SpyTrainer(real_trainer):
+        def __init__(self, cfg, *a, noise=None, **k):
+            if cfg.loss == "nll":
+                given.append(noise)
+            super().__init__(cfg, *a, noise=noise, **k)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(noise_mod, "fit_frames", spy_fit)
+        mp.setattr(radiance, "Trainer", SpyTrainer)
+        res = CliRunner().invoke(app, ["bench", "--quick", "-o", str(out)])
     assert res.exit_code == 0, res.output
+    out.spy = {"fits": fits, "given": given}  # type: ignore[attr-defined]
     return out
 
 
@@ -46,11 +68,27 @@ def test_measured_relations_hold(report):
     assert ms["rawfield fused bilinear (numba)"] < ms["LibRaw AHD"]
     rows = doc["shutter"]["data"]["rows"]
     noisy = rows["noisy input"]
-    assert noisy[1] == pytest.approx(23.33, abs=0.3)  # the sensor is set to the paper's 1/7 s input PSNR
+    # the sensor is calibrated to the paper's 1/7 s input PSNR (on its own noise draw, hence the tolerance)
+    assert noisy[1] == pytest.approx(23.33, abs=0.5)
     assert all(a > b for a, b in zip(noisy[1:], noisy[2:], strict=False))  # less light, more noise
+    # at the darkest setting both raw methods beat their input under the same scoring
+    assert rows["RawNeRF"][-1] > noisy[-1] + 1 and rows["ours (noise-aware NLL)"][-1] > noisy[-1] + 1
     assert doc["fourier"]["data"]["rows"][0][0] == "none"
     shot_err = doc["calibration"]["data"]["noise"]["shot_err_pct"]
     assert max(shot_err) < 10
+
+
+def test_shutter_nll_gets_noise_estimated_from_its_frames_not_the_simulator(report):
+    """Every NLL training received a noise model whose shot term is the estimator's (one fit per
+    cell, run on the training frames), and none received the simulator's own 1 / electrons."""
+    spy = report.spy  # type: ignore[attr-defined]
+    doc = {s["name"]: s for s in json.loads((report / "bench.json").read_text())["sections"]}
+    truth = doc["shutter"]["data"]["scenes"][0]["sensor"]["shot"]
+    assert spy["given"] and len(spy["given"]) <= len(spy["fits"])
+    fitted = [tuple(max(v, 0.0) for v in f.shot.values()) for f in spy["fits"]]
+    for model in spy["given"]:
+        assert tuple(model.shot) in fitted
+        assert not np.allclose(model.shot, truth, rtol=1e-6)
 
 
 def test_unknown_section_is_a_clear_error(tmp_path):
@@ -60,11 +98,12 @@ def test_unknown_section_is_a_clear_error(tmp_path):
 
 def test_shutter_experiment_on_any_scene_with_its_parameters(shared, tmp_path):
     lego = shared("multiview", "lego")
-    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "12", "--seconds", "0.2",
-                                   "--views", "6,1", "-o", str(tmp_path)])
+    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "16", "--steps", "20",
+                                   "--seeds", "2", "--views", "6,1", "-o", str(tmp_path)])
     assert res.exit_code == 0, res.output
     sec = json.loads((tmp_path / "bench.json").read_text())["sections"][0]
-    assert sec["name"] == "shutter" and sec["data"]["scene"] == "lego" and sec["data"]["size"] == 12
-    assert sec["data"]["seconds"] == 0.2 and "6 training views" in sec["tables"][0]["caption"]
+    assert sec["name"] == "shutter" and sec["data"]["scene"] == "lego" and sec["data"]["size"] == 16
+    assert sec["data"]["steps"] == 20 and "6 training views" in sec["tables"][0]["caption"]
+    assert all(len(seeds) == 2 for seeds in sec["data"]["scenes"][0]["rows"]["RawNeRF"])  # 2 seeds per cell
     res = CliRunner().invoke(app, ["bench", "shutter", "--views", "6", "-o", str(tmp_path)])
     assert res.exit_code == 1 and "TRAIN,TEST" in res.output
