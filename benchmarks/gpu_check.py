@@ -20,6 +20,7 @@ def main() -> None:
     ap.add_argument("--device", default="cuda")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--size", type=int, default=100)
+    ap.add_argument("--precision", default="fp32", help="fp32, bf16, fp16 or auto (RadianceConfig.precision)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     args = ap.parse_args()
     from rawfield.bench.data import scene_views
@@ -29,7 +30,7 @@ def main() -> None:
 
     dev = resolve_device(args.device)
     cams, imgs, tcams, timgs, aabb, name, bg = scene_views(args.size, 90, 10)
-    cfg = get_preset("fast").replace(loss="l2", background=bg, steps=args.steps)
+    cfg = get_preset("fast").replace(loss="l2", background=bg, steps=args.steps, precision=args.precision)
     tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb, device=dev)
     if dev.type == "cuda":
         torch.cuda.synchronize()
@@ -44,13 +45,15 @@ def main() -> None:
     psnr = float(np.mean([srgb8_psnr(r, im) for r, im in zip(renders, timgs, strict=True)]))
     res = {"date": time.strftime("%Y-%m-%d %H:%M"), "device": str(dev),
            "device_name": torch.cuda.get_device_name(dev) if dev.type == "cuda" else "cpu", "scene": name,
-           "size": args.size, "steps": tr.step, "train_s": train_s, "steps_per_s": tr.step / train_s,
+           "size": args.size, "precision": args.precision, "amp_dtype": str(tr.amp),
+           "steps": tr.step, "train_s": train_s, "steps_per_s": tr.step / train_s,
            "heldout_psnr_db": psnr, "heldout_views": len(tcams), "render_s_per_view": render_s,
            "torch": torch.__version__}
     lines = [f"# device check ({res['date']}, {res['device_name']}, torch {torch.__version__})", "",
              "| what | value |", "|---|---|"] + [f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |"
                                                 for k, v in res.items()]
-    write_results(args.out, f"gpu_check_{dev.type}", res, lines)
+    suffix = "" if args.precision == "fp32" else f"_{args.precision}"
+    write_results(args.out, f"gpu_check_{dev.type}{suffix}", res, lines)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The GPU check, one short script (under 10 minutes on one GPU): the device-generic tests on the device,
-# one fast-preset training on lego with its held-out PSNR and steps/s, and one render; the log goes to
+# one fast-preset training on lego (fp32, then --precision auto: bf16 on CUDA) with its held-out PSNR and
+# steps/s, and one render; the log goes to
 # benchmarks/results/gpu_check_<device>.log (+ .json/.md).
 #   bash benchmarks/gpu_check.sh                # on a CUDA machine
 #   bash benchmarks/gpu_check.sh --device cpu   # the dry run on any machine (a short training)
@@ -18,4 +19,5 @@ mkdir -p benchmarks/results
   $PY -c "import torch; print('torch', torch.__version__, 'cuda', torch.cuda.is_available(), torch.cuda.device_count())"
   RAWFIELD_TEST_DEVICE=$DEVICE $PY -m pytest -q -p no:cacheprovider tests/radiance tests/stability/test_radiance_stability.py
   (cd benchmarks && ../$PY gpu_check.py --device "$DEVICE" --steps $STEPS)
+  (cd benchmarks && ../$PY gpu_check.py --device "$DEVICE" --steps $STEPS --precision auto)  # bf16 where it pays
 } 2>&1 | tee "$LOG"

@@ -59,6 +59,9 @@ def train_cli(
     profile: Annotated[Path | None, typer.Option(help="Calibration profile with the camera's noise (nll).")] = None,
     layout: Annotated[str | None, typer.Option(help="Force a scene layout: rawnerf, transforms, colmap, llff, "
                                                "raws (default: detected in that order).")] = None,
+    precision: Annotated[str | None, typer.Option(help="Autocast of the field: fp32, bf16, fp16, or auto (bf16 "
+                                                  "on CUDA where supported, fp32 on CPU). Default: the preset's.")]
+    = None,
     binning: Binning = 1,
     poses_from: Annotated[Path | None, typer.Option("--poses", help="Import poses (COLMAP model, transforms.json, "
                                                     "poses_bounds.npy) instead of estimating.")] = None,
@@ -81,7 +84,7 @@ def train_cli(
     if nproc > 1 and "WORLD_SIZE" not in os.environ:
         raise typer.Exit(relaunch_under_torchrun(nproc, sys.argv[1:]))
 
-    settings = {"loss": loss} if loss else None
+    settings = {k: v for k, v in (("loss", loss), ("precision", precision)) if v} or None
     rank0 = os.environ.get("RANK", "0") == "0"
     summary = train(folder, run, preset=preset, steps=steps, resume=resume, binning=binning, poses_from=poses_from,
                     max_size=max_size, settings=settings, device=device, progress=rank0, layout=layout,

@@ -84,6 +84,10 @@ class RadianceConfig:
     seed: int = 0
     checkpoint_every: int = 500
     background: float = 0.0
+    precision: str = "fp32"
+    """Autocast of the field queries: ``fp32`` (off), ``bf16``, ``fp16`` (with a gradient scaler), or
+    ``auto`` (bf16 on a CUDA device that supports it, fp32 elsewhere: on CPU it does not pay).
+    Compositing, losses and optimiser state stay float32."""
 
     def replace(self, **kw) -> RadianceConfig:
         valid = {f.name for f in dataclasses.fields(self)}

@@ -118,6 +118,15 @@ def init_distributed(device: str | torch.device | None = None) -> tuple[int, int
     return dist.get_rank(), dist.get_world_size(), dev
 
 
+def amp_dtype(precision: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype of :attr:`RadianceConfig.precision` on ``device`` (None: no autocast)."""
+    if precision not in ("fp32", "bf16", "fp16", "auto"):
+        raise unknown_method("precision", precision, ["fp32", "bf16", "fp16", "auto"])
+    if precision == "auto":
+        return torch.bfloat16 if device.type == "cuda" and torch.cuda.is_bf16_supported() else None
+    return {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}[precision]
+
+
 def _world() -> tuple[int, int]:
     """(rank, world size) of an initialised torch.distributed group, else (0, 1)."""
     import torch.distributed as dist
@@ -174,6 +183,8 @@ class Trainer:
             groups.append({"params": grid, "lr_scale": 1.0})
         self.opt = torch.optim.Adam(groups, lr=cfg.lr, eps=1e-15)
         self.gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
+        self.amp = amp_dtype(cfg.precision, self.device)
+        self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.amp == torch.float16)
         self.step = 0
         self.samples_per_ray = float(cfg.coarse_samples + cfg.fine_samples)
         self.history: list[dict] = []
@@ -224,7 +235,9 @@ class Trainer:
         if self.world > 1:  # the same global batch on every rank: each renders its slice
             lo, hi = self.rank * n // self.world, (self.rank + 1) * n // self.world
             idx, jitter = idx[lo:hi], jitter[lo:hi]
-        out = model.render_rays(r.origins[idx], r.dirs[idx], randomized=True, generator=self.gen, jitter=jitter)
+        with torch.autocast(self.device.type, dtype=self.amp or torch.float32, enabled=self.amp is not None):
+            out = model.render_rays(r.origins[idx], r.dirs[idx], randomized=True, generator=self.gen, jitter=jitter)
+        out = {k: v.float() if torch.is_tensor(v) and v.is_floating_point() else v for k, v in out.items()}
         scale = r.gain[idx][:, None] * model.gains(r.group[idx])
         pred = out["rgb"] * scale
         tgt, m = r.targets[idx], r.masks[idx]
@@ -234,11 +247,13 @@ class Trainer:
         for g in self.opt.param_groups:
             g["lr"] = lr_at(self.step, cfg) * g["lr_scale"]
         self.opt.zero_grad(set_to_none=True)
-        loss.backward()
+        self.scaler.scale(loss).backward()  # the scaler is a no-op unless fp16
         samples = out["samples"] if self.world == 1 else self._all_reduce_grads(out["samples"])
         self.samples_per_ray = 0.9 * self.samples_per_ray + 0.1 * samples / n
+        self.scaler.unscale_(self.opt)
         torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-        self.opt.step()
+        self.scaler.step(self.opt)
+        self.scaler.update()
         self.step += 1
         with torch.no_grad():
             p = observed_psnr(pred, tgt, m)
@@ -315,7 +330,8 @@ class Trainer:
             self._flush()
             state = {"step": self.step, "model": self.model.state_dict(), "opt": self.opt.state_dict(),
                      "rng": self.gen.get_state(), "samples_per_ray": self.samples_per_ray,
-                     "torch_rng": torch.get_rng_state(), "config": asdict(self.cfg), "history": self.history}
+                     "torch_rng": torch.get_rng_state(), "config": asdict(self.cfg), "history": self.history,
+                     "scaler": self.scaler.state_dict()}
             tmp = path.with_suffix(".tmp")
             torch.save(state, tmp)
             tmp.replace(path)
@@ -338,3 +354,5 @@ class Trainer:
         self.step = state["step"]
         self.samples_per_ray = state.get("samples_per_ray", self.samples_per_ray)
         self.history = state["history"]
+        if state.get("scaler") and self.scaler.is_enabled():
+            self.scaler.load_state_dict(state["scaler"])

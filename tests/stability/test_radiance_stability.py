@@ -3,6 +3,8 @@ pixels, exp overflow, zero targets, half-precision autocast — no NaN or inf in
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
@@ -62,3 +64,41 @@ def test_field_under_autocast(dtype):
     loss.backward()
     assert bool(torch.isfinite(loss)) and all(bool(torch.isfinite(p.grad).all()) for p in f.parameters()
                                               if p.grad is not None)
+
+
+def _train_tabletop(precision: str):
+    from rawfield.radiance import RayBatchSource, Trainer, get_preset
+    from rawfield.sim.scenes import Tabletop, arc_cameras, render_truth
+
+    scene = Tabletop()
+    cams = arc_cameras(4, 24, 18)
+    imgs = [render_truth(scene, c)[0] for c in cams]
+    cfg = get_preset("fast").replace(steps=80, precision=precision, batch_rays=256, target_samples=0)
+    tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), scene.aabb, device="cpu")
+    return tr, tr.train(progress=False)
+
+
+@pytest.mark.parametrize("precision", ["bf16", "fp16"])
+def test_training_under_mixed_precision_stays_finite_and_tracks_full_precision(precision):
+    """The Trainer's autocast path (``precision``; fp16 with its gradient scaler) on CPU: every loss
+    and PSNR finite, the run's PSNR within 0.2 dB of the same run in float32 (the field queries
+    differ, compositing and the optimiser stay float32), parameters still float32."""
+    from rawfield.radiance.train import amp_dtype
+
+    ref_tr, ref = _train_tabletop("fp32")
+    tr, hist = _train_tabletop(precision)
+    assert tr.amp == amp_dtype(precision, torch.device("cpu")) and ref_tr.amp is None
+    assert tr.scaler.is_enabled() == (precision == "fp16")
+    assert all(math.isfinite(h["loss"]) and math.isfinite(h["psnr"]) for h in hist)
+    diff = [abs(a["psnr"] - b["psnr"]) for a, b in zip(hist, ref, strict=True)]
+    assert 0 < max(diff) and sum(diff) / len(diff) < 0.2  # it ran in lower precision, and tracks float32
+    assert all(p.dtype == torch.float32 for p in tr.model.parameters())
+
+
+def test_auto_precision_is_full_precision_on_cpu():
+    from rawfield.errors import UnknownMethodError
+    from rawfield.radiance.train import amp_dtype
+
+    assert amp_dtype("auto", torch.device("cpu")) is None and amp_dtype("fp32", torch.device("cpu")) is None
+    with pytest.raises(UnknownMethodError):
+        amp_dtype("int8", torch.device("cpu"))

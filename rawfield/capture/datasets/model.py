@@ -6,7 +6,6 @@ exposure relative to the longest training frame (a linear factor, 1 for the refe
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -87,44 +86,30 @@ class Dataset:
         return burst
 
 
-class ImageFrames:
-    """Image files (PNG/JPEG/EXR/TIFF) as a burst of linear RGB frames: the same interface as
-    :class:`~rawfield.capture.burst.Burst` (``names``, ``frames``, ``gains``, ``camera``,
-    ``binning``; ``frames[i]`` decodes to a :class:`~rawfield.capture.raw.RawImage` with ``cfa``
-    None, black 0, white 1). 8/16-bit files are sRGB-decoded to linear light; all gains are 1 (an
-    image file's exposure is already baked in)."""
+class ImageFrames(Burst):
+    """Image files (PNG/JPEG/EXR/TIFF) as a burst of linear RGB frames: a
+    :class:`~rawfield.capture.burst.Burst` whose ``frames[i]`` decodes to a
+    :class:`~rawfield.capture.raw.RawImage` with ``cfa`` None, black 0, white 1 (``binning`` 2: a 2×2
+    area mean). 8/16-bit files are sRGB-decoded to linear light; all gains are 1 (an image file's
+    exposure is already baked in)."""
 
     def __init__(self, paths: list[Path], *, binning: int = 1) -> None:
         from rawfield.imageio import image_size
 
-        self.paths, self.binning, self.apply_opcodes = [Path(p) for p in paths], binning, False
-        self.frames = []
-        for p in self.paths:
+        frames = []
+        for p in paths:
             w, h = image_size(p)
-            self.frames.append(Frame(p, w // binning, h // binning, None, CameraMetadata(), 1.0))
-
-    def __len__(self) -> int:
-        return len(self.frames)
+            frames.append(Frame(Path(p), w // binning, h // binning, None, CameraMetadata(), 1.0))
+        super().__init__(frames, binning=binning, apply_opcodes=False)
 
     def __getitem__(self, i: int) -> RawImage:
         from rawfield.imageio import load_linear
 
-        x = load_linear(self.paths[i]).numpy()
+        x = load_linear(self.frames[i].path).numpy()
         if self.binning == 2:
             x = np.ascontiguousarray(bin2x2(x, None))
         one = np.ones((1, 1, 1), dtype=np.float32)
-        return RawImage(x, 0 * one, one, None, CameraMetadata(), self.paths[i])
-
-    def __iter__(self) -> Iterator[RawImage]:
-        return (self[i] for i in range(len(self)))
-
-    @property
-    def names(self) -> list[str]:
-        return [f.name for f in self.frames]
-
-    @property
-    def gains(self) -> np.ndarray:
-        return np.ones(len(self.frames))
+        return RawImage(x, 0 * one, one, None, CameraMetadata(), self.frames[i].path)
 
     @property
     def camera(self) -> str:
