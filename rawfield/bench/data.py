@@ -101,7 +101,7 @@ def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None,
         names = train[:n_train] + held
 
         def view(n: str):
-            im = load_linear(ds.frame(n).path, background=1.0, max_size=size)
+            im = load_linear(ds.frame(n).path, background=0.0, max_size=size)  # RGBA over black, the returned bg
             return Camera.from_dict(poses.camera(poses.index(n), im.shape[-1], im.shape[-2])), im
 
         tr, te = [view(n) for n in names[: len(names) - len(held)]], [view(n) for n in held]

@@ -299,7 +299,8 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
             ssims[m].append([v if isinstance(v, float) else v[1] for v in vals])
         secs += [s for c in cells for s in c["seconds"].values()]
         noise.append(cells[0]["noise_estimate"])
-    truth = {"shot": 1 / sensor.electrons, "read": (sensor.read_e / sensor.electrons) ** 2}
+    truth = {"shot": 1 / sensor.electrons, "read": (sensor.read_e / sensor.electrons) ** 2,  # per sensor pixel
+             "binned_shot": 0.25 / sensor.electrons, "binned_read": 0.25 * (sensor.read_e / sensor.electrons) ** 2}
     return {"name": sc["name"], "size": list(sc["size"]), "train_views": len(sc["cams"]),
             "test_views": len(sc["tcams"]), "crop": crop, "columns": [lbl for lbl, _ in shutters],
             "sensor": {"electrons_at_white": sensor.electrons, "read_e": sensor.read_e, **truth},

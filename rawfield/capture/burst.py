@@ -79,6 +79,8 @@ class Frame:
     cfa: str | None
     metadata: CameraMetadata
     gain: float = 1.0
+    full_size: tuple[int, int] | None = None
+    """``(width, height)`` of the file before binning (binning crops to a multiple of the block)."""
 
     @property
     def name(self) -> str:
@@ -147,7 +149,7 @@ class Burst:
         order = sorted(range(len(headers)), key=lambda i: ((headers[i].metadata.timestamp or epoch) if has_time
                                                            else epoch, headers[i].path.name))
         frames = [Frame(headers[i].path, *_binned_size(headers[i], binning), headers[i].cfa, headers[i].metadata,
-                        1.0 if missing else exp[i] / emax) for i in order]
+                        1.0 if missing else exp[i] / emax, (headers[i].width, headers[i].height)) for i in order]
         return cls(frames, binning=binning, apply_opcodes=apply_opcodes)
 
     def __len__(self) -> int:

@@ -17,9 +17,17 @@ from rawfield.radiance.cameras import Camera
 def camera_from_pose(poses, i: int, frame, *, binning: int = 1) -> Camera:
     """Pose ``i`` of :class:`~rawfield.capture.poses.Poses` as a radiance :class:`Camera` at
     the size of ``frame`` (a :class:`~rawfield.capture.burst.Frame`), with its CFA, gain and the
-    burst's ``binning``."""
-    return Camera.from_dict(poses.camera(i, frame.width, frame.height), cfa=frame.cfa, gain=frame.gain,
-                            binning=binning)
+    burst's ``binning``. A binned frame is the file cropped to a whole number of blocks, then
+    halved: its intrinsics are the file's, halved exactly (the crop at the right and bottom moves
+    nothing), not a rescale to the cropped size."""
+    full = getattr(frame, "full_size", None)
+    if binning == 1 or full is None:
+        c = poses.camera(i, frame.width, frame.height)
+    else:
+        c = poses.camera(i, *full)
+        c = {**c, "width": frame.width, "height": frame.height,
+             **{k: c[k] / binning for k in ("fx", "fy", "cx", "cy")}}
+    return Camera.from_dict(c, cfa=frame.cfa, gain=frame.gain, binning=binning)
 
 
 def burst_frames(burst, poses, names: list[str] | None = None) -> tuple[list[Camera], list[torch.Tensor]]:

@@ -83,12 +83,13 @@ def test_shutter_nll_gets_noise_estimated_from_its_frames_not_the_simulator(repo
     cell, run on the training frames), and none received the simulator's own 1 / electrons."""
     spy = report.spy  # type: ignore[attr-defined]
     doc = {s["name"]: s for s in json.loads((report / "bench.json").read_text())["sections"]}
-    truth = doc["shutter"]["data"]["scenes"][0]["sensor"]["shot"]
+    sensor = doc["shutter"]["data"]["scenes"][0]["sensor"]
+    truths = (sensor["shot"], sensor["binned_shot"])  # per sensor pixel, and per binned pixel (the frames')
     assert spy["given"] and len(spy["given"]) <= len(spy["fits"])
     fitted = [tuple(max(v, 0.0) for v in f.shot.values()) for f in spy["fits"]]
     for model in spy["given"]:
         assert tuple(model.shot) in fitted
-        assert not np.allclose(model.shot, truth, rtol=1e-6)
+        assert not any(np.allclose(model.shot, t, rtol=1e-6) for t in truths)
 
 
 def test_unknown_section_is_a_clear_error(tmp_path):

@@ -44,17 +44,24 @@ def _exiftool(path, shutter, iso=400):
 
 
 def _rawnerf_scene(root, test: bool = False):
+    """A multinerf raw scene; ``test``: a test scene as multinerf lays it out — raw/train, raw/test
+    (a burst from the held-out pose, with no COLMAP images of its own), the first COLMAP image a
+    copy of the held-out view, hdrplus_test/merged.dng."""
     names = [f"IMG_{i:04d}" for i in range(4)]
     raw = root / "raw"
-    folders = {n: raw / ("test" if test and i == 3 else "train") if test else raw for i, n in enumerate(names)}
-    for i, n in enumerate(names):
-        folders[n].mkdir(parents=True, exist_ok=True)
-        _dng(folders[n] / f"{n}.dng", i)
-        _exiftool(folders[n] / f"{n}.json", SHUTTERS[i])
+    train = raw / "train" if test else raw
+    train.mkdir(parents=True)
+    for i, n in enumerate(names[1:] if test else names):
+        _dng(train / f"{n}.dng", i)
+        _exiftool(train / f"{n}.json", SHUTTERS[i])
     poses = _poses(names)
     to_colmap(poses, root / "sparse" / "0", [f"{n}.JPG" for n in names])
     to_llff(poses, root / "poses_bounds.npy", near=0.5, far=9.0)
     if test:
+        (raw / "test").mkdir()
+        for k in range(2):
+            _dng(raw / "test" / f"burst_{k}.dng", 5 + k)
+            _exiftool(raw / "test" / f"burst_{k}.json", "1/240")
         (root / "hdrplus_test").mkdir()
         _dng(root / "hdrplus_test" / "merged.dng", 9)
     return names, poses
@@ -87,13 +94,17 @@ def test_rawnerf_scene_round_trip(tmp_path):
 
 
 def test_rawnerf_test_scene_splits_and_ground_truth(tmp_path):
-    names, _ = _rawnerf_scene(tmp_path, test=True)
+    names, truth = _rawnerf_scene(tmp_path, test=True)
     ds = load_dataset(tmp_path)
-    assert ds.names("train") == names[:3] and ds.names("test") == names[3:]
+    assert ds.names("train") == names[1:] and ds.names("test") == ["burst_0", "burst_1"]
     assert ds.ground_truth == tmp_path / "hdrplus_test" / "merged.dng"
+    for n in ds.names("test"):  # the held-out burst shares the first COLMAP image's pose
+        np.testing.assert_allclose(ds.poses.c2w[ds.poses.index(n)], truth.c2w[0], atol=1e-9)
+    np.testing.assert_allclose(ds.poses.c2w[ds.poses.index(names[2])], truth.c2w[2], atol=1e-9)
     train, test = ds.burst("train"), ds.burst("test")
-    assert len(train) == 3 and test.names == names[3:]
-    assert test.gains[0] == pytest.approx(2.0 / 0.5)  # relative to the longest *training* exposure
+    assert len(train) == 3 and test.names == ["burst_0", "burst_1"]
+    # training shutters 1/30, 1/4, 1/2 s: gains are relative to the longest training exposure
+    assert test.gains[0] == pytest.approx((1 / 240) / 0.5)
 
 
 @pytest.mark.parametrize("breakage", ["missing json", "pose without raw", "raw without pose", "mixed cameras"])

@@ -3,6 +3,7 @@ true site (the centroid of its four source pixels), checked against an analytic 
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -125,3 +126,18 @@ def test_binning_reaches_the_camera_from_poses():
     cam = camera_from_pose(poses, 0, frame, binning=2)
     assert (cam.binning, cam.cfa, cam.gain) == (2, "GBRG", 0.5)
     assert camera_from_pose(poses, 0, frame).binning == 1
+
+
+def test_binned_intrinsics_are_halved_exactly_when_the_crop_is_not_a_rescale():
+    """A 30×22 mosaic bins to 14×10 (cropped to 28×20 first): the intrinsics halve (fx 20 → 10,
+    cx 15.3 → 7.65), they are not rescaled to the cropped size (14/30 would give fx 9.33)."""
+    from rawfield.capture.burst import Frame
+    from rawfield.capture.metadata import CameraMetadata
+    from rawfield.capture.poses import Poses
+
+    poses = Poses(["a"], np.eye(4)[None, :3], np.array([[30, 22]]), np.array([[20.0, 21.0, 15.3, 11.1]]),
+                  np.zeros((1, 4)))
+    frame = Frame(Path("a.dng"), 14, 10, "RGGB", CameraMetadata(), 1.0, (30, 22))
+    cam = camera_from_pose(poses, 0, frame, binning=2)
+    assert (cam.width, cam.height) == (14, 10)
+    assert (cam.fx, cam.fy, cam.cx, cam.cy) == pytest.approx((10.0, 10.5, 7.65, 5.55))

@@ -126,7 +126,7 @@ def _is_rawnerf(root: Path) -> bool:
 
 
 def read_rawnerf(root: Path) -> Dataset:
-    """A RawNeRF / multinerf raw scene (see the package doc)."""
+    """A RawNeRF / multinerf raw scene (see the package doc; test scenes: :func:`_test_scene_poses`)."""
     raw = root / "raw"
     splits = {"train": raw / "train", "test": raw / "test"} if (raw / "train").is_dir() else {"train": raw}
     frames = []
@@ -142,7 +142,11 @@ def read_rawnerf(root: Path) -> Dataset:
     if cdir is None:
         raise SceneError("a RawNeRF scene needs its COLMAP model (sparse/0)", path=root,
                          hint="run COLMAP on the previews (images/) or use `rawfield poses`")
-    poses = _matched(root, frames, from_colmap(cdir), cdir)
+    colmap = from_colmap(cdir)
+    if "test" in splits:
+        poses = _test_scene_poses(root, frames, colmap, cdir)
+    else:
+        poses = _matched(root, frames, colmap, cdir)
     pb = root / "poses_bounds.npy"
     notes = []
     if pb.is_file():
@@ -152,6 +156,25 @@ def read_rawnerf(root: Path) -> Dataset:
     _with_exif(frames)
     gt = root / "hdrplus_test" / "merged.dng"
     return Dataset(root, "rawnerf", frames, poses, gt if gt.is_file() else None, notes)
+
+
+def _test_scene_poses(root: Path, frames: list[DatasetFrame], colmap: Poses, cdir: Path) -> Poses:
+    """multinerf's test scenes: the first COLMAP image (by name) is a copy of the held-out view,
+    shared by every ``raw/test`` frame (a burst from one pose, merged into the ground truth); the
+    other COLMAP images pose ``raw/train`` by stem. A first image that names a training frame poses
+    that frame as well."""
+    train = [f for f in frames if f.split == "train"]
+    test = [f for f in frames if f.split == "test"]
+    first = colmap.names[0]
+    keep = [n for n in colmap.names if n != first or any(f.name == first for f in train)]
+    tp = _matched(root, train, colmap.subset(keep), cdir)
+    i, k = colmap.index(first), len(test)
+
+    def rep(a: np.ndarray) -> np.ndarray:
+        return np.concatenate([a[[colmap.index(n) for n in tp.names]], np.repeat(a[i : i + 1], k, 0)])
+
+    return Poses(tp.names + [f.name for f in test], rep(colmap.c2w), rep(colmap.sizes), rep(colmap.intrinsics),
+                 rep(colmap.distortion), colmap.points, source=colmap.source, stats=dict(colmap.stats))
 
 
 def _is_transforms(root: Path) -> bool:

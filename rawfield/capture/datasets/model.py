@@ -99,7 +99,7 @@ class ImageFrames(Burst):
         frames = []
         for p in paths:
             w, h = image_size(p)
-            frames.append(Frame(Path(p), w // binning, h // binning, None, CameraMetadata(), 1.0))
+            frames.append(Frame(Path(p), w // binning, h // binning, None, CameraMetadata(), 1.0, (w, h)))
         super().__init__(frames, binning=binning, apply_opcodes=False)
 
     def __getitem__(self, i: int) -> RawImage:
