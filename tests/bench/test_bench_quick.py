@@ -12,6 +12,9 @@ from typer.testing import CliRunner
 
 from rawfield.cli import app
 
+SPY: dict = {}
+"""What the shutter section's NLL trainings were given, filled by the ``report`` fixture."""
+
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
@@ -38,7 +41,7 @@ def report(tmp_path_factory):
         mp.setattr(radiance, "Trainer", SpyTrainer)
         res = CliRunner().invoke(app, ["bench", "--quick", "-o", str(out)])
     assert res.exit_code == 0, res.output
-    out.spy = {"fits": fits, "given": given}  # type: ignore[attr-defined]
+    SPY.update(fits=fits, given=given)
     return out
 
 
@@ -81,7 +84,7 @@ def test_measured_relations_hold(report):
 def test_shutter_nll_gets_noise_estimated_from_its_frames_not_the_simulator(report):
     """Every NLL training received a noise model whose shot term is the estimator's (one fit per
     cell, run on the training frames), and none received the simulator's own 1 / electrons."""
-    spy = report.spy  # type: ignore[attr-defined]
+    spy = SPY
     doc = {s["name"]: s for s in json.loads((report / "bench.json").read_text())["sections"]}
     sensor = doc["shutter"]["data"]["scenes"][0]["sensor"]
     truths = (sensor["shot"], sensor["binned_shot"])  # per sensor pixel, and per binned pixel (the frames')
