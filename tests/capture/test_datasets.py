@@ -160,15 +160,21 @@ def test_blender_test_split_is_held_out(tmp_path):
     assert float(img.mean()) == pytest.approx(((128 / 255 + 0.055) / 1.055) ** 2.4, rel=1e-3)  # sRGB → linear
 
 
-def test_colmap_and_llff_scenes_of_images(tmp_path):
+def _colmap_image_scene(root, n: int, ext: str) -> tuple[list[str], Poses]:
+    """``root/images/NNN.ext`` (flat grey) and their COLMAP model in ``root/sparse/0``."""
     from rawfield.imageio import write_image
 
-    names = [f"{i:03d}" for i in range(4)]
+    names = [f"{i:03d}" for i in range(n)]
     truth = _poses(names)
-    (tmp_path / "images").mkdir()
-    for n in names:
-        write_image(tmp_path / "images" / f"{n}.jpg", np.full((H, W, 3), 90, np.uint8))
-    to_colmap(truth, tmp_path / "sparse" / "0", [f"{n}.jpg" for n in names])
+    (root / "images").mkdir()
+    for name in names:
+        write_image(root / "images" / f"{name}.{ext}", np.full((H, W, 3), 90, np.uint8))
+    to_colmap(truth, root / "sparse" / "0", [f"{name}.{ext}" for name in names])
+    return names, truth
+
+
+def test_colmap_and_llff_scenes_of_images(tmp_path):
+    names, truth = _colmap_image_scene(tmp_path, 4, "jpg")
     assert detect_layout(tmp_path) == "colmap"
     ds = load_dataset(tmp_path)
     np.testing.assert_allclose(ds.poses.c2w, truth.c2w, atol=1e-9)
@@ -218,14 +224,8 @@ def test_scene_box_without_points_surrounds_what_the_cameras_see():
 
 def test_bench_scene_views_of_a_colmap_scene(tmp_path):
     from rawfield.bench.data import scene_views
-    from rawfield.imageio import write_image
 
-    names = [f"{i:03d}" for i in range(6)]
-    truth = _poses(names)
-    (tmp_path / "images").mkdir()
-    for n in names:
-        write_image(tmp_path / "images" / f"{n}.png", np.full((H, W, 3), 100, np.uint8))
-    to_colmap(truth, tmp_path / "sparse" / "0", [f"{n}.png" for n in names])
+    _colmap_image_scene(tmp_path, 6, "png")
     cams, imgs, tcams, timgs, aabb, name, _ = scene_views(32, 4, 2, tmp_path)
     assert len(cams) == 4 and len(tcams) == 2 and tuple(imgs[0].shape) == (3, 21, 32)
     assert cams[0].width == 32 and cams[0].fx == pytest.approx(40.0 * 32 / W)
