@@ -53,6 +53,16 @@ class SceneError(InvalidInputError):
     pose, mixed cameras, poses and images that disagree in number."""
 
 
+class MissingExtraError(RawfieldError):
+    """An optional dependency (a ``rawfield[...]`` extra) that this feature needs is not installed."""
+
+
+def missing_extra(feature: str, extra: str, package: str) -> MissingExtraError:
+    """The error for ``feature`` needing ``package`` from the ``extra``; the hint is the install line."""
+    return MissingExtraError(f"{feature} needs the optional package {package!r}, which is not installed",
+                             hint=f"pip install 'rawfield[{extra}]' (after torch==2.13.0, as in the README)")
+
+
 class ImageWriteError(RawfieldError):
     """OpenImageIO could not write an image (unsupported format, disk full, bad path)."""
 

@@ -7,9 +7,12 @@ Methods (registry :data:`DEMOSAIC_METHODS`):
   Bayer-patterned color images" (ICASSP), gradient-corrected 5x5 filters.
 - ``menon2007``: Menon, Andriani & Calvagno 2007, "Demosaicing with directional filtering and a
   posteriori decision" (IEEE TIP 16(1)), DDFAPD with the refining step (``refining=True``).
+- ``ari2017``: Monno et al. 2017 adaptive residual interpolation (:mod:`rawfield.isp.demosaic_residual`).
+- ``gharbi2016``: Gharbi et al. 2016's trained network through ``demosaicnet``, the ``learned`` extra
+  (:mod:`rawfield.isp.demosaic_learned`).
 
-All are pure torch (differentiable; ``menon2007``'s per-pixel horizontal/vertical decision is a hard
-choice, so gradients flow through the chosen direction only). Borders use mirror padding
+All are pure torch (differentiable; ``menon2007``'s and ``ari2017``'s per-pixel horizontal/vertical decision is a hard
+choice, so gradients flow through the chosen direction / iteration only). Borders use mirror padding
 (``x[-1] = x[1]``), which keeps the CFA phase: no wrap-around. Any Bayer layout is handled by the
 R/G/B masks; values are not clamped.
 """
@@ -19,43 +22,13 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from rawfield.errors import unknown_method
+from rawfield.isp._filters import mirror_pad as _pad
+from rawfield.isp._filters import sparse_conv as _conv
 from rawfield.isp._util import check_image, compute_dtype
 from rawfield.isp.cfa import cfa_masks, check_cfa
-
-
-def _pad(x: torch.Tensor, ph: int, pw: int) -> torch.Tensor:
-    h, w = x.shape[-2:]
-    if ph < h and pw < w:
-        return F.pad(x, (pw, pw, ph, ph), mode="reflect")
-    # images smaller than the kernel: reflect repeatedly via index arithmetic
-    def idx(n: int, p: int) -> torch.Tensor:
-        i = torch.arange(-p, n + p, device=x.device).abs()
-        period = max(2 * (n - 1), 1)
-        i = i % period
-        return torch.where(i >= n, period - i, i)
-    return x[..., idx(h, ph)[:, None], idx(w, pw)[None, :]]
-
-
-def _conv(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
-    """True 2D convolution (kernel flipped, as scipy.ndimage.convolve) of ``(N, 1, H, W)`` with
-    mirror borders, as a sum of shifted slices over the kernel's non-zero taps (the kernels here
-    are small and sparse: 3–10x faster than ``F.conv2d`` on one channel on CPU)."""
-    k = torch.flip(k, (0, 1))
-    kh, kw = k.shape
-    h, w = x.shape[-2:]
-    p = _pad(x, kh // 2, kw // 2)
-    out = None
-    for i, row in enumerate(k.tolist()):
-        for j, wt in enumerate(row):
-            if wt == 0.0:
-                continue
-            term = p[..., i : i + h, j : j + w] * wt
-            out = term if out is None else out + term
-    return out if out is not None else torch.zeros_like(x)
 
 
 def _k(rows) -> torch.Tensor:
@@ -178,10 +151,27 @@ def _menon_refining(r, g, b, is_r, is_g, is_b, r_row, b_row, r_col, b_col, horiz
     return r, g, b
 
 
+def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 1.0) -> torch.Tensor:
+    """Adaptive residual interpolation, Monno et al. 2017: :func:`rawfield.isp.demosaic_residual.ari2017`."""
+    from rawfield.isp.demosaic_residual import ari2017 as fn
+
+    return fn(mosaic, cfa, iterations=iterations, peak=peak)
+
+
+def gharbi2016(mosaic: torch.Tensor, cfa: str, tile: int = 512, device: str | torch.device | None = None
+               ) -> torch.Tensor:
+    """Gharbi et al. 2016's network (the ``learned`` extra): :func:`rawfield.isp.demosaic_learned.gharbi2016`."""
+    from rawfield.isp.demosaic_learned import gharbi2016 as fn
+
+    return fn(mosaic, cfa, tile=tile, device=device)
+
+
 DEMOSAIC_METHODS: dict[str, Callable[..., torch.Tensor]] = {
     "bilinear": bilinear,
     "malvar2004": malvar2004,
     "menon2007": menon2007,
+    "ari2017": ari2017,
+    "gharbi2016": gharbi2016,
 }
 
 
@@ -191,10 +181,12 @@ def demosaic(mosaic: torch.Tensor, cfa: str, method: str = "menon2007", **kwargs
     Args:
         mosaic: Bayer mosaic ``(..., 1, H, W)``, float, any range (linear or encoded).
         cfa: ``"RGGB"``, ``"BGGR"``, ``"GRBG"`` or ``"GBRG"``.
-        method: registry name; extra keyword arguments go to the method (``refining=`` for menon2007).
+        method: registry name; extra keyword arguments go to the method (``refining=`` for menon2007,
+            ``iterations=`` for ari2017, ``tile=``/``device=`` for gharbi2016).
     Returns:
         ``(..., 3, H, W)`` in the mosaic's dtype. Measured samples are kept, except that
-        menon2007's refining re-estimates green at R/B sites (never the measured G samples).
+        menon2007's refining re-estimates green at R/B sites (never the measured G samples) and
+        gharbi2016 re-estimates every sample.
     """
     try:
         fn = DEMOSAIC_METHODS[method]

@@ -1,0 +1,253 @@
+"""Residual-interpolation demosaicing: ``ari2017`` (adaptive residual interpolation), pure torch.
+
+- Kiku, Monno, Tanaka & Okutomi 2016, "Beyond color difference: residual interpolation for color
+  image demosaicking" (IEEE TIP 25(3)): each missing colour is a guided-filter upsampling of the
+  observed samples from a guide colour ("tentative estimate") plus the linearly interpolated residual
+  (observed − tentative), instead of a colour difference. Their minimised-Laplacian variant (MLRI,
+  ICIP 2014) fits the guided filter's slope on Laplacians of guide and input instead of their values.
+- Monno, Kiku, Tanaka & Okutomi 2017, "Adaptive residual interpolation for color and multispectral
+  image demosaicking" (Sensors 17(12), 2787), the method here: RI and MLRI are iterated, each
+  iteration using the previous estimate as the guide and a window one pixel larger; per pixel the
+  iteration with the smallest criterion (smoothed residual of the guide² × its directional gradient)
+  is kept, and the two filters × two directions are combined with weights 1 / criterion. Green first
+  (horizontal and vertical, 11 iterations), then R at B / B at R along the diagonals with green as
+  the guide (2 iterations), then R and B at green sites horizontally and vertically (2 iterations).
+
+Differences from the authors' MATLAB code, chosen on purpose: window sums are zero-padded (counts
+normalise them) and the small filters mirror the border (keeps the CFA phase); the diagonal windows
+are centred rotated rectangles on the R/B lattice; the R/B criterion sums the R and B terms
+symmetrically; the output is not clipped (the module convention). Internally the data are scaled by
+``255 / peak`` (``peak`` = the nominal white of the input, 1 for [0, 1] data) so the authors'
+constants (ε = 1e-10, the 1e-3 residual floor) keep their meaning, and computed in float64 (the
+window sums are running sums). Differentiable: the per-pixel iteration choice is a hard selection,
+so gradients flow through the chosen iteration.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import torch
+
+from rawfield.isp._filters import sparse_conv as _conv
+from rawfield.isp._util import check_image
+from rawfield.isp.cfa import cfa_masks, check_cfa
+
+_EPS = 1e-10  # guided-filter regularisation on the 0..255 scale (Monno et al.)
+_DTYPE = torch.float64
+
+Box = Callable[[torch.Tensor], torch.Tensor]
+
+
+def _cum_box(x: torch.Tensor, r: int, dim: int) -> torch.Tensor:
+    """Zero-padded sum over ``2r+1`` neighbours along ``dim`` (-1 or -2), by a running sum."""
+    if r == 0:
+        return x
+    n = x.shape[dim]
+    pad = (r + 1, r, 0, 0) if dim == -1 else (0, 0, r + 1, r)
+    c = torch.cumsum(torch.nn.functional.pad(x, pad), dim)
+    return c.narrow(dim, 2 * r + 1, n) - c.narrow(dim, 0, n)
+
+
+def box_hv(ry: int, rx: int) -> Box:
+    """Window sum over ``(2ry+1) × (2rx+1)`` pixels (zero outside the image)."""
+    return lambda x: _cum_box(_cum_box(x, ry, -2), rx, -1)
+
+
+def box_diag(a: int, b: int) -> Box:
+    """Window sum over the rotated rectangle ``{(i+j, i-j): |i| ≤ a, |j| ≤ b}`` — ``2a+1`` samples
+    along the main diagonal by ``2b+1`` along the anti-diagonal, all on the pixel's own checkerboard
+    lattice (zero outside the image). Two separable diagonal line sums on a zero-padded canvas."""
+    def f(x: torch.Tensor) -> torch.Tensor:
+        p = a + b
+        h, w = x.shape[-2:]
+        y = torch.nn.functional.pad(x, (2 * p, 2 * p, 2 * p, 2 * p))
+        hh, ww = h + 2 * p, w + 2 * p
+
+        def line(t: torch.Tensor, r: int, sign: int) -> torch.Tensor:
+            out = t[..., p : p + hh, p : p + ww]
+            for i in range(1, r + 1):
+                out = (out + t[..., p + i : p + i + hh, p + sign * i : p + sign * i + ww]
+                       + t[..., p - i : p - i + hh, p - sign * i : p - sign * i + ww])
+            return torch.nn.functional.pad(out, (p, p, p, p))
+
+        y = line(line(y, a, 1), b, -1)
+        return y[..., 2 * p : 2 * p + h, 2 * p : 2 * p + w]
+    return f
+
+
+def _guided(I: torch.Tensor, p: torch.Tensor, M: torch.Tensor, box: Box,
+            lap: list[list[float]] | None = None, M_lap: torch.Tensor | None = None) -> torch.Tensor:
+    """Masked guided filter (He et al. 2013) of input ``p`` by guide ``I`` over the samples ``M``,
+    with the residual-weighted coefficient averaging of Kiku et al. With ``lap`` the slope minimises
+    the Laplacian energy over the samples ``M_lap`` (MLRI). All ``(N, C, H, W)``; returns ``a·I + b``."""
+    n = box(M)
+    n = torch.where(n > 0.5, n, torch.ones_like(n))
+    s_i, s_p, s_ii, s_pp, s_ip = box(I * M), box(p * M), box(I * I * M), box(p * p * M), box(I * p * M)
+    m_i, m_p = s_i / n, s_p / n
+    if lap is None:
+        a = (s_ip / n - m_i * m_p) / (s_ii / n - m_i * m_i + _EPS)
+    else:
+        d_i, d_p = _conv(I, _k(lap)), _conv(p, _k(lap))
+        a = box(d_i * d_p * M_lap) / (box(d_i * d_i * M_lap) + _EPS * box(M_lap).clamp_min(1.0))
+    b = m_p - a * m_i
+    # RMS residual of each window's own linear fit: the window's weight in the averaging
+    dif = (s_ii * a * a + b * b * n + s_pp + 2 * a * b * s_i - 2 * b * s_p - 2 * a * s_ip) / n
+    wt = 1.0 / torch.sqrt(dif.clamp_min(1e-6))
+    w_sum = box(wt) + 1e-4
+    return box(a * wt) / w_sum * I + box(b * wt) / w_sum
+
+
+def _k(rows) -> torch.Tensor:
+    return torch.tensor(rows, dtype=_DTYPE)
+
+
+def _gauss5() -> list[list[float]]:
+    g = [math.exp(-(i * i) / 8.0) for i in range(-2, 3)]  # sigma = 2
+    s = sum(g)
+    return [[gi * gj / (s * s) for gj in g] for gi in g]
+
+
+class _Geometry:
+    """The direction-specific pieces of one pass: window sums, Laplacian, residual interpolation
+    and criterion gradient kernels."""
+
+    def __init__(self, diagonal: bool, ri: tuple[int, int], mlri: tuple[int, int]) -> None:
+        self.diagonal, self.ri, self.mlri = diagonal, ri, mlri
+        if diagonal:
+            self.lap = [[1, 0, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, -2, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0, 0, 1]]
+            self.interp = [[0.5, 0, 0], [0, 1, 0], [0, 0, 0.5]]
+            self.grad = [[1, 0, 0], [0, 0, 0], [0, 0, -1]]
+        else:
+            self.lap, self.interp, self.grad = [[1, 0, -2, 0, 1]], [[0.5, 1, 0.5]], [[-1, 0, 1]]
+
+    def box(self, along: int, across: int) -> Box:
+        return box_diag(along, across) if self.diagonal else box_hv(across, along)
+
+
+def _pass(obs: torch.Tensor, o: torch.Tensor, f: torch.Tensor, M: torch.Tensor, p0: torch.Tensor,
+          guide: Callable[[torch.Tensor], torch.Tensor], geo: _Geometry, iterations: int,
+          region: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """One directional ARI pass for RI and for MLRI (Monno et al. 2017, Algorithm 1).
+
+    ``obs``: observed samples per channel ``(N, C, H, W)`` (zero elsewhere); ``o`` their masks; ``f``
+    the sites each channel is interpolated to; ``M`` each channel's sample region for the filter;
+    ``p0`` the initial estimate (observed + linear interpolation); ``guide(p)`` the guide for the
+    current estimate. Returns per filter ``(best estimate, its criterion (N, 1, H, W))``."""
+    out = []
+    norm = _conv(region, _k(_gauss5())).clamp_min(1e-12)
+    for use_lap, (along0, across0) in ((False, geo.ri), (True, geo.mlri)):
+        p, best = p0, p0
+        w_best = torch.full_like(region.expand_as(obs[:, :1]), float("inf"))
+        for k in range(iterations):
+            box = geo.box(along0 + k, across0 + k)
+            guide_img = guide(p)
+            tent = _guided(guide_img, p, M, box, geo.lap if use_lap else None, o if use_lap else None)
+            est = (tent + _conv((obs - tent) * o, _k(geo.interp))) * f
+            cri = (p - tent) * M
+            grad = _conv(cri, _k(geo.grad)).abs().sum(1, keepdim=True)
+            c = cri.abs().sum(1, keepdim=True)
+            c = _conv(c, _k(_gauss5())) / norm * region
+            grad = _conv(grad, _k(_gauss5())) / norm * region
+            w = c * c * grad
+            p = obs + est
+            better = w < w_best
+            best = torch.where(better, p, best)
+            w_best = torch.where(better, w, w_best)
+        out.append((best, w_best))
+    return out
+
+
+def _combine(cands: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+    """Weighted mean of the candidates with weights ``1 / (criterion + 1e-10)``."""
+    ws = [1.0 / (w + 1e-10) for _, w in cands]
+    return sum(w * v for w, (v, _) in zip(ws, cands, strict=True)) / sum(ws)
+
+
+def _transpose(*ts: torch.Tensor) -> list[torch.Tensor]:
+    return [t.transpose(-1, -2) for t in ts]
+
+
+def _green(x: torch.Tensor, rm: torch.Tensor, gm: torch.Tensor, bm: torch.Tensor, iterations: int) -> torch.Tensor:
+    cands = []
+    for vertical in (False, True):
+        xx, r, g, b = _transpose(x, rm, gm, bm) if vertical else (x, rm, gm, bm)
+        r_row, b_row = r.amax(-1, keepdim=True).expand_as(r), b.amax(-1, keepdim=True).expand_as(b)
+        g_r, g_b = g * r_row, g * b_row
+        o = torch.cat([g_r, g_b, r, b], 1)  # channels: G in R rows, G in B rows, R, B
+        f = torch.cat([r, b, g_r, g_b], 1)
+        M = torch.cat([r_row, b_row, r_row, b_row], 1)
+        obs = xx * o
+        p0 = obs + _conv(xx, _k([[0.5, 0, 0.5]])) * f
+        geo = _Geometry(False, ri=(2, 1), mlri=(4, 0))
+        for best, w in _pass(obs, o, f, M, p0, lambda p: p[:, [2, 3, 0, 1]], geo, iterations,
+                             torch.ones_like(r)):
+            green = best[:, :1] + best[:, 1:2]  # the two row types are disjoint
+            cands.append(tuple(_transpose(green, w)) if vertical else (green, w))
+    return _combine(cands)
+
+
+def _rb_diagonal(x, rm, bm, green, iterations):
+    """R at B sites and B at R sites, along both diagonals, guided by green."""
+    cands = []
+    for flip in (False, True):
+        xx, r, b, g = (t.flip(-1) for t in (x, rm, bm, green)) if flip else (x, rm, bm, green)
+        rb = r + b
+        o, f = torch.cat([r, b], 1), torch.cat([b, r], 1)
+        obs = xx * o
+        geo = _Geometry(True, ri=(2, 2), mlri=(2, 0))
+        p0 = obs + _conv(obs, _k([[0.5, 0, 0], [0, 0, 0], [0, 0, 0.5]])) * f
+        guide = torch.cat([g * rb, g * rb], 1)
+        for best, w in _pass(obs, o, f, torch.cat([rb, rb], 1), p0, lambda p, gd=guide: gd, geo, iterations, rb):
+            cands.append((best.flip(-1), w.flip(-1)) if flip else (best, w))
+    return _combine(cands)
+
+
+def _rb_at_green(red, blue, rm, bm, green, iterations):
+    """R and B at green sites, horizontally and vertically, guided by green."""
+    cands = []
+    for vertical in (False, True):
+        rr, bb, r, b, g = _transpose(red, blue, rm, bm, green) if vertical else (red, blue, rm, bm, green)
+        rb = r + b
+        o, f = torch.cat([rb, rb], 1), torch.cat([1 - rb, 1 - rb], 1)
+        obs = torch.cat([rr, bb], 1) * o
+        p0 = obs + _conv(obs, _k([[0.5, 0, 0.5]])) * f
+        geo = _Geometry(False, ri=(2, 2), mlri=(2, 0))
+        ones = torch.ones_like(o)
+        guide = torch.cat([g, g], 1)
+        for best, w in _pass(obs, o, f, ones, p0, lambda p, gd=guide: gd, geo, iterations, ones[:, :1]):
+            cands.append(tuple(_transpose(best, w)) if vertical else (best, w))
+    return _combine(cands)
+
+
+def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 1.0) -> torch.Tensor:
+    """Adaptive residual interpolation (Monno et al. 2017; see the module doc).
+
+    Args:
+        mosaic: Bayer mosaic ``(..., 1, H, W)``, float, nominal range [0, ``peak``].
+        cfa: any Bayer order.
+        iterations: green-pass iterations (the paper's 11); fewer trade accuracy for time (the
+            demosaic section of ``rawfield bench`` prices it). The R/B passes use 2, as the paper.
+        peak: the input's nominal white (sets the scale of the authors' thresholds).
+    Returns:
+        ``(..., 3, H, W)`` in the mosaic's dtype; measured samples are kept exactly.
+    """
+    check_image(mosaic, "demosaic", channels=1)
+    check_cfa(cfa)
+    if iterations < 1:
+        raise ValueError(f"ari2017: iterations must be ≥ 1, got {iterations}")
+    lead, (h, w) = mosaic.shape[:-3], mosaic.shape[-2:]
+    scale = 255.0 / peak
+    x = mosaic.to(_DTYPE).reshape(-1, 1, h, w) * scale
+    m = cfa_masks(cfa, h, w, x.device, x.dtype)[:, None]
+    rm, gm, bm = m[0:1], m[1:2], m[2:3]
+    green = _green(x, rm, gm, bm, iterations) * (1 - gm) + x * gm
+    rb = _rb_diagonal(x, rm, bm, green, 2)
+    red = (x * rm + rb[:, :1] * bm)
+    blue = (x * bm + rb[:, 1:] * rm)
+    rb = _rb_at_green(red, blue, rm, bm, green, 2)
+    red = red + rb[:, :1] * gm
+    blue = blue + rb[:, 1:] * gm
+    out = torch.cat([red, green, blue], 1) / scale
+    return out.reshape(*lead, 3, h, w).to(mosaic.dtype)
