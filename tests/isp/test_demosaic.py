@@ -10,6 +10,9 @@ from rawfield.errors import InvalidInputError, UnknownMethodError
 from rawfield.imageio import read_image
 from rawfield.isp import BAYER_PATTERNS, DEMOSAIC_METHODS, Demosaic, demosaic, mosaic
 
+# the hand-written methods: exact on flat colour, measured samples kept, float64 gradients;
+# gharbi2016 (a float32 network re-estimating every sample) is tested in test_demosaic_learned.py
+EXACT = [m for m in DEMOSAIC_METHODS if m != "gharbi2016"]
 ORACLES = {"bilinear": ("Bilinear", {}, 2), "malvar2004": ("Malvar2004", {}, 2),
            "menon2007": ("Menon2007", {}, 6)}
 
@@ -44,19 +47,24 @@ def kodak_cpsnr(shared, method: str) -> float:
     for i in range(1, 25):
         truth = read_image(shared("demosaic", "kodak24", f"kodim{i:02d}.png"))[0][..., :3].astype(np.float32) / 255
         t = torch.from_numpy(truth).permute(2, 0, 1)
-        out = demosaic(mosaic(t, "RGGB"), "RGGB", method).clamp(0, 1)
+        with torch.no_grad():
+            out = demosaic(mosaic(t, "RGGB"), "RGGB", method).clamp(0, 1)
         err = (out - t)[:, 10:-10, 10:-10]
         scores.append(float(10 * torch.log10(1.0 / err.pow(2).mean())))
     return float(np.mean(scores))
 
 
-@pytest.mark.parametrize("method,floor", [("bilinear", 30.0), ("malvar2004", 35.5), ("menon2007", 39.0)])
+@pytest.mark.parametrize("method,floor", [("bilinear", 30.0), ("malvar2004", 35.5), ("menon2007", 39.0),
+                                          ("ari2017", 39.5), ("gharbi2016", 41.5)])
 def test_kodak24_cpsnr(shared, method, floor):
+    """The issue's targets for ari2017 (measured 40.02 dB) and gharbi2016 (42.22 dB) included."""
+    if method == "gharbi2016":
+        pytest.importorskip("demosaicnet", reason="the learned extra (demosaicnet) is not installed")
     score = kodak_cpsnr(shared, method)
     assert score >= floor, f"{method}: {score:.2f} dB < {floor}"
 
 
-@pytest.mark.parametrize("method", list(DEMOSAIC_METHODS))
+@pytest.mark.parametrize("method", EXACT)
 @pytest.mark.parametrize("cfa", BAYER_PATTERNS)
 def test_flat_colour_is_reproduced_for_every_cfa(method, cfa):
     colour = torch.tensor([0.7, 0.4, 0.2])
@@ -65,7 +73,7 @@ def test_flat_colour_is_reproduced_for_every_cfa(method, cfa):
     torch.testing.assert_close(out, img.expand_as(out), atol=1e-6, rtol=0)
 
 
-@pytest.mark.parametrize("method", list(DEMOSAIC_METHODS))
+@pytest.mark.parametrize("method", EXACT)
 def test_measured_green_samples_kept_and_no_wraparound(method):
     """Borders mirror: a bright first column must not leak into the last one (no wrap-around)."""
     img = torch.zeros(3, 16, 16)
@@ -88,7 +96,7 @@ def test_batch_shapes_and_module_twin(method, rng):
     torch.testing.assert_close(Demosaic("BGGR", method)(x), out)
 
 
-@pytest.mark.parametrize("method", list(DEMOSAIC_METHODS))
+@pytest.mark.parametrize("method", EXACT)
 def test_gradcheck(method, rng):
     x = torch.from_numpy(rng.random((1, 8, 8))).double().requires_grad_()
     assert torch.autograd.gradcheck(lambda t: demosaic(t, "RGGB", method), (x,), eps=1e-6, atol=1e-5)
