@@ -3,6 +3,7 @@ noise-calibration error against frame count, CCM ΔE2000 against method."""
 
 from __future__ import annotations
 
+import importlib.util
 import tempfile
 import time
 from pathlib import Path
@@ -14,11 +15,14 @@ from rawfield.bench.data import KODAK, SHARED_DATA, best_of, demosaic_cpsnr, kod
 from rawfield.bench.report import Section, Table, plot_lines, plot_pareto
 
 
-def _kodak(limit: int) -> list[np.ndarray]:
-    """Kodak24 images, or the built-in chart where the shared data is absent."""
+def _kodak(limit: int, crop: int | None = None) -> list[np.ndarray]:
+    """Kodak24 images (centre ``crop`` × ``crop`` when given), or the built-in chart where the shared
+    data is absent."""
     images = kodak_images(limit)
     if images:
-        return images
+        if crop:
+            images = [im[(im.shape[0] - crop) // 2 :][:crop, (im.shape[1] - crop) // 2 :][:, :crop] for im in images]
+        return [np.ascontiguousarray(im) for im in images]
     from rawfield.isp.encode import encode
     from rawfield.sim.charts import reference_chart
 
@@ -30,16 +34,20 @@ def demosaic_methods() -> dict:
     from rawfield.isp import DEMOSAIC_METHODS, demosaic
     from rawfield.isp import kernels as _fast
 
-    def ours(m, method):
+    def ours(m, method, **kw):
         with torch.no_grad():
-            return demosaic(torch.from_numpy(m)[None], "RGGB", method).permute(1, 2, 0).numpy()
+            return demosaic(torch.from_numpy(m)[None], "RGGB", method, **kw).permute(1, 2, 0).numpy()
 
     def fused(m, kernel):
         z = np.zeros((2, 2))
         return kernel(m * 16383, "RGGB", z, np.full((2, 2), 16383.0), np.ones(3), np.eye(3), 0.0, False,
                       tonemap_name="none", encoding="linear", bits=32)
 
-    out = {f"rawfield {n}": (lambda m, n=n: ours(m, n)) for n in DEMOSAIC_METHODS}
+    out = {f"rawfield {n}": (lambda m, n=n: ours(m, n)) for n in DEMOSAIC_METHODS if n != "gharbi2016"}
+    # ARI's price: the paper's 11 green iterations above, 3 here
+    out["rawfield ari2017 (3 iterations)"] = lambda m: ours(m, "ari2017", iterations=3)
+    if importlib.util.find_spec("demosaicnet") is not None:  # the learned extra
+        out["rawfield gharbi2016 (demosaicnet, CPU)"] = lambda m: ours(m, "gharbi2016")
     out["rawfield fused bilinear (numba)"] = lambda m: fused(m, _fast.fused_bilinear)
     out["rawfield fused menon2007 (numba)"] = lambda m: fused(m, _fast.fused_menon)
     try:
@@ -81,30 +89,64 @@ def _libraw_methods(tmp: Path) -> dict:
         return img.astype(np.float32) / 65535
 
     algs = {"LINEAR": rawpy.DemosaicAlgorithm.LINEAR, "VNG": rawpy.DemosaicAlgorithm.VNG,
-            "PPG": rawpy.DemosaicAlgorithm.PPG, "AHD": rawpy.DemosaicAlgorithm.AHD,
+            "PPG": rawpy.DemosaicAlgorithm.PPG, "AHD": rawpy.DemosaicAlgorithm.AHD, "DCB": rawpy.DemosaicAlgorithm.DCB,
             "DHT": rawpy.DemosaicAlgorithm.DHT, "AAHD": rawpy.DemosaicAlgorithm.AAHD}
     return {f"LibRaw {k}": (lambda m, a=a: run(m, a)) for k, a in algs.items()}
 
 
+def _lighthouse() -> list[np.ndarray]:
+    """colour-demosaicing's Lighthouse test image (linear half-float EXR in [0, 1]), if present."""
+    path = SHARED_DATA / "demosaic" / "lighthouse" / "Lighthouse.exr"
+    if not path.is_file():
+        return []
+    from rawfield.imageio import read_image
+
+    return [np.ascontiguousarray(read_image(path, float32=True)[0][..., :3])]
+
+
+def _time(fn, mosaic: np.ndarray, quick: bool) -> float:
+    """Best-of wall time (s) of ``fn(mosaic)``: 3 runs (1 in quick mode, or for a method whose first
+    run takes over 5 s — its spread is small next to its time)."""
+    first = best_of(lambda: fn(mosaic), 1)
+    if quick or first > 5.0:
+        return first
+    return min(first, best_of(lambda: fn(mosaic), 2))
+
+
 def demosaic_section(out: Path, quick: bool) -> Section:
-    sec = Section("demosaic", "Demosaic: Kodak24 CPSNR against time")
-    images = _kodak(3 if quick else 24)
+    sec = Section("demosaic", "Demosaic: Kodak24 and Lighthouse CPSNR against time")
+    crop = 256 if quick else None  # quick: centre crops of every image, for every method
+    images = _kodak(3 if quick else 24, crop)
+    lighthouse = _lighthouse()
+    if quick:
+        lighthouse = [im[:crop, :crop].copy() for im in lighthouse]
     with tempfile.TemporaryDirectory() as tmp:
         methods = {**demosaic_methods(), **_libraw_methods(Path(tmp))}
         scores = demosaic_cpsnr(methods, images)
-        timing = np.random.default_rng(0).uniform(0, 1, (512, 768) if quick else (1536, 2304)).astype(np.float32)
+        light = demosaic_cpsnr(methods, lighthouse) if lighthouse else {}
+        timing = np.random.default_rng(0).uniform(0, 1, (256, 384) if quick else (1536, 2304)).astype(np.float32)
         mp = timing.size / 1e6
-        ms = {name: best_of(lambda fn=fn: fn(timing), 1 if quick else 3) / mp * 1e3 for name, fn in methods.items()}
+        ms = {name: _time(fn, timing, quick) / mp * 1e3 for name, fn in methods.items()}
     cpsnr = {k: float(np.mean(v)) for k, v in scores.items()}
-    rows = sorted(([k, cpsnr[k], ms[k]] for k in methods), key=lambda r: -r[1])
-    label = f"Kodak24 ({len(images)} images)" if KODAK.exists() else "synthetic chart"
-    sec.tables.append(Table(f"CPSNR on {label} (RGGB re-mosaic, 10 px border crop) and time per megapixel "
-                            f"({mp:.1f} MP mosaic, LibRaw includes its DNG decode)",
-                            ["method", "CPSNR dB", "ms/MP"], rows))
+    light_db = {k: float(v[0]) for k, v in light.items()}
+    rows = sorted(([k, cpsnr[k], light_db.get(k, float("nan")), ms[k]] for k in methods), key=lambda r: -r[1])
+    what = f"{crop} px centre crops of " if crop else ""
+    label = f"{what}Kodak24 ({len(images)} images)" if KODAK.exists() else "synthetic chart"
+    sec.tables.append(Table(f"CPSNR on {label} and on {what}colour-demosaicing's Lighthouse (linear EXR) — RGGB "
+                            f"re-mosaic, output clipped to [0, 1], 10 px border crop — and time per megapixel "
+                            f"({mp:.2f} MP mosaic, same run; LibRaw includes its DNG decode)",
+                            ["method", "Kodak CPSNR dB", "Lighthouse CPSNR dB", "ms/MP"], rows))
     sec.plots.append(plot_pareto(out / "demosaic_pareto.png", {k: (ms[k], cpsnr[k]) for k in methods},
                                  title="Demosaic: quality against time", xlabel="ms per megapixel (log)",
                                  ylabel="CPSNR (dB)"))
-    sec.data = {"cpsnr_db": cpsnr, "ms_per_mp": ms, "images": len(images)}
+    fused = ms.get("rawfield fused menon2007 (numba)")
+    if fused and "rawfield ari2017" in ms:
+        sec.notes.append(f"ari2017 (torch, float64) costs {ms['rawfield ari2017'] / fused:.0f}× the fused Menon "
+                         f"kernel (target ≤ 10×: missed — 11 iterations × 2 filters × 2 directions of masked guided "
+                         f"filters; no fused kernel of it yet); 3 iterations cost "
+                         f"{ms['rawfield ari2017 (3 iterations)'] / fused:.0f}×")
+    sec.notes.append(f"{torch.get_num_threads()} CPU threads; gharbi2016 runs its float32 network on the CPU here")
+    sec.data = {"cpsnr_db": cpsnr, "lighthouse_db": light_db, "ms_per_mp": ms, "images": len(images), "crop": crop}
     return sec
 
 

@@ -34,6 +34,7 @@ camera makes dark captures and scored as the paper's code scores them.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import time
 from dataclasses import dataclass, replace
@@ -51,7 +52,8 @@ SHUTTERS = [("∞", None), ("1/7", 1 / 7), ("1/15", 1 / 15), ("1/30", 1 / 30), (
 PAPER = {"noisy input": [None, 23.33, None, None, None, None, 7.18],
          "LDR NeRF": [33.16, 31.25, None, None, None, None, 14.87],
          "RawNeRF": [32.15, 32.11, None, None, None, None, 27.73]}
-METHODS = ("noisy input", "burst merge (HDR+)", "LDR NeRF", "RawNeRF", "ours (noise-aware NLL)")
+METHODS = ("noisy input", "BM3D-VST (1 frame)", "burst merge (HDR+)", "LDR NeRF", "RawNeRF", "ours (noise-aware NLL)")
+TRAINED = ("LDR NeRF", "RawNeRF", "ours (noise-aware NLL)")
 BEER = SHARED_DATA / "multiview" / "beer"
 LEGO = SHARED_DATA / "multiview" / "lego"
 
@@ -213,9 +215,25 @@ def _calibrate(sc: dict, crop: int, target_db: float) -> DarkSensor:
     return DarkSensor(math.exp(0.5 * (lo + hi)))
 
 
-def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps: int, crop: int) -> dict:
-    """One column and seed: every method trained and scored; returns ``{method: (psnr, ssim)}``,
-    seconds per method and the NLL's estimated noise."""
+def _bm3d_frame(capture: torch.Tensor, est) -> torch.Tensor:
+    """The one-frame alternative: BM3D on the variance-stabilised planes of the held-out capture
+    (:func:`rawfield.isp.denoise.denoise_bm3d`), with the noise estimated from the training frames
+    (binned units ×4 = sensor-pixel units), developed like the noisy input."""
+    from rawfield.isp.denoise import denoise_bm3d
+    from rawfield.isp.noise import NoiseModel
+
+    noise = NoiseModel(shot=[4 * v for v in est.shot], read=[4 * v for v in est.read])
+    h, w = capture.shape[-2:]
+    out = capture.clone()
+    out[..., : h - h % 2, : w - w % 2] = denoise_bm3d(capture[..., : h - h % 2, : w - w % 2], "RGGB", noise)
+    return _develop(out)
+
+
+def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps: int, crop: int,
+          train: bool = True) -> dict:
+    """One column and seed: every method trained and scored (``train`` False: only the rows that
+    need no training, with the same captures); returns ``{method: (psnr, ssim)}``, seconds per
+    method and the NLL's estimated noise."""
     from rawfield.calibration.noise import fit_frames
     from rawfield.capture.burst import bin2x2
     from rawfield.isp.encode import decode
@@ -247,6 +265,13 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
                      block=2 if max(sc["size"]) < 96 else 4).model()
     q = 1.0 / (sensor.white - sensor.black) / 2  # binned 14-bit quantisation: variance floor (step/2)² / 12·4
     est = NoiseModel(shot=fit.shot, read=[max(r, q * q / 12) for r in fit.read])
+    has_bm3d = importlib.util.find_spec("bm3d") is not None  # the denoise extra
+    out["BM3D-VST (1 frame)"] = float("inf") if shutter is None else float("nan") if not has_bm3d else tuple(
+        float(v) for v in np.mean([s.score(_bm3d_frame(capture(m), est) / scale)
+                                   for m, s in zip(sc["test_mosaics2"], scorers, strict=True)], 0))
+    if not train:
+        out.update({m: float("nan") for m in TRAINED})
+        return {"scores": out, "seconds": {}, "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
     raw_bg = tuple(space.srgb_to_raw(torch.full((3,), float(sc["bg"]))).tolist())
     base = get_preset("fast").replace(steps=steps, seed=seed, background=raw_bg)
     runs = {"LDR NeRF": (base.replace(loss="l2", background=min(sc["bg"] * ldr_gain, 1.0)), sc["cams"], ldr, None),
@@ -276,7 +301,7 @@ def _fmt(vals: list[float]) -> str:
 
 
 def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: int, seeds: int,
-              shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None) -> dict:
+              shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None, train: bool = True) -> dict:
     """The experiment on one scene: ``{"name", "sensor", "columns", "rows": {method: [[psnr per seed]
     per column]}, "ssim", "seconds", "noise"}``."""
     sc = _scene(scene, size, *views)
@@ -289,7 +314,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
     for label, shutter in shutters:
         cells = []
         for seed in range(seeds):
-            cells.append(_cell(sc, sensor, shutter, seed, steps, crop))
+            cells.append(_cell(sc, sensor, shutter, seed, steps, crop, train))
             if log:
                 log(f"shutter {sc['name']} {label} seed {seed}: " + ", ".join(
                     f"{m} {v if isinstance(v, float) else v[0]:.2f}" for m, v in cells[-1]["scores"].items()))
@@ -334,7 +359,7 @@ def _targets(res: dict) -> list[str]:
 
 def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: int | None = None,
                     steps: int | None = None, views: tuple[int, int] | None = None, seeds: int | None = None,
-                    target_db: float = 23.33, log=None) -> Section:
+                    target_db: float = 23.33, log=None, train: bool = True) -> Section:
     """The experiment of the module doc: on ``scene`` (else beer, with lego as the synthetic
     control; the built-in tabletop without shared data). Quick mode: the built-in tabletop (unless
     ``scene``) at 64 px, 3 columns, 1 seed."""
@@ -354,7 +379,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         scenes = [(None, shutters)]
     t_all = time.perf_counter()
     results = [run_scene(s, size=size, views=(n_train, n_test), steps=steps, seeds=seeds, shutters=cols,
-                         target_db=target_db, log=log) for s, cols in scenes]
+                         target_db=target_db, log=log, train=train) for s, cols in scenes]
     main = results[0]
     sec = Section("shutter", f"RawNeRF shutter-speed experiment on {main['name']}"
                   + (f" (control: {', '.join(r['name'] for r in results[1:])})" if len(results) > 1 else ""))
@@ -383,8 +408,11 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         "dark captures: exact Poisson + read noise + black offset + 14-bit quantisation, clipped only at 0 and "
         "white counts; each frame's exposure is its camera gain (the render is brightened, not the data)",
         "the NLL's noise is estimated from the training frames (calibration.noise.fit_frames), not the simulator's",
-        f"{sum(len(r['columns']) * r['seeds'] * 3 for r in results)} trainings in {time.perf_counter() - t_all:.0f} s",
-        *_targets(main),
+        "BM3D-VST: one held-out frame denoised (bm3d package, σ = 1 after the generalised Anscombe transform of "
+        "the noise estimated from the training frames, exact unbiased inverse)",
+        f"{sum(len(r['columns']) * r['seeds'] * 3 for r in results) if train else 0} trainings in "
+        f"{time.perf_counter() - t_all:.0f} s",
+        *(_targets(main) if train else ["training skipped (--skip-training): the trained rows are not measured"]),
     ]
     sec.data = {"scenes": results, "rows": {m: [float(np.mean(v)) for v in vals] for m, vals in main["rows"].items()},
                 "paper": PAPER, "size": size, "steps": steps, "seeds": seeds, "scene": main["name"]}

@@ -25,12 +25,14 @@ def bench_cli(
     = None,
     seeds: Annotated[int | None, typer.Option(help="shutter: seeds per cell (noise and training).")] = None,
     views: Annotated[str | None, typer.Option(help="shutter: TRAIN,TEST view counts (e.g. 40,4).")] = None,
+    skip_training: Annotated[bool, typer.Option(help="shutter: score only the rows that need no training (noisy "
+                                                "input, BM3D-VST, burst merge), on the same captures.")] = False,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
     from rawfield.errors import InvalidInputError
 
-    shutter: dict = {"size": size, "steps": steps, "seeds": seeds}
+    shutter: dict = {"size": size, "steps": steps, "seeds": seeds, "train": False if skip_training else None}
     if views is not None:
         parts = views.split(",")
         if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):

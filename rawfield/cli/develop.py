@@ -18,7 +18,8 @@ def develop_cli(
     preset: Annotated[str, typer.Option(help="Preset: default, linear, preview.")] = "default",
     config: Annotated[Path | None, typer.Option(help="TOML file of settings (over the preset).")] = None,
     fmt: Annotated[str, typer.Option("--format", help="exr (linear float), tiff (16-bit), png, jpg.")] = "png",
-    demosaic: Annotated[str | None, typer.Option(help="bilinear, malvar2004, menon2007, ari2017 (slow, sharper), gharbi2016 (needs the learned extra).")] = None,
+    demosaic: Annotated[str | None, typer.Option(
+        help="bilinear, malvar2004, menon2007, ari2017 (slow, sharper), gharbi2016 (the learned extra).")] = None,
     wb: Annotated[str | None, typer.Option(help="as-shot, grey-world, white-patch, or kelvin (e.g. 5500).")] = None,
     ev: Annotated[float | None, typer.Option(help="Exposure change in stops.")] = None,
     tonemap: Annotated[str | None, typer.Option(
