@@ -20,6 +20,9 @@ def develop_cli(
     fmt: Annotated[str, typer.Option("--format", help="exr (linear float), tiff (16-bit), png, jpg.")] = "png",
     demosaic: Annotated[str | None, typer.Option(
         help="bilinear, malvar2004, menon2007, ari2017 (slow, sharper), gharbi2016 (the learned extra).")] = None,
+    denoise: Annotated[str | None, typer.Option(
+        help="none, or bm3d (the denoise extra): BM3D on the raw planes, noise from --profile, else the DNG "
+             "NoiseProfile, else estimated from the frame.")] = None,
     wb: Annotated[str | None, typer.Option(help="as-shot, grey-world, white-patch, or kelvin (e.g. 5500).")] = None,
     ev: Annotated[float | None, typer.Option(help="Exposure change in stops.")] = None,
     tonemap: Annotated[str | None, typer.Option(
@@ -28,7 +31,8 @@ def develop_cli(
     space: Annotated[str | None, typer.Option(help="srgb, rec2020, display-p3, acescg, ...")] = None,
     view: Annotated[str | None, typer.Option(help='OCIO view, e.g. "ACES 2.0 - SDR 100 nits (Rec.709)".')] = None,
     display: Annotated[str, typer.Option(help="OCIO display for --view.")] = "sRGB - Display",
-    profile: Annotated[Path | None, typer.Option(help="Camera profile with a calibrated CCM.")] = None,
+    profile: Annotated[Path | None, typer.Option(
+        help="Camera profile (rawfield calibrate): its calibrated CCM and its noise (for --denoise).")] = None,
     quality: Annotated[int, typer.Option(help="JPEG quality.")] = 95,
     half: Annotated[bool, typer.Option(help="Store EXR as 16-bit half float.")] = False,
     jobs: Annotated[int, typer.Option(help="Parallel files (default: CPU cores).")] = 0,
@@ -44,8 +48,8 @@ def develop_cli(
 
     from rawfield.workflows.develop import collect_inputs, develop_batch, develop_config
 
-    cfg = develop_config(preset, config=config, profile=profile, demosaic=demosaic, wb=wb, ev=ev, tonemap=tonemap,
-                         space=space, view=view, display=display)
+    cfg = develop_config(preset, config=config, profile=profile, demosaic=demosaic, denoise=denoise, wb=wb, ev=ev,
+                         tonemap=tonemap, space=space, view=view, display=display)
     files = collect_inputs(inputs, recursive)
     if not files:
         err_console.print("no raw files found in the inputs")

@@ -24,6 +24,8 @@ TONEMAPS = ("none", "reinhard2002", "hable", "aces_narkowicz2015", "agx", "shoul
 """Names of :data:`rawfield.isp.tonemap.TONEMAPS`; settings also take ``auto`` (:func:`effective_tonemap`)."""
 ENCODINGS = ("srgb", "rec709", "linear")
 """Names of :data:`rawfield.isp.encode.ENCODINGS`."""
+DENOISE_METHODS = ("none", "bm3d")
+"""Single-frame raw denoisers of :mod:`rawfield.isp.denoise` (``none``: off)."""
 WB_METHODS = ("as-shot", "grey-world", "white-patch", "kelvin", "manual")
 """Names of :data:`rawfield.isp.white_balance.WB_METHODS`."""
 
@@ -35,6 +37,13 @@ class PipelineConfig:
     demosaic: str = "menon2007"
     """Demosaic method (``bilinear``, ``malvar2004``, ``menon2007``, ``ari2017``, ``gharbi2016`` with the
     ``learned`` extra)."""
+    denoise: str = "none"
+    """Raw denoising before the demosaic: ``none`` or ``bm3d`` (the ``denoise`` extra; BM3D on the
+    variance-stabilised Bayer planes). Its noise comes from ``noise_profile``, else the DNG
+    NoiseProfile, else an estimate from the frame itself."""
+    noise_profile: str | None = None
+    """A calibration profile (``rawfield calibrate noise``) whose noise, at each file's ISO, drives
+    ``denoise`` (``develop --profile`` sets it when the profile has noise entries)."""
     wb: str = "as-shot"
     """White balance: ``as-shot``, ``grey-world``, ``white-patch``, ``manual`` (``wb_gains``), or a
     colour temperature in kelvin such as ``"5500"``."""
@@ -76,7 +85,7 @@ class PipelineConfig:
     def __post_init__(self) -> None:
         checks = [("demosaic method", self.demosaic, DEMOSAIC_METHODS), ("working space", self.space, WORKING_SPACES),
                   ("chromatic adaptation", self.cat, CAT_METHODS), ("tonemap", self.tonemap, (*TONEMAPS, "auto")),
-                  ("encoding", self.encoding, ENCODINGS)]
+                  ("encoding", self.encoding, ENCODINGS), ("denoise method", self.denoise, DENOISE_METHODS)]
         for kind, name, reg in checks:
             if name not in reg:
                 raise unknown_method(kind, name, list(reg))

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from rawfield.errors import InvalidInputError, missing_extra
+from rawfield.isp._filters import mirror
 from rawfield.isp._util import check_image
 from rawfield.isp.cfa import check_cfa
 from rawfield.isp.noise import NoiseModel, anscombe, inverse_anscombe
@@ -39,7 +40,7 @@ def denoise_bm3d(mosaic: torch.Tensor, cfa: str, noise: NoiseModel, *, profile: 
 
     Args:
         mosaic: ``(..., 1, H, W)`` linear, black-subtracted, normalised (the units of ``noise``:
-            ``var(y | x) = shot·x + read`` per CFA colour); H and W even. Negative samples are fine.
+            ``var(y | x) = shot·x + read`` per CFA colour); at least 16×16. Negative samples are fine.
         cfa: the Bayer order (selects each plane's noise parameters).
         noise: the frame's noise — from the DNG NoiseProfile, a calibration profile, or estimated
             (:func:`rawfield.calibration.noise.fit_frames`). Only shot and read terms are used.
@@ -53,11 +54,11 @@ def denoise_bm3d(mosaic: torch.Tensor, cfa: str, noise: NoiseModel, *, profile: 
     check_image(mosaic, "denoise", channels=1)
     check_cfa(cfa)
     h, w = mosaic.shape[-2:]
-    if h % 2 or w % 2 or h < 16 or w < 16:
-        raise InvalidInputError(f"denoise: the mosaic must have even sides of at least 16 px, got {h}×{w}",
-                                hint="crop the mosaic to an even size")
+    if h < 16 or w < 16:
+        raise InvalidInputError(f"denoise: the mosaic must be at least 16×16 px, got {h}×{w}")
     bm3d = _bm3d()
-    flat = mosaic.detach().reshape(-1, h, w).to("cpu", torch.float64)
+    flat = mosaic.detach().reshape(-1, 1, h, w).to("cpu", torch.float64)
+    flat = mirror(flat, 0, h % 2, 0, w % 2)[:, 0]  # odd sides: one mirrored row/column (keeps the phase)
     out = flat.clone()
     for i in range(2):
         for j in range(2):
@@ -68,4 +69,4 @@ def denoise_bm3d(mosaic: torch.Tensor, cfa: str, noise: NoiseModel, *, profile: 
                 z = anscombe(plane, gain, sigma).numpy()
                 d = bm3d.bm3d(z, sigma_psd=1.0, profile=profile)
                 out[n, i::2, j::2] = inverse_anscombe(torch.from_numpy(np.asarray(d, np.float64)), gain, sigma)
-    return out.reshape(mosaic.shape).to(mosaic.device, mosaic.dtype)
+    return out[:, :h, :w].reshape(mosaic.shape).to(mosaic.device, mosaic.dtype)

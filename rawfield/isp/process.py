@@ -75,6 +75,23 @@ def orient_array(a: np.ndarray, orientation: int) -> np.ndarray:
     return np.ascontiguousarray(ops.get(int(orientation), lambda t: t)(a))
 
 
+def frame_noise(raw, profile: str | None = None):
+    """The noise of one raw frame in its normalised units (a :class:`~rawfield.isp.noise.NoiseModel`):
+    from a calibration ``profile`` at the frame's ISO, else its DNG NoiseProfile, else estimated from
+    the frame itself (:func:`rawfield.calibration.noise.fit_frames`, looser)."""
+    from rawfield.isp.noise import NoiseModel
+
+    if profile is not None:
+        from rawfield.calibration.profile import load_profile, noise_model
+
+        return noise_model(load_profile(profile), raw.metadata.iso)
+    if raw.metadata.noise_profile:
+        return NoiseModel.from_dng(raw.metadata.noise_profile)
+    from rawfield.calibration.noise import fit_frames
+
+    return fit_frames([raw.normalised()[0].numpy()], raw.cfa, iso=raw.metadata.iso).model()
+
+
 def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, params: DevelopParams | None = None,
             **settings: Any) -> np.ndarray:
     """Develop a :class:`~rawfield.capture.RawImage` to an image array.
@@ -117,6 +134,10 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, par
     pipe = Pipeline(cfg)
     with torch.no_grad():
         x = raw.normalised()
+        if cfg.denoise != "none" and raw.cfa is not None:
+            from rawfield.isp.denoise import denoise_bm3d
+
+            x = denoise_bm3d(x, raw.cfa, frame_noise(raw, cfg.noise_profile))
         p = params or resolve(raw, cfg, x)
         out = pipe.render(x, raw.cfa, p.wb_gains, p.matrix, p.ev)
         out = _orient(out, raw.metadata.orientation) if cfg.orient else out

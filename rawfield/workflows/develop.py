@@ -27,16 +27,21 @@ from rawfield.isp.process import develop, resolve
 def develop_config(preset: str = "default", *, config: str | Path | None = None, profile: str | Path | None = None,
                    **settings: Any) -> PipelineConfig:
     """The settings of a develop: ``preset``, then the TOML file ``config``, then the ``settings``
-    that are not None (``view`` brings its ``display``), then a calibrated colour matrix from the
-    camera ``profile``. Unknown names and values raise :class:`~rawfield.errors.ConfigError`."""
+    that are not None (``view`` brings its ``display``), then from the camera ``profile`` its
+    calibrated colour matrix and its noise (for ``denoise``). Unknown names and values raise
+    :class:`~rawfield.errors.ConfigError`."""
     cfg = PipelineConfig.from_toml(config, preset) if config else get_preset(preset)
     overrides = {k: v for k, v in settings.items() if v is not None}
     if overrides.get("view") is None:
         overrides.pop("display", None)
     if profile is not None:
-        from rawfield.calibration.profile import profile_ccm
+        from rawfield.calibration.profile import load_profile, profile_ccm
 
-        overrides["ccm"] = profile_ccm(profile)
+        prof = load_profile(profile)
+        if "ccm" in prof or not any("noise" in p for p in prof.get("profiles", [])):
+            overrides["ccm"] = profile_ccm(profile)
+        if any("noise" in p for p in prof.get("profiles", [])):
+            overrides["noise_profile"] = str(profile)
     return cfg.replace(**overrides)
 
 

@@ -150,11 +150,50 @@ def test_bm3d_denoises_a_dark_poisson_gaussian_mosaic_without_bias(bm3d):
     assert abs(float(out.mean() / clean.mean()) - 1) < 0.01  # the exact unbiased inverse: no dark bias
 
 
-def test_bm3d_rejects_odd_sizes_and_names_the_extra(bm3d, monkeypatch):
+def test_bm3d_odd_sizes_tiny_mosaics_and_the_missing_extra(bm3d, monkeypatch):
     from rawfield.isp.denoise import denoise_bm3d
 
-    with pytest.raises(InvalidInputError, match="even"):
-        denoise_bm3d(torch.rand(1, 33, 32), "RGGB", NoiseModel(shot=[1e-3] * 3, read=[1e-5] * 3))
+    nm = NoiseModel(shot=[1e-3] * 3, read=[1e-5] * 3)
+    x = torch.rand(2, 1, 33, 35)
+    assert denoise_bm3d(x, "GBRG", nm).shape == x.shape
+    with pytest.raises(InvalidInputError, match="16"):
+        denoise_bm3d(torch.rand(1, 8, 32), "RGGB", nm)
     monkeypatch.setitem(sys.modules, "bm3d", None)
     with pytest.raises(MissingExtraError, match="rawfield\\[denoise\\]"):
         denoise_bm3d(torch.rand(1, 32, 32), "RGGB", NoiseModel(shot=[1e-3] * 3, read=[1e-5] * 3))
+
+
+# -- develop --denoise bm3d ------------------------------------------------------------------------
+def test_develop_denoise_uses_the_noiseprofile_and_brings_the_frame_closer_to_clean(bm3d, tmp_path):
+    from rawfield.capture import read_raw
+    from rawfield.isp import develop
+    from rawfield.isp.config import get_preset
+    from rawfield.isp.kernels import can_fuse
+    from rawfield.isp.process import frame_noise
+    from rawfield.sim.charts import reference_chart, write_synthetic_dng
+
+    scene = reference_chart(96, 128)
+    noisy = read_raw(write_synthetic_dng(tmp_path / "n.dng", scene, shot_noise=2e-3, read_noise=2e-5))
+    clean = read_raw(write_synthetic_dng(tmp_path / "c.dng", scene, shot_noise=0.0, read_noise=0.0))
+    nm = frame_noise(noisy)
+    assert nm.shot[1] == pytest.approx(2e-3, rel=1e-3)  # the DNG NoiseProfile, not an estimate
+    cfg = get_preset("default").replace(bits=32, encoding="linear", tonemap="none")
+    assert not can_fuse(cfg.replace(denoise="bm3d")) and can_fuse(cfg)
+    ref = develop(clean, cfg)
+    err_plain = float(np.mean((develop(noisy, cfg) - ref) ** 2))
+    err_bm3d = float(np.mean((develop(noisy, cfg, denoise="bm3d") - ref) ** 2))
+    assert err_bm3d < err_plain / 2  # measured 2.2× lower (+3.5 dB)
+    with pytest.raises(InvalidInputError, match="denoise"):
+        cfg.replace(denoise="nlm")
+
+
+def test_cli_develop_denoise(bm3d, tmp_path):
+    from typer.testing import CliRunner
+
+    from rawfield.cli import app
+    from rawfield.sim.charts import reference_chart, write_synthetic_dng
+
+    dng = write_synthetic_dng(tmp_path / "n.dng", reference_chart(64, 96), shot_noise=1e-3)
+    res = CliRunner().invoke(app, ["develop", str(dng), "-o", str(tmp_path / "out"), "--denoise", "bm3d"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "out" / "n.png").is_file()
