@@ -322,3 +322,18 @@ def frame_noise_models(burst, profile: str | dict | None = None) -> tuple[list, 
     record = {"source": source, "binning": burst.binning,
               "models": [noise_entry(m, k, isos.count(k)) for k, m in zip(keys, models, strict=True)]}
     return models, ids, record
+
+
+def frame_noise(raw, profile: str | None = None):
+    """The noise of one raw frame in its normalised units (a :class:`~rawfield.isp.noise.NoiseModel`):
+    from a calibration ``profile`` at the frame's ISO, else its DNG NoiseProfile, else estimated from
+    the frame itself (:func:`rawfield.calibration.noise.fit_frames`, looser)."""
+    from rawfield.isp.noise import NoiseModel
+
+    if profile is not None:
+        from rawfield.calibration.profile import load_profile, noise_model
+
+        return noise_model(load_profile(profile), raw.metadata.iso)
+    if raw.metadata.noise_profile:
+        return NoiseModel.from_dng(raw.metadata.noise_profile)
+    return fit_frames([raw.normalised()[0].numpy()], raw.cfa, iso=raw.metadata.iso).model()

@@ -23,7 +23,7 @@ import torch
 from rawfield.errors import missing_extra
 from rawfield.isp._filters import mirror
 from rawfield.isp._util import check_image
-from rawfield.isp.cfa import BAYER_PATTERNS, cfa_masks, check_cfa
+from rawfield.isp.cfa import cfa_masks, check_cfa
 
 _MARGIN = 32  # ≥ the network's 31 px border loss, even so tiles keep the GRBG phase
 _MODELS: dict[str, torch.nn.Module] = {}
@@ -49,7 +49,7 @@ def _grbg_offset(cfa: str) -> tuple[int, int]:
         for dx in (0, 1):
             if "".join(cfa[((dy + i) % 2) * 2 + (dx + j) % 2] for i in (0, 1) for j in (0, 1)) == "GRBG":
                 return dy, dx
-    raise AssertionError(cfa)  # every Bayer order has one
+    raise ValueError(f"not a Bayer pattern: {cfa}")  # unreachable after check_cfa
 
 
 def gharbi2016(mosaic: torch.Tensor, cfa: str, tile: int = 512, device: str | torch.device | None = None
@@ -70,7 +70,6 @@ def gharbi2016(mosaic: torch.Tensor, cfa: str, tile: int = 512, device: str | to
     """
     check_image(mosaic, "demosaic", channels=1)
     check_cfa(cfa)
-    assert cfa in BAYER_PATTERNS
     dev = torch.device(device) if device is not None else mosaic.device
     net = _model(dev)
     lead, (h, w) = mosaic.shape[:-3], mosaic.shape[-2:]

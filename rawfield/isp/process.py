@@ -75,25 +75,19 @@ def orient_array(a: np.ndarray, orientation: int) -> np.ndarray:
     return np.ascontiguousarray(ops.get(int(orientation), lambda t: t)(a))
 
 
-def frame_noise(raw, profile: str | None = None):
-    """The noise of one raw frame in its normalised units (a :class:`~rawfield.isp.noise.NoiseModel`):
-    from a calibration ``profile`` at the frame's ISO, else its DNG NoiseProfile, else estimated from
-    the frame itself (:func:`rawfield.calibration.noise.fit_frames`, looser)."""
+def _dng_noise(raw):
+    from rawfield.errors import InvalidInputError
     from rawfield.isp.noise import NoiseModel
 
-    if profile is not None:
-        from rawfield.calibration.profile import load_profile, noise_model
-
-        return noise_model(load_profile(profile), raw.metadata.iso)
-    if raw.metadata.noise_profile:
-        return NoiseModel.from_dng(raw.metadata.noise_profile)
-    from rawfield.calibration.noise import fit_frames
-
-    return fit_frames([raw.normalised()[0].numpy()], raw.cfa, iso=raw.metadata.iso).model()
+    if not raw.metadata.noise_profile:
+        raise InvalidInputError("denoise needs the frame's noise: the file has no DNG NoiseProfile", path=raw.path,
+                                hint="pass noise= (e.g. rawfield.calibration.noise.frame_noise), or use "
+                                     "`rawfield develop --denoise bm3d [--profile P]`, which estimates it")
+    return NoiseModel.from_dng(raw.metadata.noise_profile)
 
 
 def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, params: DevelopParams | None = None,
-            **settings: Any) -> np.ndarray:
+            noise=None, **settings: Any) -> np.ndarray:
     """Develop a :class:`~rawfield.capture.RawImage` to an image array.
 
     Args:
@@ -104,6 +98,9 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, par
             its output equals the staged pipeline's within one 8-bit code value.
         params: white balance, matrix and EV already resolved by :func:`resolve` for these
             settings (e.g. to record them in a sidecar); resolved here when None.
+        noise: the frame's :class:`~rawfield.isp.noise.NoiseModel` for ``denoise`` (normalised units);
+            default its DNG NoiseProfile (:func:`rawfield.calibration.noise.frame_noise` also reads a
+            profile or estimates it).
     Returns:
         ``(H, W, 3)`` numpy array: uint8 / uint16 for ``bits`` 8 / 16, float32 (unclipped) for 32.
     """
@@ -137,7 +134,7 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, par
         if cfg.denoise != "none" and raw.cfa is not None:
             from rawfield.isp.denoise import denoise_bm3d
 
-            x = denoise_bm3d(x, raw.cfa, frame_noise(raw, cfg.noise_profile))
+            x = denoise_bm3d(x, raw.cfa, noise if noise is not None else _dng_noise(raw))
         p = params or resolve(raw, cfg, x)
         out = pipe.render(x, raw.cfa, p.wb_gains, p.matrix, p.ev)
         out = _orient(out, raw.metadata.orientation) if cfg.orient else out

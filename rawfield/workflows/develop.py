@@ -94,7 +94,12 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
     try:
         raw = read_raw(path)
         params = resolve(raw, cfg)
-        pixels = develop(raw, cfg, params=params)
+        noise = None
+        if cfg.denoise != "none":
+            from rawfield.calibration.noise import frame_noise
+
+            noise = frame_noise(raw, cfg.noise_profile)
+        pixels = develop(raw, cfg, params=params, noise=noise)
         md = raw.metadata
         attrs: dict[str, Any] = {
             "Make": md.make, "Model": md.model, "ExposureTime": md.exposure_time,

@@ -165,11 +165,11 @@ def test_bm3d_odd_sizes_tiny_mosaics_and_the_missing_extra(bm3d, monkeypatch):
 
 # -- develop --denoise bm3d ------------------------------------------------------------------------
 def test_develop_denoise_uses_the_noiseprofile_and_brings_the_frame_closer_to_clean(bm3d, tmp_path):
+    from rawfield.calibration.noise import frame_noise
     from rawfield.capture import read_raw
     from rawfield.isp import develop
     from rawfield.isp.config import get_preset
     from rawfield.isp.kernels import can_fuse
-    from rawfield.isp.process import frame_noise
     from rawfield.sim.charts import reference_chart, write_synthetic_dng
 
     scene = reference_chart(96, 128)
