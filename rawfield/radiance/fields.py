@@ -14,7 +14,8 @@ Fields (names say what they are): ``mlp`` — :class:`NeRFMLP`, the paper's MLP 
 Fig. 7): 8×256 ReLU layers, skip at layer 5, density head and a 128-wide view branch;
 ``planes`` — :class:`PlanesField`, TensoRF VM plane/line grids (Chen et al. 2022) for density and
 appearance with tiny MLPs; ``hash`` — :class:`HashField`, a multiresolution hash grid (Müller et
-al. 2022) and an MLP.
+al. 2022) and an MLP; ``sdf`` — :class:`SDFField`, a signed distance field (VolSDF density,
+MonoSDF's grid variant) for surfaces and mesh export.
 
 Colour uses RawNeRF's exp(x − 5) activation (linear HDR output, Mildenhall 2022 §3.3) with the
 exponent clamped (no overflow); density is softplus. Points are normalised to ``[-1, 1]³`` by the
@@ -191,7 +192,80 @@ class HashField(_GridField):
         return self._colour(h, dirs)
 
 
-FIELDS: dict[str, type[RadianceField]] = {"planes": PlanesField, "hash": HashField, "mlp": NeRFMLP}
+def laplace_density(sdf: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+    """VolSDF density (Yariv et al. 2021, eq. 2–3): ``σ = (1/β) Ψ_β(−sdf)`` with Ψ_β the CDF of a
+    zero-mean Laplace of scale β — ``½ exp(−sdf/β)`` outside (sdf > 0), ``1 − ½ exp(sdf/β)`` inside.
+    Bounded by 1/β; the exponent is never positive, so any |sdf| and β > 0 stay finite (and so do
+    the gradients)."""
+    e = 0.5 * torch.exp(-sdf.abs() / beta)
+    return torch.where(sdf > 0, e, 1.0 - e) / beta
+
+
+class SDFField(_GridField):
+    """A signed distance field rendered by volume rendering (VolSDF density, :func:`laplace_density`;
+    MonoSDF's grid variant, Yu et al. 2022, with TensoRF plane/line features): ``sdf(x) = ‖x_n‖·s − r₀s
+    + MLP(grid(x_n))`` — a sphere of radius ``r₀`` (in the box's normalised units, ``s`` its mean
+    half-size) to start from (geometric initialisation, Atzmon & Lipman 2020), the grid and MLP
+    learning the rest; the MLP's other outputs are the feature the colour branch reads. β (world
+    units) is learned, from ``beta_init``, floored at ``beta_min``. :meth:`eikonal` is the
+    regulariser ``E(‖∇sdf‖ − 1)²`` (Gropp et al. 2020) the trainer adds; :meth:`sdf` and
+    :meth:`normals` serve mesh export. The box never re-grids (``set_box``/``upsample``: the sphere
+    start is tied to the original box)."""
+
+    def __init__(self, aabb: torch.Tensor, resolution: int = 96, components: int = 12, hidden: int = 64,
+                 dir_levels: int = 2, radius: float = 0.6, beta_init: float = 0.05, beta_min: float = 1e-4,
+                 **_: object) -> None:
+        super().__init__(aabb, dir_levels, 0.0, 1.0)
+        self.grid = PlaneLineGrid(resolution, components, init_scale=0.01)
+        self.geo = nn.Sequential(nn.Linear(self.grid.out_dim + 3, hidden), nn.Softplus(beta=100),
+                                 nn.Linear(hidden, 1 + hidden))
+        with torch.no_grad():
+            self.geo[-1].weight[0].zero_()
+            self.geo[-1].bias[0] = 0.0
+        self.radius, self.beta_min = radius, beta_min
+        self.log_beta = nn.Parameter(torch.tensor(math.log(beta_init)))
+        self.register_buffer("half_size", ((aabb[1] - aabb[0]) / 2).float().mean())
+        self._make_colour(hidden, hidden)
+
+    def grids(self) -> list[nn.Module]:
+        return [self.grid]
+
+    @property
+    def beta(self) -> torch.Tensor:
+        return self.beta_min + torch.exp(self.log_beta)
+
+    def _geometry(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        xn = self.norm(pts)
+        out = self.geo(torch.cat([self.grid(xn), xn], -1))
+        sdf = (xn.norm(dim=-1) - self.radius) * self.half_size + out[..., 0] * self.half_size
+        return sdf, F.relu(out[..., 1:])
+
+    def sdf(self, pts: torch.Tensor) -> torch.Tensor:
+        """Signed distance (world units, > 0 outside) at ``pts (P, 3)``."""
+        return self._geometry(pts)[0]
+
+    def normals(self, pts: torch.Tensor) -> torch.Tensor:
+        """Unit outward normals ``∇sdf / ‖∇sdf‖`` at ``pts (P, 3)`` (no graph kept)."""
+        with torch.enable_grad():
+            x = pts.detach().requires_grad_()
+            (g,) = torch.autograd.grad(self.sdf(x).sum(), x)
+        return F.normalize(g, dim=-1)
+
+    def eikonal(self, pts: torch.Tensor) -> torch.Tensor:
+        """``mean((‖∇sdf(pts)‖ − 1)²)``, differentiable in the parameters (double backward)."""
+        x = pts.detach().requires_grad_()
+        (g,) = torch.autograd.grad(self.sdf(x).sum(), x, create_graph=True)
+        return ((g.norm(dim=-1) - 1.0) ** 2).mean()
+
+    def density(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        sdf, h = self._geometry(pts)
+        return laplace_density(sdf, self.beta), h
+
+    def appearance(self, pts: torch.Tensor, dirs: torch.Tensor, h: torch.Tensor | None) -> torch.Tensor:
+        return self._colour(h, dirs)
+
+
+FIELDS: dict[str, type[RadianceField]] = {"planes": PlanesField, "hash": HashField, "mlp": NeRFMLP, "sdf": SDFField}
 """Field name → class; every class takes ``(aabb, **settings)``."""
 
 _OLD_NAMES = {"fast": "planes"}  # run folders written before 0.2 store field="fast"

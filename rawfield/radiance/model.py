@@ -5,7 +5,9 @@ Presets (:data:`PRESETS`): ``paper`` — the paper's MLP with 64 coarse + 128 fi
 Chen et al. 2022) with one pass of 64 stratified samples, an occupancy grid (instant-ngp, Müller et
 al. 2022) that skips empty space after a short warm-up, the box shrunk to the occupied cells at
 step 300 (TensoRF), colour evaluated only where density is, and small batches while the field is
-still fog. Measured accuracy against time: ``benchmarks/results/``.
+still fog; ``sdf`` — the ``sdf`` field (a signed distance field with VolSDF density, for surfaces
+and mesh export) with 96 samples and the eikonal regulariser, no occupancy skipping or box shrinking.
+Measured accuracy against time: ``benchmarks/results/``.
 
 Rays: origins and unit directions ``(R, 3)``; ``t`` interval endpoints ``(R, N+1)`` (see
 :mod:`.volrend`). Exposure: the model renders radiance at the reference exposure; a frame's
@@ -32,7 +34,7 @@ class RadianceConfig:
 
     field: str = "planes"
     """A name of :data:`rawfield.radiance.fields.FIELDS`: ``planes`` (plane/line grids + tiny MLPs),
-    ``hash`` (hash grid + tiny MLP) or ``mlp`` (the paper's)."""
+    ``hash`` (hash grid + tiny MLP), ``mlp`` (the paper's) or ``sdf`` (a signed distance field)."""
     coarse_samples: int = 64
     """Stratified samples per ray."""
     fine_samples: int = 0
@@ -84,6 +86,15 @@ class RadianceConfig:
     seed: int = 0
     checkpoint_every: int = 500
     background: float = 0.0
+    eikonal_weight: float = 0.1
+    """SDF fields: weight of the eikonal regulariser ``(‖∇sdf‖ − 1)²`` on ``eikonal_points`` uniform
+    points of the box per step (Gropp et al. 2020; MonoSDF uses 0.1)."""
+    eikonal_points: int = 1024
+    depth_weight: float = 0.1
+    """Weight of the depth-cue loss (MonoSDF's scale-and-shift-invariant depth term) when the trainer
+    is given cues (:class:`rawfield.radiance.cues.DepthCues`)."""
+    depth_batch: int = 256
+    """Cue rays per step."""
     precision: str = "fp32"
     """Autocast of the field queries: ``fp32`` (off), ``bf16``, ``fp16`` (with a gradient scaler), or
     ``auto`` (bf16 on a CUDA device that supports it, fp32 elsewhere: on CPU it does not pay).
@@ -101,6 +112,7 @@ class RadianceConfig:
 
 PRESETS = {
     "fast": RadianceConfig(),
+    "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=96, target_samples=0),
     "paper": RadianceConfig(field="mlp", coarse_samples=64, fine_samples=128, separate_coarse=True, occupancy=False,
                             lr=5e-4, lr_final=5e-5, warmup=100, batch_rays=1024, target_samples=0),
 }

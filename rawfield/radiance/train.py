@@ -153,7 +153,7 @@ class Trainer:
     """
 
     def __init__(self, cfg: RadianceConfig, rays: RayBatchSource, aabb: torch.Tensor, *, noise=None,
-                 device: str | torch.device | None = None, log_every: int = 10) -> None:
+                 device: str | torch.device | None = None, log_every: int = 10, cues=None) -> None:
         if cfg.loss not in LOSSES:
             raise unknown_method("loss", cfg.loss, list(LOSSES))
         if cfg.loss == "nll" and noise is None:
@@ -162,6 +162,7 @@ class Trainer:
         self.device = resolve_device(device)
         self.rank, self.world = _world()
         self.rays = rays.to(self.device)
+        self.cues = cues.to(self.device) if cues is not None else None  # DepthCues (rawfield.radiance.cues)
         self.noise = None  # (shot (K, 3), read (K, 3)) on the device, row k for noise_id k
         if noise is not None:
             models = list(noise) if isinstance(noise, list | tuple) else [noise]
@@ -202,6 +203,24 @@ class Trainer:
     def _loss(self, pred, target, mask, idx):
         noise = None if self.noise is None else tuple(t[self.rays.noise_id[idx]] for t in self.noise)
         return LOSSES[self.cfg.loss](pred, target, mask, noise)
+
+    def _geometry_terms(self) -> torch.Tensor:
+        """Surface fields: the eikonal regulariser on uniform points of the box, and the depth-cue
+        loss on a batch of cue rays (:mod:`rawfield.radiance.cues`); 0 for the others."""
+        cfg, model = self.cfg, self.model
+        total = torch.zeros((), device=self.device)
+        if cfg.eikonal_weight > 0 and hasattr(model.field, "eikonal"):
+            lo, hi = model.aabb[0], model.aabb[1]
+            u = torch.rand((cfg.eikonal_points, 3), generator=self.gen, device=self.device)
+            total = total + cfg.eikonal_weight * model.field.eikonal(lo + u * (hi - lo))
+        if self.cues is not None and cfg.depth_weight > 0:
+            from rawfield.radiance.cues import ssi_depth_loss
+
+            ci = torch.randint(0, len(self.cues), (cfg.depth_batch,), generator=self.gen, device=self.device)
+            out = model.render_rays(self.cues.origins[ci], self.cues.dirs[ci], randomized=True, generator=self.gen)
+            total = total + cfg.depth_weight * ssi_depth_loss(out["depth"].float(), self.cues.depth[ci],
+                                                              self.cues.weight[ci])
+        return total
 
     def _all_reduce_grads(self, samples: int) -> int:
         """Average gradients over ranks (one flat ``all_reduce``); returns the global sample count."""
@@ -244,6 +263,7 @@ class Trainer:
         loss = self._loss(pred, tgt, m, idx)
         if "coarse_rgb" in out:
             loss = loss + self._loss(out["coarse_rgb"] * scale, tgt, m, idx)
+        loss = loss + self._geometry_terms()
         for g in self.opt.param_groups:
             g["lr"] = lr_at(self.step, cfg) * g["lr_scale"]
         self.opt.zero_grad(set_to_none=True)

@@ -1,0 +1,121 @@
+"""Geometric cues for surface fields: depth along rays, and MonoSDF's scale-and-shift-invariant loss.
+
+MonoSDF (Yu et al. 2022, "Exploring monocular geometric cues for neural implicit surface
+reconstruction", eq. 8–9) supervises the rendered depth with a monocular depth estimate known only
+up to scale and shift: per batch, the cue is aligned to the render by least squares,
+``(w, q) = argmin Σ (w·c + q − d)²``, then ``L = mean((w·c + q − d)²)``. No pretrained network can
+be fetched here, so the built-in cue is the capture's own sparse structure (SfM points seen from
+the training cameras, :meth:`DepthCues.from_points`), which is metric; the same loss and the
+:meth:`DepthCues.from_depth_maps` constructor take a user's monocular depth maps unchanged.
+
+A cue set is just rays and depths — origins and unit directions ``(C, 3)``, depth ``(C,)`` (distance
+along the ray, world units), weight ``(C,)`` — handed to :class:`~rawfield.radiance.train.Trainer`
+as ``cues=``; its ``depth_weight`` and ``depth_batch`` settings weigh and size the term.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from rawfield.errors import InvalidInputError
+from rawfield.radiance.cameras import Camera, pixel_rays
+
+
+@dataclass
+class DepthCues:
+    """Depth along rays: ``origins``, ``dirs`` (unit) ``(C, 3)``, ``depth`` and ``weight`` ``(C,)``."""
+
+    origins: torch.Tensor
+    dirs: torch.Tensor
+    depth: torch.Tensor
+    weight: torch.Tensor
+
+    def __post_init__(self) -> None:
+        n = self.depth.shape[0]
+        if n == 0:
+            raise InvalidInputError("no depth cues", hint="give at least one ray with a finite depth")
+        for name in ("origins", "dirs", "weight"):
+            if getattr(self, name).shape[0] != n:
+                raise InvalidInputError(f"depth cues: {name} has {getattr(self, name).shape[0]} rows, depth {n}")
+        if not bool(torch.isfinite(self.depth).all()) or bool((self.depth <= 0).any()):
+            raise InvalidInputError("depth cues must be finite and positive")
+
+    def __len__(self) -> int:
+        return int(self.depth.shape[0])
+
+    def to(self, device: torch.device | str) -> DepthCues:
+        return DepthCues(*(t.to(device) for t in (self.origins, self.dirs, self.depth, self.weight)))
+
+    @classmethod
+    def from_depth_maps(cls, cameras: list[Camera], depths: list[torch.Tensor], *, stride: int = 4,
+                        kind: str = "distance", weight: float = 1.0) -> DepthCues:
+        """Cues from per-view depth maps ``(H, W)`` (inf/NaN/≤0: no cue), every ``stride``-th pixel:
+        ``kind`` ``distance`` (along the ray) or ``z`` (along the optical axis, as most monocular
+        networks and COLMAP's depth maps give it)."""
+        if kind not in ("distance", "z"):
+            raise InvalidInputError(f"depth kind {kind!r}", hint="distance or z")
+        parts = []
+        for cam, d in zip(cameras, depths, strict=True):
+            d = torch.as_tensor(d, dtype=torch.float32)
+            if tuple(d.shape) != (cam.height, cam.width):
+                raise InvalidInputError(f"a depth map of {tuple(d.shape)} for a {cam.height}×{cam.width} camera")
+            ys, xs = torch.meshgrid(torch.arange(0, cam.height, stride), torch.arange(0, cam.width, stride),
+                                    indexing="ij")
+            ys, xs = ys.reshape(-1), xs.reshape(-1)
+            v = d[ys, xs]
+            ok = torch.isfinite(v) & (v > 0)
+            o, r = pixel_rays(cam, ys[ok], xs[ok])
+            v = v[ok]
+            if kind == "z":  # distance = z / cos(angle to the optical axis)
+                axis = torch.as_tensor(cam.c2w[:, 2], dtype=r.dtype)
+                v = v / (r @ axis).clamp_min(1e-6)
+            parts.append((o, r, v))
+        o, r, v = (torch.cat(t) for t in zip(*parts, strict=True))
+        return cls(o, r, v, torch.full_like(v, weight))
+
+    @classmethod
+    def from_points(cls, cameras: list[Camera], points: np.ndarray, *, cell: int = 4, tolerance: float = 0.03,
+                    weight: float = 1.0) -> DepthCues:
+        """Sparse metric cues from scene points ``(M, 3)`` (e.g. the SfM points of the poses): each
+        point, projected into each camera where it lies in front and inside the image, becomes a ray
+        from the camera centre through it. Occluded points are dropped by a z-buffer on ``cell``-px
+        cells: a point farther than ``(1 + tolerance)`` × the nearest one in its cell is hidden."""
+        pts = np.asarray(points, np.float64).reshape(-1, 3)
+        parts = []
+        for cam in cameras:
+            rot, centre = np.asarray(cam.c2w[:, :3]), np.asarray(cam.c2w[:, 3])
+            pc = (pts - centre) @ rot  # camera coordinates (OpenCV: z forward)
+            z = pc[:, 2]
+            front = z > 1e-6
+            u = cam.fx * pc[:, 0] / np.where(front, z, 1) + cam.cx
+            v = cam.fy * pc[:, 1] / np.where(front, z, 1) + cam.cy
+            ok = front & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+            if not ok.any():
+                continue
+            dist = np.linalg.norm(pts - centre, axis=1)
+            key = (v[ok] // cell).astype(np.int64) * (cam.width // cell + 1) + (u[ok] // cell).astype(np.int64)
+            nearest = np.full(key.max() + 1, np.inf)
+            np.minimum.at(nearest, key, dist[ok])
+            vis = dist[ok] <= nearest[key] * (1 + tolerance)
+            p, dd = pts[ok][vis], dist[ok][vis]
+            dirs = (p - centre) / dd[:, None]
+            parts.append((np.repeat(centre[None], len(p), 0), dirs, dd))
+        if not parts:
+            raise InvalidInputError("no scene point projects into any camera", hint="check the poses and points")
+        o, r, d = (torch.as_tensor(np.concatenate(t), dtype=torch.float32) for t in zip(*parts, strict=True))
+        return cls(o, r, d, torch.full_like(d, weight))
+
+
+def ssi_depth_loss(pred: torch.Tensor, cue: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """MonoSDF's scale-and-shift-invariant depth loss (module doc): ``pred`` rendered depth and
+    ``cue`` ``(C,)``; the alignment ``(w, q)`` is solved in closed form and not differentiated."""
+    w_ = torch.ones_like(cue) if weight is None else weight
+    with torch.no_grad():
+        a = torch.stack([cue, torch.ones_like(cue)], -1) * w_.sqrt()[:, None]
+        b = pred.detach() * w_.sqrt()
+        sol = torch.linalg.lstsq(a.double(), b[:, None].double()).solution[:, 0].to(cue.dtype)
+    aligned = sol[0] * cue + sol[1]
+    return (w_ * (aligned - pred) ** 2).sum() / w_.sum().clamp_min(1e-12)
