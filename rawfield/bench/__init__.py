@@ -6,7 +6,8 @@ colour-demosaicing, OpenCV, LibRaw), ``develop`` (throughput against rawpy, ``--
 ``radiance`` (PSNR against training seconds per field and sampler, render time, refocus against
 lens samples), ``shutter`` (RawNeRF's shutter-speed table), ``fourier`` (Fourier features against
 σ), ``calibration`` (noise error against frames, CCM ΔE2000 against method), ``merge`` (burst
-align-and-merge PSNR against the single frame and the plain mean, ms/MP/frame). ``quick`` runs every
+align-and-merge PSNR against the single frame and the plain mean, ms/MP/frame), ``surface`` (the SDF
+field with and without depth cues against the density field: mesh Chamfer and PSNR against steps). ``quick`` runs every
 section at tiny sizes (minutes, in CI); full mode is the real measurement.
 """
 
@@ -24,13 +25,14 @@ def _sections() -> dict[str, Callable[..., Section]]:
     from rawfield.bench.merge import merge_section
     from rawfield.bench.radiance import fourier_section, radiance_section
     from rawfield.bench.shutter import shutter_section
+    from rawfield.bench.surface import surface_section
 
     return {"demosaic": demosaic_section, "develop": develop_section, "radiance": radiance_section,
             "shutter": shutter_section, "fourier": fourier_section, "calibration": calibration_section,
-            "merge": merge_section}
+            "merge": merge_section, "surface": surface_section}
 
 
-SECTIONS = ("demosaic", "develop", "radiance", "shutter", "fourier", "calibration", "merge")
+SECTIONS = ("demosaic", "develop", "radiance", "shutter", "fourier", "calibration", "merge", "surface")
 
 
 def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None = None, scene: Path | None = None,

@@ -30,6 +30,7 @@ app.command("train")(_radiance.train_cli)
 app.command("render")(_radiance.render_cli)
 app.command("refocus")(_radiance.refocus_cli)
 app.command("reexpose")(_radiance.reexpose_cli)
+app.command("export")(_radiance.export_cli)
 app.command("demo")(_demo.demo_cli)
 app.command("bench")(_bench.bench_cli)
 

@@ -12,8 +12,9 @@ from rawfield.cli._common import console, report_errors
 
 @report_errors
 def bench_cli(
-    sections: Annotated[list[str] | None, typer.Argument(help="Sections to run (default all): demosaic, develop, "
-                                                         "radiance, shutter, fourier, calibration.")] = None,
+    sections: Annotated[list[str] | None, typer.Argument(
+        help="Sections to run (default all): demosaic, develop, radiance, shutter, fourier, calibration, merge, "
+             "surface.")] = None,
     quick: Annotated[bool, typer.Option("--quick/--full", help="Tiny sizes (minutes) or the real measurement.")] = True,
     output: Annotated[Path, typer.Option("-o", "--output", help="Folder for bench.json, bench.md, plots.")] = Path(
         "bench_output"),

@@ -51,7 +51,9 @@ def train_cli(
                                           "COLMAP (sparse/0 + images/), LLFF (poses_bounds.npy + images/), "
                                           "or a folder of raw files (posed by structure from motion).")],
     run: RunOpt,
-    preset: Annotated[str, typer.Option(help="fast (CPU: factorised grid) or paper (the RawNeRF MLP).")] = "fast",
+    preset: Annotated[str, typer.Option(
+        help="fast (CPU: factorised grid), paper (the RawNeRF MLP) or sdf (a surface: signed distance "
+             "field, eikonal term, SfM points as depth cues; export it with rawfield export).")] = "fast",
     steps: Annotated[int | None, typer.Option(help="Training steps (default: the preset's).")] = None,
     resume: Annotated[bool, typer.Option(help="Continue from the run's last checkpoint.")] = False,
     loss: Annotated[str | None, typer.Option(help="rawnerf (weighted L2), l2, or nll (noise-aware: noise from "
@@ -192,3 +194,26 @@ def _report(files: list[Path]) -> None:
         console.print(f"  {f}")
     if files:
         console.print(f"{len(files)} file(s) in [bold]{files[0].parent}[/]")
+
+
+@report_errors
+def export_cli(
+    run: Annotated[Path, typer.Argument(help="A trained run folder.")],
+    mesh: Annotated[Path | None, typer.Option(help="Write the surface as a PLY mesh (vertex colours, normals).")]
+    = None,
+    points: Annotated[Path | None, typer.Option(help="Write a PLY point cloud from the training views' depth.")]
+    = None,
+    resolution: Annotated[int, typer.Option(help="Marching-cubes lattice per axis.")] = 256,
+    level: Annotated[float | None, typer.Option(help="Level set: SDF value (default 0) or density (default 10).")]
+    = None,
+    stride: Annotated[int, typer.Option(help="Points: every N-th pixel of each training view.")] = 2,
+    device: Device = "auto",
+) -> None:
+    """Export a trained run: a marching-cubes mesh and/or a depth point cloud (PLY, Blender/MeshLab)."""
+    from rawfield.workflows.radiance import export
+
+    summary = export(run, mesh=mesh, points=points, resolution=resolution, level=level, stride=stride, device=device)
+    for key in ("mesh", "points"):
+        if key in summary:
+            s = summary[key]
+            console.print(f"  {s['path']}: " + ", ".join(f"{k} {v}" for k, v in s.items() if k != "path"))

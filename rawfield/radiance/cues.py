@@ -5,8 +5,9 @@ reconstruction", eq. 8–9) supervises the rendered depth with a monocular depth
 up to scale and shift: per batch, the cue is aligned to the render by least squares,
 ``(w, q) = argmin Σ (w·c + q − d)²``, then ``L = mean((w·c + q − d)²)``. No pretrained network can
 be fetched here, so the built-in cue is the capture's own sparse structure (SfM points seen from
-the training cameras, :meth:`DepthCues.from_points`), which is metric; the same loss and the
-:meth:`DepthCues.from_depth_maps` constructor take a user's monocular depth maps unchanged.
+the training cameras, :meth:`DepthCues.from_points`), which is metric and so supervised by a plain
+squared error; :meth:`DepthCues.from_depth_maps` takes a user's monocular depth maps, which get the
+invariant loss.
 
 A cue set is just rays and depths — origins and unit directions ``(C, 3)``, depth ``(C,)`` (distance
 along the ray, world units), weight ``(C,)`` — handed to :class:`~rawfield.radiance.train.Trainer`
@@ -26,12 +27,15 @@ from rawfield.radiance.cameras import Camera, pixel_rays
 
 @dataclass
 class DepthCues:
-    """Depth along rays: ``origins``, ``dirs`` (unit) ``(C, 3)``, ``depth`` and ``weight`` ``(C,)``."""
+    """Depth along rays: ``origins``, ``dirs`` (unit) ``(C, 3)``, ``depth`` and ``weight`` ``(C,)``;
+    ``metric`` True when the depths are in the scene's units (SfM points: a plain squared error),
+    False when known only up to scale and shift (monocular networks: MonoSDF's invariant loss)."""
 
     origins: torch.Tensor
     dirs: torch.Tensor
     depth: torch.Tensor
     weight: torch.Tensor
+    metric: bool = False
 
     def __post_init__(self) -> None:
         n = self.depth.shape[0]
@@ -47,14 +51,23 @@ class DepthCues:
         return int(self.depth.shape[0])
 
     def to(self, device: torch.device | str) -> DepthCues:
-        return DepthCues(*(t.to(device) for t in (self.origins, self.dirs, self.depth, self.weight)))
+        return DepthCues(*(t.to(device) for t in (self.origins, self.dirs, self.depth, self.weight)), self.metric)
+
+    def loss(self, pred: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        """The cue loss of rendered depths ``pred`` for the cue rays ``idx``: weighted squared error
+        (metric cues) or :func:`ssi_depth_loss`."""
+        cue, w = self.depth[idx], self.weight[idx]
+        if self.metric:
+            return (w * (pred - cue) ** 2).sum() / w.sum().clamp_min(1e-12)
+        return ssi_depth_loss(pred, cue, w)
 
     @classmethod
     def from_depth_maps(cls, cameras: list[Camera], depths: list[torch.Tensor], *, stride: int = 4,
-                        kind: str = "distance", weight: float = 1.0) -> DepthCues:
+                        kind: str = "distance", weight: float = 1.0, metric: bool = False) -> DepthCues:
         """Cues from per-view depth maps ``(H, W)`` (inf/NaN/≤0: no cue), every ``stride``-th pixel:
         ``kind`` ``distance`` (along the ray) or ``z`` (along the optical axis, as most monocular
-        networks and COLMAP's depth maps give it)."""
+        networks and COLMAP's depth maps give it); ``metric`` False (default) for a monocular
+        network's relative depth, True for depths in scene units."""
         if kind not in ("distance", "z"):
             raise InvalidInputError(f"depth kind {kind!r}", hint="distance or z")
         parts = []
@@ -74,7 +87,7 @@ class DepthCues:
                 v = v / (r @ axis).clamp_min(1e-6)
             parts.append((o, r, v))
         o, r, v = (torch.cat(t) for t in zip(*parts, strict=True))
-        return cls(o, r, v, torch.full_like(v, weight))
+        return cls(o, r, v, torch.full_like(v, weight), metric)
 
     @classmethod
     def from_points(cls, cameras: list[Camera], points: np.ndarray, *, cell: int = 4, tolerance: float = 0.03,
@@ -106,7 +119,7 @@ class DepthCues:
         if not parts:
             raise InvalidInputError("no scene point projects into any camera", hint="check the poses and points")
         o, r, d = (torch.as_tensor(np.concatenate(t), dtype=torch.float32) for t in zip(*parts, strict=True))
-        return cls(o, r, d, torch.full_like(d, weight))
+        return cls(o, r, d, torch.full_like(d, weight), metric=True)
 
 
 def ssi_depth_loss(pred: torch.Tensor, cue: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:

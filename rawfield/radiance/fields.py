@@ -223,7 +223,7 @@ class SDFField(_GridField):
             self.geo[-1].weight[0].zero_()
             self.geo[-1].bias[0] = 0.0
         self.radius, self.beta_min = radius, beta_min
-        self.log_beta = nn.Parameter(torch.tensor(math.log(beta_init)))
+        self.log_beta = nn.Parameter(torch.tensor(math.log(beta_init)))  # at the MLPs' learning rate
         self.register_buffer("half_size", ((aabb[1] - aabb[0]) / 2).float().mean())
         self._make_colour(hidden, hidden)
 

@@ -6,7 +6,8 @@ Chen et al. 2022) with one pass of 64 stratified samples, an occupancy grid (ins
 al. 2022) that skips empty space after a short warm-up, the box shrunk to the occupied cells at
 step 300 (TensoRF), colour evaluated only where density is, and small batches while the field is
 still fog; ``sdf`` — the ``sdf`` field (a signed distance field with VolSDF density, for surfaces
-and mesh export) with 96 samples and the eikonal regulariser, no occupancy skipping or box shrinking.
+and mesh export) with 96 samples and the eikonal regulariser, no occupancy skipping or box shrinking,
+and a lower learning rate (3e-3: at 1e-2 the surface drifts outward over 1000 steps, measured).
 Measured accuracy against time: ``benchmarks/results/``.
 
 Rays: origins and unit directions ``(R, 3)``; ``t`` interval endpoints ``(R, N+1)`` (see
@@ -86,9 +87,11 @@ class RadianceConfig:
     seed: int = 0
     checkpoint_every: int = 500
     background: float = 0.0
-    eikonal_weight: float = 0.1
-    """SDF fields: weight of the eikonal regulariser ``(‖∇sdf‖ − 1)²`` on ``eikonal_points`` uniform
-    points of the box per step (Gropp et al. 2020; MonoSDF uses 0.1)."""
+    eikonal_weight: float = 1.0
+    """SDF fields: weight of the eikonal regulariser ``(‖∇sdf‖ − 1)²`` on ``eikonal_points`` points
+    per step, half uniform in the box, half along the batch's rays (Gropp et al. 2020). MonoSDF uses
+    0.1 over 200k steps; at our budgets of hundreds to thousands of steps 0.1 leaves a fog shell
+    of near-constant small distance outside the surface (measured on the spheres scene), 1.0 does not."""
     eikonal_points: int = 1024
     depth_weight: float = 0.1
     """Weight of the depth-cue loss (MonoSDF's scale-and-shift-invariant depth term) when the trainer
@@ -112,7 +115,8 @@ class RadianceConfig:
 
 PRESETS = {
     "fast": RadianceConfig(),
-    "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=96, target_samples=0),
+    "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=96, target_samples=0, lr=3e-3,
+                          lr_final=1.5e-4),
     "paper": RadianceConfig(field="mlp", coarse_samples=64, fine_samples=128, separate_coarse=True, occupancy=False,
                             lr=5e-4, lr_final=5e-5, warmup=100, batch_rays=1024, target_samples=0),
 }

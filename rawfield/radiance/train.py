@@ -204,22 +204,28 @@ class Trainer:
         noise = None if self.noise is None else tuple(t[self.rays.noise_id[idx]] for t in self.noise)
         return LOSSES[self.cfg.loss](pred, target, mask, noise)
 
-    def _geometry_terms(self) -> torch.Tensor:
+    def _geometry_terms(self, rays: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
         """Surface fields: the eikonal regulariser on uniform points of the box, and the depth-cue
         loss on a batch of cue rays (:mod:`rawfield.radiance.cues`); 0 for the others."""
         cfg, model = self.cfg, self.model
         total = torch.zeros((), device=self.device)
         if cfg.eikonal_weight > 0 and hasattr(model.field, "eikonal"):
+            # half uniform in the box, half along this batch's rays (where the surface is being shaped)
             lo, hi = model.aabb[0], model.aabb[1]
-            u = torch.rand((cfg.eikonal_points, 3), generator=self.gen, device=self.device)
-            total = total + cfg.eikonal_weight * model.field.eikonal(lo + u * (hi - lo))
+            k = cfg.eikonal_points // 2
+            u = torch.rand((k, 3), generator=self.gen, device=self.device)
+            pts = [lo + u * (hi - lo)]
+            if rays is not None:
+                o, d = rays
+                j = torch.randint(0, o.shape[0], (k,), generator=self.gen, device=self.device)
+                near, far = model.near_far(o[j], d[j])
+                t = near + (far - near) * torch.rand((k,), generator=self.gen, device=self.device)
+                pts.append(o[j] + d[j] * t[:, None])
+            total = total + cfg.eikonal_weight * model.field.eikonal(torch.cat(pts))
         if self.cues is not None and cfg.depth_weight > 0:
-            from rawfield.radiance.cues import ssi_depth_loss
-
             ci = torch.randint(0, len(self.cues), (cfg.depth_batch,), generator=self.gen, device=self.device)
             out = model.render_rays(self.cues.origins[ci], self.cues.dirs[ci], randomized=True, generator=self.gen)
-            total = total + cfg.depth_weight * ssi_depth_loss(out["depth"].float(), self.cues.depth[ci],
-                                                              self.cues.weight[ci])
+            total = total + cfg.depth_weight * self.cues.loss(out["depth"].float(), ci)
         return total
 
     def _all_reduce_grads(self, samples: int) -> int:
@@ -263,7 +269,7 @@ class Trainer:
         loss = self._loss(pred, tgt, m, idx)
         if "coarse_rgb" in out:
             loss = loss + self._loss(out["coarse_rgb"] * scale, tgt, m, idx)
-        loss = loss + self._geometry_terms()
+        loss = loss + self._geometry_terms((r.origins[idx], r.dirs[idx]))
         for g in self.opt.param_groups:
             g["lr"] = lr_at(self.step, cfg) * g["lr_scale"]
         self.opt.zero_grad(set_to_none=True)

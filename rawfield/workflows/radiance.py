@@ -202,7 +202,13 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
         info["config"] = asdict(cfg)
         run.write_info(info)
     rays = RayBatchSource.from_frames(cams, images, noise_ids)
-    trainer = Trainer(cfg, rays, aabb, noise=noise, device=dev)
+    cues = None
+    if cfg.field == "sdf" and cfg.depth_weight > 0 and poses.points is not None and len(poses.points) >= 8:
+        from rawfield.radiance.cues import DepthCues  # the capture's sparse structure as MonoSDF's depth cue
+
+        cues = DepthCues.from_points(cams, poses.points)
+        say(f"depth cues: {len(cues)} rays through the {len(poses.points)} scene points")
+    trainer = Trainer(cfg, rays, aabb, noise=noise, device=dev, cues=cues)
     if resume:
         trainer.load(run.checkpoint)
     t0 = time.perf_counter()
@@ -377,3 +383,38 @@ def _render_name(path: str, focus, aperture_radius: float) -> str:
     if aperture_radius > 0:
         base += f"_focus{focus if isinstance(focus, str) or focus is None else f'{focus:g}'}_ap{aperture_radius:g}"
     return base
+
+
+# ------------------------------------------------------------------------------------------ export
+
+
+def export(run_dir: str | Path, *, mesh: str | Path | None = None, points: str | Path | None = None,
+           resolution: int = 256, level: float | None = None, stride: int = 2, device: str | None = None,
+           tonemap: str = "agx") -> dict:
+    """Surfaces and points of a trained run (``ns-export``'s convention): ``mesh`` a PLY of the
+    field's marching-cubes surface (the zero level of an SDF field, a density level of the others;
+    vertex colours: the field's appearance straight on, developed through the run's white balance,
+    colour matrix, ``tonemap`` and sRGB), ``points`` a PLY of the rendered depth of the training
+    views (every ``stride``-th pixel, opaque ones only) with their colours. Returns a summary."""
+    from rawfield.isp.encode import quantise
+    from rawfield.radiance.export import depth_points, extract_mesh, vertex_colours, write_ply
+
+    if mesh is None and points is None:
+        raise InvalidInputError("nothing to export", hint="give --mesh FILE.ply and/or --points FILE.ply")
+    model, cams, info = load_model(run_dir, device)
+
+    def developed(rgb: torch.Tensor) -> np.ndarray:  # (P, 3) raw linear → (P, 3) uint8 sRGB
+        img = to_display(rgb.T.reshape(3, -1, 1).contiguous(), info["colour"], tonemap=tonemap)
+        return quantise(img, 8).reshape(3, -1).T
+
+    out: dict = {"run": str(run_dir), "field": model.cfg.field}
+    if mesh is not None:
+        verts, faces, normals = extract_mesh(model.field, model.box, resolution=resolution, level=level)
+        cols = developed(vertex_colours(model.field, verts, normals))
+        write_ply(mesh, verts, faces=faces, colours=cols, normals=normals)
+        out["mesh"] = {"path": str(mesh), "vertices": len(verts), "faces": len(faces), "resolution": resolution}
+    if points is not None:
+        pts, rgb = depth_points(model, cams, stride=stride)
+        write_ply(points, pts, colours=developed(rgb))
+        out["points"] = {"path": str(points), "points": len(pts), "views": len(cams), "stride": stride}
+    return out

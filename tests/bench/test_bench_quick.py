@@ -49,7 +49,7 @@ def test_report_has_every_section_with_numbers(report):
     doc = json.loads((report / "bench.json").read_text())
     assert doc["mode"] == "quick" and doc["machine"]["torch"]
     names = [s["name"] for s in doc["sections"]]
-    assert names == ["demosaic", "develop", "radiance", "shutter", "fourier", "calibration", "merge"]
+    assert names == ["demosaic", "develop", "radiance", "shutter", "fourier", "calibration", "merge", "surface"]
     md = (report / "bench.md").read_text()
     for s in doc["sections"]:
         assert s["title"] in md

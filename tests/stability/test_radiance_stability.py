@@ -102,3 +102,31 @@ def test_auto_precision_is_full_precision_on_cpu():
     assert amp_dtype("auto", torch.device("cpu")) is None and amp_dtype("fp32", torch.device("cpu")) is None
     with pytest.raises(UnknownMethodError):
         amp_dtype("int8", torch.device("cpu"))
+
+
+@pytest.mark.parametrize("beta", [1e-8, 1e-4, 0.1, 10.0])
+def test_sdf_density_finite_for_tiny_beta_and_huge_distances(beta):
+    """VolSDF's density at β → 0 and |sdf| up to 1e6: finite values (bounded by 1/β) and gradients."""
+    from rawfield.radiance.fields import laplace_density
+
+    s = torch.tensor([-1e6, -10.0, -1e-9, 0.0, 1e-9, 10.0, 1e6], dtype=torch.float64, requires_grad=True)
+    b = torch.tensor(beta, dtype=torch.float64, requires_grad=True)
+    sigma = laplace_density(s, b)
+    assert bool(torch.isfinite(sigma).all()) and float(sigma.max()) <= 1 / beta * (1 + 1e-12)
+    sigma.sum().backward()
+    assert bool(torch.isfinite(s.grad).all()) and bool(torch.isfinite(b.grad))
+
+
+def test_sdf_field_finite_far_outside_and_at_the_centre():
+    """The SDF field at its box centre (where ‖x‖ has no gradient), far outside the box, and its
+    eikonal term there: finite values and parameter gradients."""
+    from rawfield.radiance import make_field
+
+    field = make_field("sdf", torch.tensor([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]))
+    pts = torch.tensor([[0.0, 0.0, 0.0], [1e4, -1e4, 3e3], [0.999, 0.0, 0.0]])
+    sigma, h = field.density(pts)
+    rgb = field.appearance(pts, torch.nn.functional.normalize(torch.ones(3, 3), dim=-1), h)
+    loss = sigma.sum() + rgb.sum() + field.eikonal(pts)
+    loss.backward()
+    assert bool(torch.isfinite(sigma).all()) and bool(torch.isfinite(rgb).all())
+    assert all(bool(torch.isfinite(p.grad).all()) for p in field.parameters() if p.grad is not None)

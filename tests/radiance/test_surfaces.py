@@ -1,0 +1,144 @@
+"""Surfaces: the SDF field (VolSDF density, eikonal), depth cues (MonoSDF's scale-and-shift-invariant
+loss, sparse points), marching-cubes export and PLY files read back by an independent reader."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from spheres import Spheres, orbit_cameras
+
+from rawfield.errors import InvalidInputError
+from rawfield.radiance import RayBatchSource, Trainer, get_preset, make_field
+from rawfield.radiance.cues import DepthCues, ssi_depth_loss
+from rawfield.radiance.export import extract_mesh, vertex_colours, write_ply
+from rawfield.radiance.fields import laplace_density
+from rawfield.sim.scenes import render_truth
+
+AABB = torch.tensor([[-1.2, -1.2, -1.2], [1.2, 1.2, 1.2]])
+
+
+def test_laplace_density_is_volsdf_and_matches_a_numerical_cdf():
+    """σ = Ψ_β(−s)/β with Ψ the Laplace CDF: compare with the CDF integrated numerically."""
+    beta = torch.tensor(0.1, dtype=torch.float64)
+    s = torch.linspace(-1, 1, 41, dtype=torch.float64)
+    grid = torch.linspace(-10, 10, 200001, dtype=torch.float64)
+    pdf = torch.exp(-grid.abs() / beta) / (2 * beta)
+    cdf = torch.cumsum(pdf, 0) * (grid[1] - grid[0])
+    psi = torch.from_numpy(np.interp((-s).numpy(), grid.numpy(), cdf.numpy()))
+    torch.testing.assert_close(laplace_density(s, beta), psi / beta, atol=1e-3, rtol=1e-3)
+    assert float(laplace_density(torch.tensor(-5.0), torch.tensor(0.1))) == pytest.approx(10.0, rel=1e-6)
+
+
+def test_untrained_sdf_is_its_initial_sphere_and_exports_exactly():
+    """Geometric initialisation: the zero level is a sphere of radius 0.6 × the box half-size; the
+    exported mesh lies on it (Chamfer to the analytic surface < the lattice spacing / 4) with
+    outward unit normals, and the PLY reads back (plyfile) with the stated counts."""
+    plyfile = pytest.importorskip("plyfile", reason="plyfile (a dev dependency) reads the PLY back")
+    torch.manual_seed(0)
+    field = make_field("sdf", AABB)
+    verts, faces, normals = extract_mesh(field, AABB, resolution=64)
+    r = np.linalg.norm(verts, axis=1)
+    spacing = 2.4 / 63
+    assert np.abs(r - 0.72).mean() < spacing / 4 and np.abs(r - 0.72).max() < spacing
+    assert ((normals * verts).sum(1) / r > 0.99).mean() > 0.99  # outward, radial
+    cols = (vertex_colours(field, verts, normals).clamp(0, 1) * 255).to(torch.uint8).numpy()
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = write_ply(Path(tmp) / "m.ply", verts, faces=faces, colours=cols, normals=normals)
+        ply = plyfile.PlyData.read(str(path))
+        assert ply["vertex"].count == len(verts) and ply["face"].count == len(faces)
+        v = ply["vertex"]
+        back = np.stack([v["x"], v["y"], v["z"]], 1)
+        np.testing.assert_allclose(back, verts, rtol=0, atol=0)
+        nrm = np.stack([v["nx"], v["ny"], v["nz"]], 1)
+        assert np.isfinite(nrm).all() and np.allclose(np.linalg.norm(nrm, axis=1), 1, atol=1e-4)
+        assert v["red"].dtype == np.uint8 and int(v["red"].max()) <= 255
+        tri = np.stack(ply["face"]["vertex_indices"])
+        assert tri.shape == faces.shape and int(tri.max()) < len(verts)
+        assert not list(Path(tmp).glob(".*tmp*"))  # atomic: no temporary left
+
+
+def test_mesh_of_a_field_that_never_crosses_the_level_is_a_clear_error():
+    field = make_field("sdf", AABB)
+    with pytest.raises(InvalidInputError, match="level"):
+        extract_mesh(field, AABB, resolution=16, level=50.0)
+
+
+def test_ssi_depth_loss_ignores_scale_and_shift_of_the_cue():
+    g = torch.Generator().manual_seed(0)
+    pred = torch.rand(100, generator=g) + 1
+    assert float(ssi_depth_loss(pred, 3.0 * pred - 0.7)) < 1e-10
+    assert float(ssi_depth_loss(pred, torch.rand(100, generator=g))) > 1e-3
+
+
+def test_point_cues_are_metric_and_drop_occluded_points():
+    """Points on the spheres seen from orbit cameras: each kept cue's depth equals its point's
+    distance; a point behind the main sphere (its far side) is hidden from a camera in front."""
+    scene = Spheres()
+    cams = orbit_cameras(1, 48, cfa=None)
+    centre = np.asarray(cams[0].c2w[:, 3])
+    towards = centre / np.linalg.norm(centre)
+    near_pt, far_pt = 0.5 * towards, -0.5 * towards  # the main sphere's near and far poles
+    cues = DepthCues.from_points(cams, np.stack([near_pt, far_pt]), cell=8)
+    assert len(cues) == 1
+    assert float(cues.depth[0]) == pytest.approx(float(np.linalg.norm(centre - near_pt)), rel=1e-5)
+    o, d = cues.origins[0].double().numpy(), cues.dirs[0].double().numpy()
+    assert np.allclose(o + d * float(cues.depth[0]), near_pt, atol=1e-5)
+    img, depth = render_truth(scene, cams[0])
+    dense = DepthCues.from_depth_maps(cams, [depth], stride=3)
+    assert len(dense) == int(torch.isfinite(depth[::3, ::3]).sum())
+
+
+def _train(steps: int, cues: DepthCues | None, cams, imgs) -> Trainer:
+    cfg = get_preset("sdf").replace(steps=steps, batch_rays=256, coarse_samples=64, eikonal_points=512,
+                                    background=0.05, seed=0)
+    tr = Trainer(cfg, RayBatchSource.from_frames(cams, list(imgs)), AABB, cues=cues)
+    tr.train(progress=False)
+    return tr
+
+
+def _surface_error(field, centre=(0.0, 0.0, 0.0), radius=0.5) -> float:
+    """Median |sdf| on the main sphere's surface, as a fraction of its radius."""
+    g = torch.Generator().manual_seed(1)
+    u = torch.randn(2000, 3, generator=g)
+    u = u / u.norm(dim=1, keepdim=True)
+    with torch.no_grad():
+        return float(field.sdf(torch.tensor(centre) + radius * u).abs().median()) / radius
+
+
+@pytest.fixture(scope="module")
+def spheres_views():
+    scene = Spheres()
+    cams = orbit_cameras(12, 32, cfa=None)
+    imgs, depths = zip(*[render_truth(scene, c) for c in cams])
+    return cams, imgs, depths
+
+
+def test_sdf_trains_to_a_distance_field_and_the_depth_cue_pulls_depth_to_it(spheres_views):
+    """Same steps, same seed, with and without sparse true-depth cues (5% of the pixels, metric as SfM
+    points are): the cued run's rendered depth on the cue rays is closer to them; both stay distance
+    fields (small eikonal residual) and learn the images. The surface error itself is measured, not
+    asserted: at these budgets the cues help it only slightly or not at all (the bench's surface
+    section: Chamfer 0.08 against 0.10 at 64 px / 1000 steps, worse at 32 px / 300)."""
+    cams, imgs, depths = spheres_views
+    g = torch.Generator().manual_seed(0)
+    sparse = [torch.where(torch.rand(d.shape, generator=g) < 0.05, d, torch.tensor(math.inf)) for d in depths]
+    cues = DepthCues.from_depth_maps(cams, sparse, stride=1, metric=True)
+    plain, cued = _train(300, None, cams, imgs), _train(300, cues, cams, imgs)
+
+    def depth_error(tr: Trainer) -> float:
+        with torch.no_grad():
+            return float((tr.model.render_rays(cues.origins, cues.dirs)["depth"] - cues.depth).abs().mean())
+
+    assert depth_error(cued) < depth_error(plain)
+    x = torch.rand(2000, 3, generator=g) * 2.4 - 1.2
+    for tr in (plain, cued):
+        assert float(tr.model.field.eikonal(x).detach()) < 0.1
+        assert tr.history[-1]["psnr"] > tr.history[0]["psnr"] + 0.5  # measured +1 dB (the loss also holds the
+        # eikonal term, which starts at 0 on the exact initial sphere)
+        assert _surface_error(tr.model.field) < 0.5  # the main sphere is there, roughly (measured 0.22–0.27)
