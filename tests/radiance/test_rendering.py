@@ -95,10 +95,10 @@ def test_one_query_path_skips_empty_space_and_colours_only_dense_samples():
 
 def test_field_registry_and_unknown_name():
     aabb = torch.tensor([[-1.0] * 3, [1.0] * 3])
-    assert set(FIELDS) == {"planes", "hash", "mlp"}
+    assert set(FIELDS) == {"planes", "hash", "mlp", "sdf"}
     assert isinstance(make_field("planes", aabb, resolution=8), PlanesField)
     assert isinstance(make_field("fast", aabb, resolution=8), PlanesField)  # run folders of 0.1
-    with pytest.raises(UnknownMethodError, match="hash, mlp, planes"):
+    with pytest.raises(UnknownMethodError, match="hash, mlp, planes, sdf"):
         make_field("nerfacto", aabb)
 
 
