@@ -151,11 +151,12 @@ def _menon_refining(r, g, b, is_r, is_g, is_b, r_row, b_row, r_col, b_col, horiz
     return r, g, b
 
 
-def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 1.0) -> torch.Tensor:
+def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 1.0, tile: int = 512,
+            margin: int = 64) -> torch.Tensor:
     """Adaptive residual interpolation, Monno et al. 2017: :func:`rawfield.isp.demosaic_residual.ari2017`."""
     from rawfield.isp.demosaic_residual import ari2017 as fn
 
-    return fn(mosaic, cfa, iterations=iterations, peak=peak)
+    return fn(mosaic, cfa, iterations=iterations, peak=peak, tile=tile, margin=margin)
 
 
 def gharbi2016(mosaic: torch.Tensor, cfa: str, tile: int = 512, device: str | torch.device | None = None

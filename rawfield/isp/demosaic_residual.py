@@ -221,7 +221,21 @@ def _rb_at_green(red, blue, rm, bm, green, iterations):
     return _combine(cands)
 
 
-def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 1.0) -> torch.Tensor:
+def _ari(x: torch.Tensor, cfa: str, iterations: int) -> torch.Tensor:
+    """ARI of ``(N, 1, H, W)`` scaled float64 mosaics → ``(N, 3, H, W)`` (same scale)."""
+    h, w = x.shape[-2:]
+    m = cfa_masks(cfa, h, w, x.device, x.dtype)[:, None]
+    rm, gm, bm = m[0:1], m[1:2], m[2:3]
+    green = _green(x, rm, gm, bm, iterations) * (1 - gm) + x * gm
+    rb = _rb_diagonal(x, rm, bm, green, 2)
+    red = (x * rm + rb[:, :1] * bm)
+    blue = (x * bm + rb[:, 1:] * rm)
+    rb = _rb_at_green(red, blue, rm, bm, green, 2)
+    return torch.cat([red + rb[:, :1] * gm, green, blue + rb[:, 1:] * gm], 1)
+
+
+def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 1.0, tile: int = 512,
+            margin: int = 64) -> torch.Tensor:
     """Adaptive residual interpolation (Monno et al. 2017; see the module doc).
 
     Args:
@@ -230,6 +244,13 @@ def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 
         iterations: green-pass iterations (the paper's 11); fewer trade accuracy for time (the
             demosaic section of ``rawfield bench`` prices it). The R/B passes use 2, as the paper.
         peak: the input's nominal white (sets the scale of the authors' thresholds).
+        tile, margin: images larger than ``tile + 2·margin`` are processed in ``tile``-px tiles each
+            computed with ``margin`` px of context (both rounded to even, keeping the CFA phase), so
+            memory stays bounded on 24 MP frames (float64 intermediates of a whole 24 MP frame would
+            need tens of GB). With the default margin a tiled run differs from an untiled one by 5e-7
+            of white on average; a few pixels differ by up to 2e-2 where the per-pixel iteration choice
+            is a near tie that rounding (another summation order) flips — neither is more right
+            (tested: mean < 1e-5, 99.9th percentile < 1e-3). ``tile=0``: never tile.
     Returns:
         ``(..., 3, H, W)`` in the mosaic's dtype; measured samples are kept exactly.
     """
@@ -240,14 +261,14 @@ def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 
     lead, (h, w) = mosaic.shape[:-3], mosaic.shape[-2:]
     scale = 255.0 / peak
     x = mosaic.to(_DTYPE).reshape(-1, 1, h, w) * scale
-    m = cfa_masks(cfa, h, w, x.device, x.dtype)[:, None]
-    rm, gm, bm = m[0:1], m[1:2], m[2:3]
-    green = _green(x, rm, gm, bm, iterations) * (1 - gm) + x * gm
-    rb = _rb_diagonal(x, rm, bm, green, 2)
-    red = (x * rm + rb[:, :1] * bm)
-    blue = (x * bm + rb[:, 1:] * rm)
-    rb = _rb_at_green(red, blue, rm, bm, green, 2)
-    red = red + rb[:, :1] * gm
-    blue = blue + rb[:, 1:] * gm
-    out = torch.cat([red, green, blue], 1) / scale
-    return out.reshape(*lead, 3, h, w).to(mosaic.dtype)
+    t, mg = tile + tile % 2, margin + margin % 2
+    if t <= 0 or (h <= t + 2 * mg and w <= t + 2 * mg):
+        out = _ari(x, cfa, iterations)
+    else:
+        out = x.new_empty(x.shape[0], 3, h, w)
+        for y0 in range(0, h, t):
+            for x0 in range(0, w, t):
+                y1, x1 = min(y0 + t, h), min(x0 + t, w)
+                a, b, c, d = max(y0 - mg, 0), min(y1 + mg, h), max(x0 - mg, 0), min(x1 + mg, w)
+                out[..., y0:y1, x0:x1] = _ari(x[..., a:b, c:d], cfa, iterations)[..., y0 - a : y1 - a, x0 - c : x1 - c]
+    return (out / scale).reshape(*lead, 3, h, w).to(mosaic.dtype)

@@ -70,6 +70,16 @@ def test_ari_fewer_iterations_is_a_valid_trade_and_bad_count_raises():
         demosaic(m, "RGGB", "ari2017", iterations=0)
 
 
+def test_ari_tiles_match_an_untiled_run(shared):
+    """Tiles with 64 px of context against the whole image (kodim01 crop): the same but where a
+    per-pixel near tie flips on rounding."""
+    t = _kodak_crops(shared, ("kodim01",), size=256)[0]
+    m = mosaic(t, "RGGB")
+    with torch.no_grad():
+        d = (demosaic(m, "RGGB", "ari2017", tile=0) - demosaic(m, "RGGB", "ari2017", tile=64, margin=64)).abs()
+    assert float(d.mean()) < 1e-5 and float(torch.quantile(d.flatten(), 0.999)) < 1e-3
+
+
 def test_ari_scale_follows_peak():
     """``peak`` states the nominal white: a mosaic ×1000 with peak=1000 gives the same image ×1000."""
     g = 0.2 + 0.6 * _smooth(32, 40, seed=5)
