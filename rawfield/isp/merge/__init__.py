@@ -24,8 +24,9 @@ import torch
 from rawfield.errors import InvalidInputError
 from rawfield.isp.merge.align import align_tiles, from_planes, to_planes
 from rawfield.isp.merge.hdrplus import merge_planes, warp_planes
+from rawfield.isp.merge.warp import WARPS, displacement_field, resample_planes
 
-__all__ = ["align_tiles", "choose_reference", "from_planes", "merge_bracket", "merge_burst", "to_planes"]
+__all__ = ["WARPS", "align_tiles", "choose_reference", "from_planes", "merge_bracket", "merge_burst", "to_planes"]
 
 
 def _check(frames: torch.Tensor) -> None:
@@ -70,16 +71,31 @@ def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tens
 
 
 def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor, reference: int | None = None,
-                tile: int = 16, robustness: float = 32.0) -> tuple[torch.Tensor, dict]:
+                tile: int = 16, robustness: float = 32.0, cfa: str | None = None,
+                warp: str = "demosaic") -> tuple[torch.Tensor, dict]:
     """Align-and-merge a Bayer burst (module doc). ``shot``/``read``: ``(4,)`` noise variance terms of
-    one frame at each 2×2 CFA site (row-major), in normalised units. Returns the merged mosaic
+    one frame at each 2×2 CFA site (row-major), in normalised units. ``warp``: how an alternate frame
+    is moved onto the reference — ``"demosaic"`` (:mod:`.warp`: demosaic, full-resolution bicubic
+    resampling, re-mosaic; needs ``cfa``, e.g. ``"RGGB"``) or ``"planes"`` (each CFA plane shifted on
+    its own inside the merge, as HDR+; faster, worse on aliased detail). Returns the merged mosaic
     ``(H', W')`` (even size) and ``{"reference", "frames": [per-frame alignment stats]}``."""
     _check(frames)
+    if warp not in WARPS:
+        raise InvalidInputError(f"unknown warp {warp!r}", hint=f"use one of {', '.join(WARPS)}")
+    if warp == "demosaic" and cfa is None:
+        raise InvalidInputError("the demosaic warp needs the frames' CFA pattern",
+                                hint="pass cfa= (e.g. 'RGGB'), or warp='planes'")
     planes = to_planes(frames.float())
     ref = choose_reference(planes.mean(1)) if reference is None else int(reference)
     if not 0 <= ref < frames.shape[0]:
         raise InvalidInputError(f"reference {ref} is not a frame of this burst", hint=f"use 0..{frames.shape[0] - 1}")
     disps, stats = _align_all(planes, ref, tile)
+    if warp == "demosaic":  # alternates resampled onto the reference's sites; the merge then moves nothing
+        h, w = planes.shape[-2:]
+        planes = torch.stack([planes[z] if d is None else
+                              resample_planes(frames[z].float(), displacement_field(d, h, w, tile), cfa)
+                              for z, d in enumerate(disps)])
+        disps = [None if d is None else torch.zeros_like(d) for d in disps]
     merged = merge_planes(planes, disps, reference=ref, shot=shot.to(planes), read=read.to(planes), tile=tile,
                           align_tile=tile, robustness=robustness)
     return from_planes(merged), {"reference": ref, "frames": stats}

@@ -70,6 +70,13 @@ def _gather(planes: torch.Tensor, ys: torch.Tensor, xs: torch.Tensor, offs: torc
     return planes[:, y, x]
 
 
+def _tiles(planes: torch.Tensor, my: int, mx: int, tile: int, pad: int) -> torch.Tensor:
+    """:func:`_gather` with no offsets, as a strided view (no index arithmetic): ``(C, my, mx, T, T)``."""
+    s = tile // 2
+    p = planes[:, pad - s :, pad - s :]
+    return p.unfold(1, tile, s).unfold(2, tile, s)[:, :my, :mx]
+
+
 def _shift_phase(tile: int, frac: torch.Tensor) -> torch.Tensor:
     """Real-FFT factor ``(my, mx, T, T/2+1)`` moving a tile by ``+frac`` (tile(p) ← tile(p + frac))."""
     ky = torch.fft.fftfreq(tile, device=frac.device)[None, None, :, None]
@@ -106,7 +113,7 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
     ys, xs = _grid(h, w, tile, dev)
     win = raised_cosine(tile, dev, planes.dtype)
     ref_p = F.pad(planes[reference][None], (pad, pad, pad, pad), mode="replicate")[0]
-    ref_t = _gather(ref_p, ys, xs, None, tile, pad) * win  # (C, my, mx, T, T)
+    ref_t = _tiles(ref_p, len(ys), len(xs), tile, pad) * win  # (C, my, mx, T, T)
     ref_f = torch.fft.rfft2(ref_t)  # real tiles: half the spectrum (Hermitian)
     count = torch.full((tile // 2 + 1,), 2.0, device=dev, dtype=planes.dtype)  # each column stands for itself
     count[0] = 1.0  # and its mirror, except the first and (even T) the Nyquist column
@@ -121,7 +128,8 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
         d = _disp_for(disps[z], ys, xs, tile, align_tile)
         whole = torch.round(d)
         alt_p = F.pad(planes[z][None], (pad, pad, pad, pad), mode="replicate")[0]
-        alt_t = _gather(alt_p, ys, xs, whole, tile, pad)
+        alt_t = (_tiles(alt_p, len(ys), len(xs), tile, pad) if not bool(whole.any())
+                 else _gather(alt_p, ys, xs, whole, tile, pad))
         frac = d - whole
         if bool((frac != 0).any()):  # sub-pixel part as a phase ramp, before the window
             alt_t = torch.fft.irfft2(torch.fft.rfft2(alt_t) * _shift_phase(tile, frac), s=(tile, tile))
