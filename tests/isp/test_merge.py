@@ -144,21 +144,36 @@ def test_the_demosaic_warp_beats_plane_shifts_on_aliased_detail():
 
 def test_bracket_merge_is_unbiased_across_the_exposure_range():
     """Three exposures (1, 1/4, 1/16 of the reference light) of a textured ramp that the reference
-    clips: the merge follows the truth (each column's mean), above white too. The issue's target is
-    1%; this holds 4% (measured 2.8% worst, where the reference starts to clip; 2.5% with alignment
-    off) — a miss, guarded here so it does not get worse."""
+    clips: the merge follows the truth within 1% everywhere, above white too (means of 4-column
+    groups: one column's mean still carries ~0.3% of noise, so its worst of 368 is ~1% by chance).
+    Before the bracket's affine alignment this was 2.4% where the reference starts to clip: tiles of
+    the 1/16 frame found flat, clipped matches 10–70 px away."""
     ramp = torch.linspace(0.02, 3.0, W)[None, None, :] * (0.75 + 0.5 * texture(11).mean(0, keepdim=True))
     ramp = ramp.expand(3, H, W).contiguous()
     g = torch.Generator().manual_seed(7)
     gains = torch.tensor([1.0, 0.25, 0.0625])
     frames = torch.stack([capture((ramp * k).clamp(max=1.0), g) for k in gains]).clamp(max=1.0)  # sensor clips at white
     merged, stats = merge_bracket(frames, gains, **NOISE, reference=0)
-    col = merged[8:-8].mean(0)
-    truth = mosaic(ramp, "RGGB")[0][8:-8].mean(0)
-    rel = ((col - truth) / truth).abs()[8:-8]
-    assert float(rel.max()) <= 0.04, float(rel.max())
-    assert float(rel.median()) <= 0.01  # unbiased over most of the range
+    col = merged[8:-8].mean(0)[8:-8]
+    truth = mosaic(ramp, "RGGB")[0][8:-8].mean(0)[8:-8]
+    n = col.numel() // 4 * 4
+    rel = ((col[:n].reshape(-1, 4).mean(1) - truth[:n].reshape(-1, 4).mean(1)) / truth[:n].reshape(-1, 4).mean(1)).abs()
+    assert float(rel.max()) <= 0.01, float(rel.max())  # measured 0.44%
+    assert float(rel.median()) <= 0.002
     assert stats["frames"][0]["used_fraction"] < 0.5  # the reference's clipped half was dropped
+    assert max(f.get("max_shift_px", 0.0) for f in stats["frames"]) < 1.0  # nothing moved: no far matches
+
+
+def test_bracket_alignment_is_the_robust_affine_fit_of_the_tiles():
+    from rawfield.isp.merge import _robust_affine
+
+    yy, xx = torch.meshgrid(torch.arange(8.0), torch.arange(12.0), indexing="ij")
+    true = torch.stack([0.5 + 0.02 * xx, -1.0 - 0.02 * yy], -1)  # a shift and a small roll
+    noisy = true + 0.05 * torch.randn(8, 12, 2, generator=torch.Generator().manual_seed(0))
+    noisy[2, 3] = torch.tensor([15.0, -9.0])  # tiles won by noise or clipping
+    noisy[5, 8] = torch.tensor([-30.0, 4.0])
+    noisy[6, 1] = torch.tensor([3.0, 3.0])
+    assert float((_robust_affine(noisy) - true).abs().max()) < 0.06
 
 
 def test_bracket_merge_falls_back_to_the_reference_where_frames_disagree():

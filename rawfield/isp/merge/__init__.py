@@ -49,10 +49,34 @@ def choose_reference(grey: torch.Tensor, candidates: int = 3) -> int:
     return int(sharp.argmax())
 
 
+def _robust_affine(disp: torch.Tensor, iterations: int = 6) -> torch.Tensor:
+    """The affine motion field ``d = A·(y, x, 1)`` that best explains tile displacements ``disp (ty, tx, 2)``,
+    fitted by least squares with outliers dropped (residual above 2.5 robust σ, at least 0.5 px): a
+    camera's motion between the frames of a bracket, without the tiles whose search was won by
+    noise or clipping."""
+    ty, tx = disp.shape[:2]
+    yy, xx = torch.meshgrid(torch.arange(ty, dtype=torch.float64, device=disp.device),
+                            torch.arange(tx, dtype=torch.float64, device=disp.device), indexing="ij")
+    a = torch.stack([yy.reshape(-1), xx.reshape(-1), torch.ones(ty * tx, dtype=torch.float64, device=disp.device)], 1)
+    d = disp.reshape(-1, 2).double()
+    keep = (d - d.median(0).values).norm(dim=1) <= 3.0  # start near the median move
+    fit = d.median(0).values.expand_as(d)
+    for _ in range(iterations):
+        if int(keep.sum()) < 3:
+            break
+        coef = torch.linalg.lstsq(a[keep], d[keep]).solution
+        fit = a @ coef
+        r = (d - fit).norm(dim=1)
+        keep = r <= max(2.5 * 1.4826 * float(r[keep].median()), 0.5)
+    return fit.reshape(ty, tx, 2).to(disp.dtype)
+
+
 def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tensor | None = None,
                saturation: float = 0.98):
     """Tile displacements of every frame onto the reference (grey of the planes; a bracket's frames
-    divided by their gains and clipped where the reference saturates, so clipped areas agree)."""
+    divided by their gains and clipped where the reference saturates, so clipped areas agree, and
+    their field is the robust affine fit of the tiles: an under-exposed frame's noise or a clipped
+    area would otherwise win a tile's search with a flat match far away)."""
     grey = planes.mean(1)
     if norm is not None:
         grey = (grey / norm[:, None, None]).clamp(max=saturation / float(norm[reference]))
@@ -63,6 +87,8 @@ def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tens
             stats.append({"frame": z, "reference": True})
             continue
         d = align_tiles(grey[reference], grey[z], tile=tile)
+        if norm is not None:
+            d = _robust_affine(d)
         disps.append(d)
         flat = d.reshape(-1, 2) * 2  # in mosaic pixels
         stats.append({"frame": z, "median_shift_px": [float(v) for v in flat.median(0).values],
@@ -141,7 +167,12 @@ def merge_bracket(frames: torch.Tensor, gains: torch.Tensor, *, shot: torch.Tens
     est = torch.where(den > 0, num / den.clamp_min(1e-30), x[least])  # everything clipped: the shortest frame
     # Second pass, unbiased: weights and the near-white test read the pooled estimate, not each sample
     # (weighting a sample by its own 1/variance, or keeping it because it came out low, biases low).
-    mu = est[None] * g  # each frame's expected raw value
+    # The test reads a local mean of the first pass (5×5 plane pixels), not the pixel's own estimate: a
+    # frame kept or dropped by its own noisy value would tilt the mean toward that value (+1.2% where
+    # the reference starts to clip, measured on a flat field).
+    smooth = torch.nn.functional.avg_pool2d(torch.nn.functional.pad(est[None], (2, 2, 2, 2), mode="replicate"),
+                                            5, 1)[0]
+    mu = smooth[None] * g  # each frame's expected raw value
     var_mu = (s * mu.clamp_min(0) + r) / (g * g)
     fits = (mu + 4.0 * torch.sqrt(s * mu.clamp_min(0) + r) < saturation) & (warped < saturation)
     use = fits & agree
