@@ -10,7 +10,7 @@ import torch
 from rawfield.errors import InvalidInputError
 from rawfield.isp.cfa import mosaic
 from rawfield.isp.merge import WARPS, align_tiles, merge_bracket, merge_burst, to_planes
-from rawfield.isp.merge.warp import displacement_field, resample_planes
+from rawfield.isp.merge.warp import demosaic_planes, displacement_field, resample_planes
 from rawfield.isp.noise import NoiseModel
 from rawfield.sim.sources import moved, with_moving_square
 
@@ -111,6 +111,14 @@ def test_resampling_through_the_demosaic_is_exact_on_still_and_whole_plane_moves
     assert torch.allclose(resample_planes(frame, torch.full((2, h, w), 0.05), "RGGB"), planes, atol=1e-5)
     moved_planes = resample_planes(frame, torch.stack([torch.full((h, w), 3.0), torch.full((h, w), -2.0)]), "RGGB")
     assert torch.allclose(moved_planes[:, 8:-8, 8:-8], planes[:, 11 : h - 5, 6 : w - 10], atol=1e-5)
+
+
+@pytest.mark.parametrize("cfa", ["RGGB", "GRBG", "BGGR", "GBRG"])
+def test_the_plane_convolution_demosaic_equals_malvar2004(cfa):
+    from rawfield.isp.demosaic import malvar2004
+
+    m = torch.rand(66, 94, generator=torch.Generator().manual_seed(15))
+    assert torch.allclose(demosaic_planes(m, cfa), malvar2004(m[None, None], cfa)[0], atol=1e-6)  # borders too
 
 
 def test_displacement_field_is_bilinear_between_tile_centres():

@@ -112,38 +112,48 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
     pad = tile + int(max((d.abs().max().item() for d in disps if d is not None), default=0.0)) + 2
     ys, xs = _grid(h, w, tile, dev)
     win = raised_cosine(tile, dev, planes.dtype)
-    ref_p = F.pad(planes[reference][None], (pad, pad, pad, pad), mode="replicate")[0]
-    ref_t = _tiles(ref_p, len(ys), len(xs), tile, pad) * win  # (C, my, mx, T, T)
-    ref_f = torch.fft.rfft2(ref_t)  # real tiles: half the spectrum (Hermitian)
     count = torch.full((tile // 2 + 1,), 2.0, device=dev, dtype=planes.dtype)  # each column stands for itself
     count[0] = 1.0  # and its mirror, except the first and (even T) the Nyquist column
     if tile % 2 == 0:
         count[-1] = 1.0
-    mean = ref_t.sum((-1, -2)) / win.sum()  # windowed mean signal per tile and plane
-    sigma2 = ((shot[:, None, None] * mean.clamp_min(0) + read[:, None, None]) * (win * win).sum())[..., None, None]
-    acc = ref_f.clone()
-    for z in range(n):
-        if z == reference:
-            continue
-        d = _disp_for(disps[z], ys, xs, tile, align_tile)
-        whole = torch.round(d)
-        alt_p = F.pad(planes[z][None], (pad, pad, pad, pad), mode="replicate")[0]
-        alt_t = (_tiles(alt_p, len(ys), len(xs), tile, pad) if not bool(whole.any())
-                 else _gather(alt_p, ys, xs, whole, tile, pad))
-        frac = d - whole
-        if bool((frac != 0).any()):  # sub-pixel part as a phase ramp, before the window
-            alt_t = torch.fft.irfft2(torch.fft.rfft2(alt_t) * _shift_phase(tile, frac), s=(tile, tile))
-        alt_f = torch.fft.rfft2(alt_t * win)
-        diff = ref_f - alt_f
-        mag = diff.real**2 + diff.imag**2
-        a = mag / (mag + robustness * sigma2)
-        # tile-level rejection: noise alone gives E|D|² = 2σ² per coefficient; a tile whose difference
-        # energy is well above that holds motion or a failed alignment, and falls back to the reference
-        excess = (mag * count).sum((-1, -2), keepdim=True) / (2.0 * sigma2 * tile * tile)
-        a = torch.maximum(a, ((excess - reject[0]) / (reject[1] - reject[0])).clamp(0.0, 1.0))
-        acc = acc + alt_f + a * diff
-    merged = torch.fft.irfft2(acc / n, s=(tile, tile))
-    return _overlap_add(merged, ys, xs, h, w, tile)
+    padded = [F.pad(planes[z][None], (pad, pad, pad, pad), mode="replicate")[0] for z in range(n)]
+    moves = [None if z == reference else _disp_for(disps[z], ys, xs, tile, align_tile) for z in range(n)]
+    out = planes.new_empty(c, len(ys), len(xs), tile, tile)
+    rows = max(1, CHUNK // (c * len(xs) * tile * tile))  # tile rows at a time: the working set stays in cache
+    for r0 in range(0, len(ys), rows):
+        sl = slice(r0, r0 + rows)
+        ref_t = _tiles(padded[reference], len(ys), len(xs), tile, pad)[:, sl] * win  # (C, my', mx, T, T)
+        ref_f = torch.fft.rfft2(ref_t)  # real tiles: half the spectrum (Hermitian)
+        mean = ref_t.sum((-1, -2)) / win.sum()  # windowed mean signal per tile and plane
+        sigma2 = ((shot[:, None, None] * mean.clamp_min(0) + read[:, None, None]) * (win * win).sum())[..., None, None]
+        rs2 = robustness * sigma2
+        acc = ref_f.clone()
+        for z in range(n):
+            if z == reference:
+                continue
+            d = moves[z][sl]
+            whole = torch.round(d)
+            alt_t = (_tiles(padded[z], len(ys), len(xs), tile, pad)[:, sl] if not bool(whole.any())
+                     else _gather(padded[z], ys[sl], xs, whole, tile, pad))
+            frac = d - whole
+            if bool((frac != 0).any()):  # sub-pixel part as a phase ramp, before the window
+                alt_t = torch.fft.irfft2(torch.fft.rfft2(alt_t) * _shift_phase(tile, frac), s=(tile, tile))
+            alt_f = torch.fft.rfft2(alt_t * win)
+            diff = ref_f - alt_f
+            mag = diff.real.square() + diff.imag.square()
+            a = mag / (mag + rs2)
+            # tile-level rejection: noise alone gives E|D|² = 2σ² per coefficient; a tile whose difference
+            # energy is well above that holds motion or a failed alignment, and falls back to the reference
+            excess = (mag * count).sum((-1, -2), keepdim=True) / (2.0 * sigma2 * tile * tile)
+            a = torch.maximum(a, ((excess - reject[0]) / (reject[1] - reject[0])).clamp(0.0, 1.0))
+            acc += alt_f
+            acc += a * diff
+        out[:, sl] = torch.fft.irfft2(acc / n, s=(tile, tile))
+    return _overlap_add(out, ys, xs, h, w, tile)
+
+
+CHUNK = 1 << 19
+"""Tile coefficients per merge chunk (a few MB of complex64 per intermediate)."""
 
 
 def warp_planes(planes: torch.Tensor, disp: torch.Tensor, *, tile: int = 16, align_tile: int = 16) -> torch.Tensor:
