@@ -55,13 +55,15 @@ NOISE = dict(shot=torch.full((4,), SHOT), read=torch.full((4,), READ))
 
 
 @pytest.mark.parametrize("dy, dx", [(4.0, -6.0), (-10.0, 2.0), (1.3, -2.7), (-0.6, 5.4)])
-def test_alignment_recovers_integer_and_subpixel_shifts_at_iso_800(dy, dx):
+@pytest.mark.parametrize("subpixel, tol", [(True, 0.1), ("lk", 0.05)])
+def test_alignment_recovers_integer_and_subpixel_shifts_at_iso_800(dy, dx, subpixel, tol):
+    """HDR+'s quadratic fit within 0.1 px; the Lucas–Kanade refinement within 0.05 px."""
     scene, g = texture(), torch.Generator().manual_seed(1)
     ref, alt = capture(scene, g), capture(shift(scene, dy, dx), g)
     grey = to_planes(torch.stack([ref, alt])).mean(1)
-    d = align_tiles(grey[0], grey[1], tile=16)[1:-1, 1:-1] * 2  # plane px → mosaic px
+    d = align_tiles(grey[0], grey[1], tile=16, subpixel=subpixel)[1:-1, 1:-1] * 2  # plane px → mosaic px
     err = (d - torch.tensor([dy, dx])).norm(dim=-1)
-    assert float(err.median()) <= 0.1 and float((err < 0.25).float().mean()) > 0.9
+    assert float(err.median()) <= tol and float((err < 0.25).float().mean()) > 0.9
 
 
 @pytest.mark.parametrize("warp", WARPS)

@@ -72,7 +72,7 @@ def _robust_affine(disp: torch.Tensor, iterations: int = 6) -> torch.Tensor:
 
 
 def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tensor | None = None,
-               saturation: float = 0.98):
+               saturation: float = 0.98, subpixel: bool | str = True):
     """Tile displacements of every frame onto the reference (grey of the planes; a bracket's frames
     divided by their gains and clipped where the reference saturates, so clipped areas agree, and
     their field is the robust affine fit of the tiles: an under-exposed frame's noise or a clipped
@@ -86,9 +86,10 @@ def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tens
             disps.append(None)
             stats.append({"frame": z, "reference": True})
             continue
-        d = align_tiles(grey[reference], grey[z], tile=tile)
+        d = align_tiles(grey[reference], grey[z], tile=tile, subpixel=subpixel)
         if norm is not None:
             d = _robust_affine(d)
+
         disps.append(d)
         flat = d.reshape(-1, 2) * 2  # in mosaic pixels
         stats.append({"frame": z, "median_shift_px": [float(v) for v in flat.median(0).values],
@@ -101,8 +102,9 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
                 warp: str = "demosaic") -> tuple[torch.Tensor, dict]:
     """Align-and-merge a Bayer burst (module doc). ``shot``/``read``: ``(4,)`` noise variance terms of
     one frame at each 2×2 CFA site (row-major), in normalised units. ``warp``: how an alternate frame
-    is moved onto the reference — ``"demosaic"`` (:mod:`.warp`: demosaic, full-resolution bicubic
-    resampling, re-mosaic; needs ``cfa``, e.g. ``"RGGB"``) or ``"planes"`` (each CFA plane shifted on
+    is moved onto the reference — ``"demosaic"`` (:mod:`.warp`: sub-pixel alignment refined by
+    Lucas–Kanade, then demosaic, full-resolution bicubic resampling, re-mosaic; needs ``cfa``, e.g.
+    ``"RGGB"``) or ``"planes"`` (each CFA plane shifted on
     its own inside the merge, as HDR+; faster, worse on aliased detail). Returns the merged mosaic
     ``(H', W')`` (even size) and ``{"reference", "frames": [per-frame alignment stats]}``."""
     _check(frames)
@@ -115,7 +117,8 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
     ref = choose_reference(planes.mean(1)) if reference is None else int(reference)
     if not 0 <= ref < frames.shape[0]:
         raise InvalidInputError(f"reference {ref} is not a frame of this burst", hint=f"use 0..{frames.shape[0] - 1}")
-    disps, stats = _align_all(planes, ref, tile)
+    # the demosaic warp can use a finer sub-pixel estimate than HDR+'s quadratic fit: Lucas–Kanade
+    disps, stats = _align_all(planes, ref, tile, subpixel="lk" if warp == "demosaic" else True)
     if warp == "demosaic":  # alternates resampled onto the reference's sites; the merge then moves nothing
         h, w = planes.shape[-2:]
         planes = torch.stack([planes[z] if d is None else
