@@ -6,12 +6,13 @@ from __future__ import annotations
 import importlib.util
 import math
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from rawfield.bench.data import kodak_images
+from rawfield.bench.data import best_of, kodak_images
 from rawfield.bench.report import Section, Table
 
 
@@ -79,10 +80,9 @@ def merge_section(out: Path, quick: bool) -> Section:
                 raw_clean, _ = unprocess(scene, xyz_to_camera=sensor.xyz_to_camera, cfa=None, space="srgb")
                 clean = mosaic(raw_clean, sensor.cfa)[0].clamp(max=1.0)  # the noise-free capture, clipped at white
                 for w in WARPS:
-                    t = time.perf_counter()
-                    merged, _ = merge_burst(burst, shot=shot, read=read, reference=0, cfa=sensor.cfa, warp=w)
-                    p[f"ms_{w}"].append((time.perf_counter() - t) / mp / frames * 1e3)
-                    p[f"merge_{w}"].append(_psnr(merged, clean))
+                    run = partial(merge_burst, burst, shot=shot, read=read, reference=0, cfa=sensor.cfa, warp=w)
+                    p[f"ms_{w}"].append(best_of(run, 2) / mp / frames * 1e3)
+                    p[f"merge_{w}"].append(_psnr(run()[0], clean))
                 if has_bm3d:  # the one-frame alternative, given the same noise
                     from rawfield.isp.denoise import denoise_bm3d
 
@@ -110,7 +110,9 @@ def merge_section(out: Path, quick: bool) -> Section:
     sec.notes.append("warps: demosaic = each alternate frame demosaiced (Malvar 2004), resampled bicubically at full "
                      "resolution along the smoothed tile displacements and re-mosaiced on the reference's sites "
                      "(rawfield.isp.merge.warp); planes = each CFA plane shifted on its own inside the merge "
-                     "(integer gather + Fourier phase, HDR+); the same alignment and Wiener merge for both")
+                     "(integer gather + Fourier phase, HDR+, with its quadratic sub-pixel fit; the demosaic "
+                     "warp refines it by Lucas–Kanade); the same tile search and Wiener merge for both; time: best of 2 runs, "
+                     "alignment included, 2 CPU threads")
     sec.notes.append("BM3D-VST: the reference frame alone, its four Bayer planes stabilised by the generalised "
                      "Anscombe transform of the same noise, bm3d at σ = 1, exact unbiased inverse "
                      "(rawfield.isp.denoise)"
