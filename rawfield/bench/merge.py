@@ -111,8 +111,8 @@ def merge_section(out: Path, quick: bool) -> Section:
                      "resolution along the smoothed tile displacements and re-mosaiced on the reference's sites "
                      "(rawfield.isp.merge.warp); planes = each CFA plane shifted on its own inside the merge "
                      "(integer gather + Fourier phase, HDR+, with its quadratic sub-pixel fit; the demosaic "
-                     "warp refines it by Lucas–Kanade); the same tile search and Wiener merge for both; time: best of 2 runs, "
-                     "alignment included, 2 CPU threads")
+                     "warp refines it by Lucas–Kanade); the same tile search and Wiener merge for both; "
+                     "time: best of 2 runs, alignment included, 2 CPU threads")
     sec.notes.append("BM3D-VST: the reference frame alone, its four Bayer planes stabilised by the generalised "
                      "Anscombe transform of the same noise, bm3d at σ = 1, exact unbiased inverse "
                      "(rawfield.isp.denoise)"
