@@ -43,6 +43,13 @@ def test_merge_a_shaken_burst_into_a_dng_rawpy_and_develop_read(scene_png, tmp_p
     assert _digest(tmp_path / "burst") == before  # the inputs are never touched
     side = json.loads(out.with_suffix(".json").read_text())
     assert side["reference_index"] == 0 and len(side["frames"]) == 6 and "DNG NoiseProfile" in side["noise_source"]
+    assert side["warp"] == "demosaic"
+    res = runner.invoke(app, ["merge", str(tmp_path / "burst"), "-o", str(tmp_path / "planes.dng"), "--warp", "planes"])
+    assert res.exit_code == 0, res.output
+    assert json.loads((tmp_path / "planes.json").read_text())["warp"] == "planes"
+    res = runner.invoke(app, ["merge", str(tmp_path / "burst"), "-o", str(tmp_path / "bad.dng"), "--warp", "sinc"])
+    assert res.exit_code != 0 and "warp" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "bad.dng").exists()  # nothing half-written
     with rawpy.imread(str(out)) as r:
         assert r.raw_image_visible.shape == (180, 240) and r.black_level_per_channel == [1024] * 4
         assert r.white_level == 16383 and r.raw_pattern.tolist() == [[1, 0], [2, 3]]  # GRBG
