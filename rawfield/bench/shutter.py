@@ -165,7 +165,9 @@ def _merged(sensor: DarkSensor, mosaic2x: torch.Tensor, n: int, g: torch.Generat
     low = -sensor.black / (sensor.white - sensor.black)
     fit = fit_burst(burst.numpy(), "RGGB", clip=(low, 1.0), min_pixels=200, n_bins=16, min_span=0.0)
     site = [max(fit.shot[c], 0.0) for c in "RGGB"], [max(fit.read[c], 1e-12) for c in "RGGB"]
-    merged, _ = merge_burst(burst, shot=torch.tensor(site[0]), read=torch.tensor(site[1]), reference=0, cfa="RGGB")
+    # a still burst at the test pose: nothing to resample, so the row stays HDR+'s own merge (planes warp)
+    merged, _ = merge_burst(burst, shot=torch.tensor(site[0]), read=torch.tensor(site[1]), reference=0,
+                            warp="planes")
     m = torch.zeros_like(mosaic2x)
     m[0, : merged.shape[0], : merged.shape[1]] = merged
     return _develop(m)

@@ -55,15 +55,19 @@ NOISE = dict(shot=torch.full((4,), SHOT), read=torch.full((4,), READ))
 
 
 @pytest.mark.parametrize("dy, dx", [(4.0, -6.0), (-10.0, 2.0), (1.3, -2.7), (-0.6, 5.4)])
-@pytest.mark.parametrize("subpixel, tol", [(True, 0.1), ("lk", 0.05)])
-def test_alignment_recovers_integer_and_subpixel_shifts_at_iso_800(dy, dx, subpixel, tol):
-    """HDR+'s quadratic fit within 0.1 px; the Lucas–Kanade refinement within 0.05 px."""
+def test_alignment_recovers_integer_and_subpixel_shifts_at_iso_800(dy, dx):
+    """HDR+'s quadratic fit within 0.1 px; the Lucas–Kanade refinement within 0.05 px and clearly
+    finer than the quadratic fit on the same frames (measured 0.71–0.80× its median error)."""
     scene, g = texture(), torch.Generator().manual_seed(1)
     ref, alt = capture(scene, g), capture(shift(scene, dy, dx), g)
     grey = to_planes(torch.stack([ref, alt])).mean(1)
-    d = align_tiles(grey[0], grey[1], tile=16, subpixel=subpixel)[1:-1, 1:-1] * 2  # plane px → mosaic px
-    err = (d - torch.tensor([dy, dx])).norm(dim=-1)
-    assert float(err.median()) <= tol and float((err < 0.25).float().mean()) > 0.9
+    med = {}
+    for subpixel, tol in ((True, 0.1), ("lk", 0.05)):
+        d = align_tiles(grey[0], grey[1], tile=16, subpixel=subpixel)[1:-1, 1:-1] * 2  # plane px → mosaic px
+        err = (d - torch.tensor([dy, dx])).norm(dim=-1)
+        med[subpixel] = float(err.median())
+        assert med[subpixel] <= tol and float((err < 0.25).float().mean()) > 0.9, (subpixel, med)
+    assert med["lk"] <= 0.85 * med[True], med
 
 
 @pytest.mark.parametrize("warp", WARPS)
@@ -145,7 +149,7 @@ def test_the_demosaic_warp_beats_plane_shifts_on_aliased_detail():
     frames = torch.stack([capture(shift(scene, *s), g) for s in shifts])
     clean = mosaic(scene, "RGGB")[0]
     p = {wp: psnr(merge_burst(frames, **NOISE, reference=0, cfa="RGGB", warp=wp)[0], clean) for wp in WARPS}
-    assert p["demosaic"] >= p["planes"] + 1.0, p
+    assert p["demosaic"] >= p["planes"] + 2.0, p  # measured +3.4 dB
     with pytest.raises(InvalidInputError, match="CFA"):
         merge_burst(frames, **NOISE, warp="demosaic")
     with pytest.raises(InvalidInputError, match="warp"):
@@ -202,3 +206,21 @@ def test_moved_translates_like_the_exact_shift():
     scene = texture(10)
     a, b = moved(scene, 2.0, -3.0)[:, 20:-20, 20:-20], shift(scene, 2.0, -3.0)[:, 20:-20, 20:-20]
     assert float((a - b).abs().mean()) < 0.01  # bilinear against exact
+
+
+def test_merges_create_every_tensor_on_the_frames_device():
+    """``meta`` as the default device: any tensor the alignment, either warp or the merges make without
+    the frames' device lands there and fails (the mistake that stops a run on a CUDA machine)."""
+    import os
+
+    dev = os.environ.get("RAWFIELD_TEST_DEVICE", "cpu")  # benchmarks/gpu_check.sh sets cuda
+    g = torch.Generator().manual_seed(16)
+    scene = natural(16)
+    frames = torch.stack([capture(shift(scene, 1.5 * i, -0.7 * i), g) for i in range(3)]).to(dev)
+    noise = {k: v.to(dev) for k, v in NOISE.items()}
+    gains = torch.tensor([1.0, 0.5, 0.25], device=dev)
+    with torch.device("meta"):
+        out = {w: merge_burst(frames, **noise, reference=0, cfa="GRBG", warp=w)[0] for w in WARPS}
+        bracket = merge_bracket(frames, gains, **noise, reference=0)[0]
+    for m in (*out.values(), bracket):
+        assert m.device.type == torch.device(dev).type and bool(torch.isfinite(m).all())

@@ -3,7 +3,8 @@
 
 - :func:`merge_burst`: frames ``(N, H, W)`` normalised Bayer mosaics (0 = black, 1 = white) of one
   exposure → the merged ``(H, W)`` mosaic and per-frame alignment statistics: reference chosen
-  (sharpest of the first few) or given; tiles aligned coarse-to-fine (:mod:`.align`); merged in the
+  (sharpest of the first few) or given; tiles aligned coarse-to-fine (:mod:`.align`); alternates moved
+  onto the reference through a demosaic (:mod:`.warp`, the default) or plane by plane; merged in the
   frequency domain with the pairwise robust Wiener filter driven by the noise model (:mod:`.hdrplus`).
 - :func:`merge_bracket`: frames with relative exposures ``gains (N,)`` → a float mosaic in units of
   the reference exposure: aligned (on exposure-normalised images), then per pixel an inverse-variance
@@ -89,7 +90,6 @@ def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tens
         d = align_tiles(grey[reference], grey[z], tile=tile, subpixel=subpixel)
         if norm is not None:
             d = _robust_affine(d)
-
         disps.append(d)
         flat = d.reshape(-1, 2) * 2  # in mosaic pixels
         stats.append({"frame": z, "median_shift_px": [float(v) for v in flat.median(0).values],
@@ -104,8 +104,8 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
     one frame at each 2×2 CFA site (row-major), in normalised units. ``warp``: how an alternate frame
     is moved onto the reference — ``"demosaic"`` (:mod:`.warp`: sub-pixel alignment refined by
     Lucas–Kanade, then demosaic, full-resolution bicubic resampling, re-mosaic; needs ``cfa``, e.g.
-    ``"RGGB"``) or ``"planes"`` (each CFA plane shifted on
-    its own inside the merge, as HDR+; faster, worse on aliased detail). Returns the merged mosaic
+    ``"RGGB"``) or ``"planes"`` (each CFA plane shifted on its own inside the merge, as HDR+; a
+    little faster, worse on aliased detail). Returns the merged mosaic
     ``(H', W')`` (even size) and ``{"reference", "frames": [per-frame alignment stats]}``."""
     _check(frames)
     if warp not in WARPS:

@@ -99,6 +99,10 @@ def _overlap_add(tiles: torch.Tensor, ys: torch.Tensor, xs: torch.Tensor, h: int
     return out[:, s : s + h, s : s + w]
 
 
+CHUNK = 1 << 19
+"""Tile coefficients per merge chunk (a few MB of complex64 per intermediate)."""
+
+
 def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, reference: int, shot: torch.Tensor,
                  read: torch.Tensor, tile: int = 16, align_tile: int = 16, robustness: float = 32.0,
                  reject: tuple[float, float] = (1.3, 2.0)) -> torch.Tensor:
@@ -118,6 +122,9 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
         count[-1] = 1.0
     padded = [F.pad(planes[z][None], (pad, pad, pad, pad), mode="replicate")[0] for z in range(n)]
     moves = [None if z == reference else _disp_for(disps[z], ys, xs, tile, align_tile) for z in range(n)]
+    # per frame, once (not per chunk: each test is a host sync on a GPU): does it move, by whole or sub-pixels?
+    whole_any = [m is not None and bool(torch.round(m).any()) for m in moves]
+    frac_any = [m is not None and bool((m != torch.round(m)).any()) for m in moves]
     out = planes.new_empty(c, len(ys), len(xs), tile, tile)
     rows = max(1, CHUNK // (c * len(xs) * tile * tile))  # tile rows at a time: the working set stays in cache
     for r0 in range(0, len(ys), rows):
@@ -133,10 +140,10 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
                 continue
             d = moves[z][sl]
             whole = torch.round(d)
-            alt_t = (_tiles(padded[z], len(ys), len(xs), tile, pad)[:, sl] if not bool(whole.any())
-                     else _gather(padded[z], ys[sl], xs, whole, tile, pad))
+            alt_t = (_gather(padded[z], ys[sl], xs, whole, tile, pad) if whole_any[z]
+                     else _tiles(padded[z], len(ys), len(xs), tile, pad)[:, sl])
             frac = d - whole
-            if bool((frac != 0).any()):  # sub-pixel part as a phase ramp, before the window
+            if frac_any[z]:  # sub-pixel part as a phase ramp, before the window
                 alt_t = torch.fft.irfft2(torch.fft.rfft2(alt_t) * _shift_phase(tile, frac), s=(tile, tile))
             alt_f = torch.fft.rfft2(alt_t * win)
             diff = ref_f - alt_f
@@ -150,10 +157,6 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
             acc += a * diff
         out[:, sl] = torch.fft.irfft2(acc / n, s=(tile, tile))
     return _overlap_add(out, ys, xs, h, w, tile)
-
-
-CHUNK = 1 << 19
-"""Tile coefficients per merge chunk (a few MB of complex64 per intermediate)."""
 
 
 def warp_planes(planes: torch.Tensor, disp: torch.Tensor, *, tile: int = 16, align_tile: int = 16) -> torch.Tensor:

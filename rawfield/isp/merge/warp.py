@@ -4,10 +4,11 @@ resampling), the accurate alternative to shifting each Bayer plane on its own.
 Each CFA plane samples the scene every two pixels, so a plane is aliased wherever the image has detail
 above a quarter of the sampling rate; shifting a plane by a fraction of *its* pixel (HDR+'s merge,
 :func:`.hdrplus.warp_planes`) cannot predict the reference's samples there. Measured on Kodak
-image 1 (noise-free frames under 2 px of handheld shake): plane shifts reach 28–33 dB against the
-reference capture, while demosaicing the frame (Malvar et al. 2004, linear and cheap), resampling it
-at full resolution (bicubic) and re-mosaicing it on the reference's sites reaches 34–38 dB — the
-inter-channel correlation the demosaic uses restores much of what each plane aliases.
+image 1 (noise-free frames under 2 px of handheld shake, moved by their true motion): plane shifts
+reach 28–33 dB against the reference capture, while demosaicing the frame (Malvar et al. 2004,
+linear and cheap), resampling it at full resolution (bicubic) and re-mosaicing it on the reference's
+sites reaches 34–37 dB — the inter-channel correlation the demosaic uses restores much of what each
+plane aliases (the true full-resolution image, resampled the same way, would reach 39–45 dB).
 
 :func:`displacement_field` turns the tile displacements of :func:`.align.align_tiles` into a smooth
 per-pixel field (bilinear between tile centres: a roll of the camera is a smooth field, not a
@@ -51,18 +52,19 @@ def _malvar_kernel(cfa: str) -> torch.Tensor:
     :func:`rawfield.isp.demosaic.malvar2004`'s impulse responses."""
     from rawfield.isp.demosaic import malvar2004
 
-    k = torch.zeros(12, 4, 3, 3, dtype=torch.float64)
-    i0 = j0 = 4
-    for src in range(4):
-        m = torch.zeros(1, 1, 20, 20, dtype=torch.float64)
-        m[0, 0, 2 * i0 + src // 2, 2 * j0 + src % 2] = 1.0
-        rgb = malvar2004(m, cfa)[0]
-        for c in range(3):
-            for s in range(4):
-                sy, sx = divmod(s, 2)
-                for a in range(3):
-                    for b in range(3):
-                        k[c * 4 + s, src, a, b] = rgb[c, 2 * (i0 - (a - 1)) + sy, 2 * (j0 - (b - 1)) + sx]
+    with torch.device("cpu"):  # a cached constant: built on the CPU whatever the default device, moved per call
+        k = torch.zeros(12, 4, 3, 3, dtype=torch.float64)
+        i0 = j0 = 4
+        for src in range(4):
+            m = torch.zeros(1, 1, 20, 20, dtype=torch.float64)
+            m[0, 0, 2 * i0 + src // 2, 2 * j0 + src % 2] = 1.0
+            rgb = malvar2004(m, cfa)[0]
+            for c in range(3):
+                for s in range(4):
+                    sy, sx = divmod(s, 2)
+                    for a in range(3):
+                        for b in range(3):
+                            k[c * 4 + s, src, a, b] = rgb[c, 2 * (i0 - (a - 1)) + sy, 2 * (j0 - (b - 1)) + sx]
     return k
 
 
