@@ -17,7 +17,8 @@ mkdir -p benchmarks/results
 {
   echo "# gpu_check $(date -u +%F' '%T) device=$DEVICE"
   $PY -c "import torch; print('torch', torch.__version__, 'cuda', torch.cuda.is_available(), torch.cuda.device_count())"
-  RAWFIELD_TEST_DEVICE=$DEVICE $PY -m pytest -q -p no:cacheprovider tests/radiance tests/stability/test_radiance_stability.py
+  RAWFIELD_TEST_DEVICE=$DEVICE $PY -m pytest -q -p no:cacheprovider tests/radiance tests/stability/test_radiance_stability.py \
+    tests/isp/test_merge.py::test_merges_create_every_tensor_on_the_frames_device
   (cd benchmarks && ../$PY gpu_check.py --device "$DEVICE" --steps $STEPS)
   (cd benchmarks && ../$PY gpu_check.py --device "$DEVICE" --steps $STEPS --precision auto)  # bf16 where it pays
 } 2>&1 | tee "$LOG"
