@@ -45,7 +45,7 @@ def _bursts(quick: bool) -> list[tuple[str, list[torch.Tensor]]]:
 
 def merge_section(out: Path, quick: bool) -> Section:
     from rawfield.isp.cfa import channel_index_np, mosaic
-    from rawfield.isp.merge import WARPS, merge_burst
+    from rawfield.isp.merge import SPATIAL, WARPS, merge_burst
     from rawfield.isp.unprocess import unprocess
     from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, noise_at_iso, simulate_capture
     from rawfield.sim.sources import handheld_motion, moved
@@ -65,7 +65,8 @@ def merge_section(out: Path, quick: bool) -> Section:
             shot = torch.tensor([noise.shot[c] for c in site], dtype=torch.float32)
             read = torch.tensor([noise.read[c] for c in site], dtype=torch.float32)
             p: dict[str, list[float]] = {k: [] for k in ("single", "mean", "bm3d", "bm3d_s_per_mp",
-                                                         *(f"merge_{w}" for w in WARPS), *(f"ms_{w}" for w in WARPS))}
+                                                         *(f"merge_{w}" for w in WARPS), *(f"ms_{w}" for w in WARPS),
+                                                         "merge_temporal")}
             for k, scene in enumerate(scenes):
                 scene = scene * 0.8  # leave headroom under white
                 motion = handheld_motion(frames, shake, seed=k)
@@ -83,6 +84,8 @@ def merge_section(out: Path, quick: bool) -> Section:
                     run = partial(merge_burst, burst, shot=shot, read=read, reference=0, cfa=sensor.cfa, warp=w)
                     p[f"ms_{w}"].append(best_of(run, 2) / mp / frames * 1e3)
                     p[f"merge_{w}"].append(_psnr(run()[0], clean))
+                p["merge_temporal"].append(_psnr(merge_burst(burst, shot=shot, read=read, reference=0, cfa=sensor.cfa,
+                                                             spatial=0.0)[0], clean))
                 if has_bm3d:  # the one-frame alternative, given the same noise
                     from rawfield.isp.denoise import denoise_bm3d
 
@@ -93,14 +96,16 @@ def merge_section(out: Path, quick: bool) -> Section:
                 p["single"].append(_psnr(burst[0], clean))
                 p["mean"].append(_psnr(burst.mean(0), clean))
             m = {k: (float(np.mean(v)) if v else nan) for k, v in p.items()}
-            row = [label, iso, m["single"], m["bm3d"], m["bm3d"] - m["single"], m["bm3d_s_per_mp"], m["mean"]]
+            row = [label, iso, m["single"], m["bm3d"], m["bm3d"] - m["single"], m["bm3d_s_per_mp"], m["mean"],
+                   m["merge_temporal"] - m["single"]]
             for w in WARPS:
                 row += [m[f"merge_{w}"], m[f"merge_{w}"] - m["single"], m[f"ms_{w}"]]
             rows.append(row)
             data.append({"scenes": label, "iso": iso, **p})
     label = " and ".join(n for n, _ in groups)
     sec = Section("merge", f"Burst merge: {frames}-frame handheld bursts (shake σ {shake:g} px) of {label}")
-    head = ["scenes", "ISO", "reference frame", "BM3D-VST (1 frame)", "BM3D gain dB", "BM3D s/MP", "plain mean"]
+    head = ["scenes", "ISO", "reference frame", "BM3D-VST (1 frame)", "BM3D gain dB", "BM3D s/MP", "plain mean",
+            "demosaic warp, temporal only: gain dB"]
     for w in WARPS:
         head += [f"merge, {w} warp", "gain dB", "ms/MP/frame"]
     sec.tables.append(Table("PSNR (dB, linear raw mosaic, 16 px crop) against the clean capture, and time", head,
@@ -113,6 +118,8 @@ def merge_section(out: Path, quick: bool) -> Section:
                      "(integer gather + Fourier phase, HDR+, with its quadratic sub-pixel fit; the demosaic "
                      "warp refines it by Lucas–Kanade); the same tile search and Wiener merge for both; "
                      "time: best of 2 runs, alignment included, 2 CPU threads")
+    sec.notes.append(f"merges: temporal Wiener merge, then HDR+'s spatial denoising of the merged tiles (§5) at "
+                     f"strength {SPATIAL:g} (chosen on kodim10/13/20, not these images); 'temporal only' = strength 0")
     sec.notes.append("BM3D-VST: the reference frame alone, its four Bayer planes stabilised by the generalised "
                      "Anscombe transform of the same noise, bm3d at σ = 1, exact unbiased inverse "
                      "(rawfield.isp.denoise)"

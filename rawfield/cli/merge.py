@@ -19,6 +19,8 @@ def merge_cli(
     robustness: Annotated[float, typer.Option(help="Wiener robustness c: larger averages more, ghosts more.")] = 32.0,
     warp: Annotated[str, typer.Option(help="How frames are moved: demosaic (accurate on fine detail) or planes "
                                            "(HDR+'s per-plane shift, faster).")] = "demosaic",
+    spatial: Annotated[float, typer.Option(help="Spatial denoising after the merge (HDR+ §5): strength, 0 = off.")]
+    = 2.0,
     hdr: Annotated[bool, typer.Option("--hdr", help="Exposure-bracket HDR merge (frames of different exposures).")]
     = False,
     fmt: Annotated[str | None, typer.Option("--format", help="dng or exr (default: from the output suffix).")] = None,
@@ -28,8 +30,8 @@ def merge_cli(
     """Merge a burst in the raw domain (HDR+ align-and-merge, or --hdr bracket merge) into one DNG."""
     from rawfield.workflows.merge import merge
 
-    rec = merge(burst, output, reference=reference, tile=tile, robustness=robustness, warp=warp, hdr=hdr, fmt=fmt,
-                profile=profile, device=device, progress=lambda m: console.print(f"  {m}"))
+    rec = merge(burst, output, reference=reference, tile=tile, robustness=robustness, warp=warp, spatial=spatial,
+                hdr=hdr, fmt=fmt, profile=profile, device=device, progress=lambda m: console.print(f"  {m}"))
     shifts = [f["max_shift_px"] for f in rec["frames"] if "max_shift_px" in f]
     console.print(f"merged {len(rec['frames'])} frames ({rec['mode']}, reference {rec['reference']}) into "
                   f"[bold]{output}[/] in {rec['seconds']:.1f} s"

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from rawfield.errors import BurstError, InvalidInputError
+from rawfield.isp.merge.hdrplus import SPATIAL
 
 
 def _site_noise(raw, profile: str | Path | None) -> tuple[torch.Tensor, torch.Tensor, str]:
@@ -53,8 +54,8 @@ def _site_noise(raw, profile: str | Path | None) -> tuple[torch.Tensor, torch.Te
 
 
 def merge(folder: str | Path, output: str | Path, *, reference: int | str = "auto", tile: int = 16,
-          robustness: float = 32.0, warp: str = "demosaic", hdr: bool = False, fmt: str | None = None,
-          profile: str | Path | None = None,
+          robustness: float = 32.0, warp: str = "demosaic", spatial: float = SPATIAL, hdr: bool = False,
+          fmt: str | None = None, profile: str | Path | None = None,
           device: str | None = None, progress=None) -> dict:
     """Merge the raws of ``folder`` into ``output`` (``.dng``, or ``.exr`` / ``fmt="exr"`` for the
     scene-linear developed image). Returns the sidecar record (also written beside the output).
@@ -101,7 +102,8 @@ def merge(folder: str | Path, output: str | Path, *, reference: int | str = "aut
                                           tile=tile)
         else:
             merged, stats = merge_burst(frames, shot=shot, read=read, reference=ref, tile=tile,
-                                        robustness=robustness, cfa=raws[0].cfa, warp=warp)
+                                        robustness=robustness, cfa=raws[0].cfa, warp=warp,
+                                        spatial=spatial)
     rraw = raws[stats["reference"]]
     m = merged.cpu().numpy().astype(np.float64)
     scale = max(float(m.max()), 1.0) if hdr else 1.0
@@ -110,6 +112,7 @@ def merge(folder: str | Path, output: str | Path, *, reference: int | str = "aut
               "reference": burst.names[stats["reference"]], "reference_index": stats["reference"],
               "frames": [{**s, "name": burst.names[s["frame"]]} for s in stats["frames"]],
               "tile": tile, "robustness": None if hdr else robustness, "warp": None if hdr else warp,
+              "spatial": None if hdr else spatial,
               "noise_source": noise_source,
               "noise_shot_per_site": shot.tolist(), "noise_read_per_site": read.tolist(),
               "hdr_scale": scale, "baseline_exposure_added": math.log2(scale), "device": str(dev)}

@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from rawfield.cli import app
 from rawfield.imageio import write_image
+from rawfield.isp.merge import SPATIAL
 
 runner = CliRunner()
 
@@ -43,10 +44,15 @@ def test_merge_a_shaken_burst_into_a_dng_rawpy_and_develop_read(scene_png, tmp_p
     assert _digest(tmp_path / "burst") == before  # the inputs are never touched
     side = json.loads(out.with_suffix(".json").read_text())
     assert side["reference_index"] == 0 and len(side["frames"]) == 6 and "DNG NoiseProfile" in side["noise_source"]
-    assert side["warp"] == "demosaic"
-    res = runner.invoke(app, ["merge", str(tmp_path / "burst"), "-o", str(tmp_path / "planes.dng"), "--warp", "planes"])
+    assert side["warp"] == "demosaic" and side["spatial"] == SPATIAL  # the CLI's default is the library's
+    res = runner.invoke(app, ["merge", str(tmp_path / "burst"), "-o", str(tmp_path / "planes.dng"), "--warp", "planes",
+                              "--spatial", "0"])
     assert res.exit_code == 0, res.output
     assert json.loads((tmp_path / "planes.json").read_text())["warp"] == "planes"
+    assert json.loads((tmp_path / "planes.json").read_text())["spatial"] == 0.0
+    res = runner.invoke(app, ["merge", str(tmp_path / "burst"), "-o", str(tmp_path / "neg.dng"), "--spatial", "-1"])
+    assert res.exit_code != 0 and "spatial" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "neg.dng").exists()
     res = runner.invoke(app, ["merge", str(tmp_path / "burst"), "-o", str(tmp_path / "bad.dng"), "--warp", "sinc"])
     assert res.exit_code != 0 and "warp" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "bad.dng").exists()  # nothing half-written

@@ -75,10 +75,14 @@ def test_merging_a_static_burst_lowers_the_noise_by_sqrt_n(warp):
     scene, g, n = texture(2), torch.Generator().manual_seed(3), 8
     clean = mosaic(scene, "RGGB")[0]
     frames = torch.stack([capture(scene, g) for _ in range(n)])
-    merged, stats = merge_burst(frames, **NOISE, reference=0, cfa="RGGB", warp=warp)
+    merged, stats = merge_burst(frames, **NOISE, reference=0, cfa="RGGB", warp=warp, spatial=0.0)  # temporal only
     single = float((frames[0] - clean)[16:-16, 16:-16].std())
     got = float((merged - clean)[16:-16, 16:-16].std())
     assert got == pytest.approx(single / math.sqrt(n), rel=0.10)
+    # HDR+'s spatial step (the default) then takes off part of what is left, without adding error
+    default = merge_burst(frames, **NOISE, reference=0, cfa="RGGB", warp=warp)[0]
+    denoised = float((default - clean)[16:-16, 16:-16].std())
+    assert denoised < 0.9 * got
     assert stats["reference"] == 0 and len(stats["frames"]) == n
 
 
@@ -101,9 +105,13 @@ def test_a_shaken_burst_merges_within_1_db_of_a_still_one_and_a_moving_region_do
     s = H // 6
     x0, y0 = W // 4, H // 2 - s // 2
     region = (slice(y0, y0 + s), slice(x0, x0 + s))
+    temporal = merge_burst(movers, **{**kw, "spatial": 0.0})[0]
     err_merge = float(((merged - truth)[region] ** 2).mean())
+    err_temporal = float(((temporal - truth)[region] ** 2).mean())
     err_single = float(((movers[0] - truth)[region] ** 2).mean())
-    assert err_merge <= 1.05 * err_single  # measured 1.02×: the reference wins (a ghost would be several ×)
+    assert err_temporal <= 1.05 * err_single  # measured 1.02×: the reference wins (a ghost would be several ×)
+    # there the merge averaged nothing, so the spatial step denoises at the full single-frame noise (ν ≈ 1)
+    assert err_merge <= 0.8 * err_temporal
 
 
 def test_resampling_through_the_demosaic_is_exact_on_still_and_whole_plane_moves():

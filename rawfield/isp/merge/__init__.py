@@ -24,10 +24,11 @@ import torch
 
 from rawfield.errors import InvalidInputError
 from rawfield.isp.merge.align import align_tiles, from_planes, to_planes
-from rawfield.isp.merge.hdrplus import merge_planes, warp_planes
+from rawfield.isp.merge.hdrplus import SPATIAL, merge_planes, warp_planes
 from rawfield.isp.merge.warp import WARPS, displacement_field, resample_planes
 
-__all__ = ["WARPS", "align_tiles", "choose_reference", "from_planes", "merge_bracket", "merge_burst", "to_planes"]
+__all__ = ["SPATIAL", "WARPS", "align_tiles", "choose_reference", "from_planes", "merge_bracket", "merge_burst",
+           "to_planes"]
 
 
 def _check(frames: torch.Tensor) -> None:
@@ -99,17 +100,20 @@ def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tens
 
 def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor, reference: int | None = None,
                 tile: int = 16, robustness: float = 32.0, cfa: str | None = None,
-                warp: str = "demosaic") -> tuple[torch.Tensor, dict]:
+                warp: str = "demosaic", spatial: float = SPATIAL) -> tuple[torch.Tensor, dict]:
     """Align-and-merge a Bayer burst (module doc). ``shot``/``read``: ``(4,)`` noise variance terms of
     one frame at each 2×2 CFA site (row-major), in normalised units. ``warp``: how an alternate frame
     is moved onto the reference — ``"demosaic"`` (:mod:`.warp`: sub-pixel alignment refined by
     Lucas–Kanade, then demosaic, full-resolution bicubic resampling, re-mosaic; needs ``cfa``, e.g.
     ``"RGGB"``) or ``"planes"`` (each CFA plane shifted on its own inside the merge, as HDR+; a
-    little faster, worse on aliased detail). Returns the merged mosaic
+    little faster, worse on aliased detail). ``spatial``: strength of HDR+'s spatial denoising of the
+    merged tiles (:func:`.hdrplus.merge_planes`; 0 = temporal merge only). Returns the merged mosaic
     ``(H', W')`` (even size) and ``{"reference", "frames": [per-frame alignment stats]}``."""
     _check(frames)
     if warp not in WARPS:
         raise InvalidInputError(f"unknown warp {warp!r}", hint=f"use one of {', '.join(WARPS)}")
+    if not spatial >= 0:
+        raise InvalidInputError(f"spatial denoising strength {spatial} is negative", hint="use 0 (off) or more")
     if warp == "demosaic" and cfa is None:
         raise InvalidInputError("the demosaic warp needs the frames' CFA pattern",
                                 hint="pass cfa= (e.g. 'RGGB'), or warp='planes'")
@@ -126,7 +130,7 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
                               for z, d in enumerate(disps)])
         disps = [None if d is None else torch.zeros_like(d) for d in disps]
     merged = merge_planes(planes, disps, reference=ref, shot=shot.to(planes), read=read.to(planes), tile=tile,
-                          align_tile=tile, robustness=robustness)
+                          align_tile=tile, robustness=robustness, spatial=spatial)
     return from_planes(merged), {"reference": ref, "frames": stats}
 
 

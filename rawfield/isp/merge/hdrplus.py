@@ -99,18 +99,29 @@ def _overlap_add(tiles: torch.Tensor, ys: torch.Tensor, xs: torch.Tensor, h: int
     return out[:, s : s + h, s : s + w]
 
 
+SPATIAL = 2.0
+"""Default strength of the spatial denoising after the temporal merge (HDR+ §5), chosen on Kodak images
+kodim10/13/20 (not those of ``rawfield bench merge``): 8-frame ISO 3200 bursts gain +6.46 / +7.63 / +7.85 /
++7.70 dB at 0 / 1 / 2 / 4 (+5.41 / +5.44 / +5.30 at ISO 800 for 1 / 2 / 3, +9.75 / +10.26 / +10.41 at 12800);
+a frequency-shaped strength (HDR+'s noise shaping) did no better."""
+
 CHUNK = 1 << 19
 """Tile coefficients per merge chunk (a few MB of complex64 per intermediate)."""
 
 
 def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, reference: int, shot: torch.Tensor,
                  read: torch.Tensor, tile: int = 16, align_tile: int = 16, robustness: float = 32.0,
-                 reject: tuple[float, float] = (1.3, 2.0)) -> torch.Tensor:
+                 reject: tuple[float, float] = (1.3, 2.0), spatial: float = 0.0) -> torch.Tensor:
     """Robust frequency-domain merge (module doc) of ``planes (N, 4, h, w)`` (normalised, 0 = black)
     with per-frame displacements ``disps[n] (ty, tx, 2)`` (None for the reference) → ``(4, h, w)``.
     ``shot``/``read`` ``(4,)``: per-plane noise (variance = shot·x + read) of one frame. ``reject``:
     a tile whose difference energy is more than ``reject[0]`` times what noise explains starts to
-    fall back to the reference, fully at ``reject[1]`` (motion the alignment could not follow)."""
+    fall back to the reference, fully at ``reject[1]`` (motion the alignment could not follow).
+    ``spatial``: strength ``k`` of the spatial denoising that follows the temporal merge (HDR+ §5; 0 = off):
+    each merged coefficient ``X`` is shrunk by ``|X|² / (|X|² + k ν σ²)``, where ``ν σ²`` is the noise
+    variance the merge left in it, ``ν = ((1 + Σ A_z)² + Σ (1 − A_z)²) / N²`` — the reference's weight and
+    each alternate's in ``T̃`` (``1/N`` where all frames averaged, 1 where the reference stood alone), so
+    tiles and frequencies the merge could not average are denoised the most."""
     n, c, h, w = planes.shape
     dev = planes.device
     pad = tile + int(max((d.abs().max().item() for d in disps if d is not None), default=0.0)) + 2
@@ -135,6 +146,8 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
         sigma2 = ((shot[:, None, None] * mean.clamp_min(0) + read[:, None, None]) * (win * win).sum())[..., None, None]
         rs2 = robustness * sigma2
         acc = ref_f.clone()
+        if spatial > 0:  # the merge weights' sums, for the noise it leaves
+            a_sum, b_sq = torch.zeros_like(ref_f.real), torch.zeros_like(ref_f.real)
         for z in range(n):
             if z == reference:
                 continue
@@ -155,7 +168,15 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
             a = torch.maximum(a, ((excess - reject[0]) / (reject[1] - reject[0])).clamp(0.0, 1.0))
             acc += alt_f
             acc += a * diff
-        out[:, sl] = torch.fft.irfft2(acc / n, s=(tile, tile))
+            if spatial > 0:
+                a_sum += a
+                b_sq += (1.0 - a).square()
+        acc /= n
+        if spatial > 0:  # HDR+ §5: shrink what the temporal merge left noisy
+            nu = ((1.0 + a_sum).square() + b_sq) / (n * n)
+            mag = acc.real.square() + acc.imag.square()
+            acc *= mag / (mag + spatial * nu * sigma2)
+        out[:, sl] = torch.fft.irfft2(acc, s=(tile, tile))
     return _overlap_add(out, ys, xs, h, w, tile)
 
 
