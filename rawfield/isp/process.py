@@ -1,5 +1,5 @@
 """Developing one raw frame: :func:`resolve` (white balance, colour matrix and EV from the file and
-the settings) and :func:`develop` (a fused numba kernel of :mod:`rawfield.isp.kernels` when the
+the settings) and :func:`develop` (a fused numba or numpy kernel of :mod:`rawfield.isp.kernels` when the
 settings allow it, else the staged, differentiable :class:`rawfield.isp.pipeline.Pipeline`).
 
 The common case — as-shot or manual white balance, a fused demosaic and tone curve — runs without
@@ -87,20 +87,22 @@ def _dng_noise(raw):
 
 
 def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, params: DevelopParams | None = None,
-            noise=None, **settings: Any) -> np.ndarray:
+            noise=None, jit: bool | None = None, **settings: Any) -> np.ndarray:
     """Develop a :class:`~rawfield.capture.RawImage` to an image array.
 
     Args:
         raw: the decoded raw frame.
         config: base settings (default preset when None); ``settings`` override single fields
             (``demosaic=``, ``wb=``, ``ev=``, ``tonemap=``, ``encoding=``, ``bits=`` ...).
-        fast: use a fused numba kernel (:data:`rawfield.isp.kernels.KERNELS`) when the settings allow it;
+        fast: use a fused kernel (:data:`rawfield.isp.kernels.KERNELS`) when the settings allow it;
             its output equals the staged pipeline's within one 8-bit code value.
         params: white balance, matrix and EV already resolved by :func:`resolve` for these
             settings (e.g. to record them in a sidecar); resolved here when None.
         noise: the frame's :class:`~rawfield.isp.noise.NoiseModel` for ``denoise`` (normalised units);
             default its DNG NoiseProfile (:func:`rawfield.calibration.noise.frame_noise` also reads a
             profile or estimates it).
+        jit: the fused kernel in numba (True) or numpy (False); None picks
+            (:func:`rawfield.isp.kernels.use_jit`: numpy for one small frame in a process without numba).
     Returns:
         ``(H, W, 3)`` numpy array: uint8 / uint16 for ``bits`` 8 / 16, float32 (unclipped) for 32.
     """
@@ -121,7 +123,8 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, par
                                                 np.reshape(raw.white_level_2x2(), (2, 2)), p.wb_gains, p.matrix, p.ev,
                                                 cfg.clip_highlights, tonemap_name=tone,
                                                 tonemap_white=tone_kw.get("white"), encoding=cfg.encoding,
-                                                bits=cfg.bits)
+                                                bits=cfg.bits,
+                                                jit=kernels.use_jit(raw.height * raw.width) if jit is None else jit)
             return orient_array(out, raw.metadata.orientation) if cfg.orient else out
     import torch
 

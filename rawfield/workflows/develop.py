@@ -81,8 +81,9 @@ class FileResult:
 
 
 def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "png", *,
-                 overwrite: bool = False, quality: int = 95, half: bool = False) -> FileResult:
-    """Develop one raw file to ``outdir/<stem>.<ext>`` plus a JSON sidecar (see module doc)."""
+                 overwrite: bool = False, quality: int = 95, half: bool = False, jit: bool | None = None) -> FileResult:
+    """Develop one raw file to ``outdir/<stem>.<ext>`` plus a JSON sidecar (see module doc). ``jit``: as
+    :func:`rawfield.isp.process.develop` (None: numpy for a lone small frame, numba otherwise)."""
     from rawfield import __version__
     from rawfield.capture import read_raw
     cfg = config_for_format(config, fmt)
@@ -99,7 +100,7 @@ def develop_file(path: Path, outdir: Path, config: PipelineConfig, fmt: str = "p
             from rawfield.calibration.noise import frame_noise
 
             noise = frame_noise(raw, cfg.noise_profile)
-        pixels = develop(raw, cfg, params=params, noise=noise)
+        pixels = develop(raw, cfg, params=params, noise=noise, jit=jit)
         md = raw.metadata
         attrs: dict[str, Any] = {
             "Make": md.make, "Model": md.model, "ExposureTime": md.exposure_time,
@@ -146,7 +147,8 @@ def develop_batch(files: list[Path], outdir: Path, config: PipelineConfig, fmt: 
     sweep_temporaries(outdir)  # what a killed earlier run left half-written
     config_for_format(config, fmt)  # validate once, before any work
     outdir.mkdir(parents=True, exist_ok=True)
-    kw = dict(overwrite=overwrite, quality=quality, half=half)
+    # one file: the kernel picks numpy or numba by its size; more: numba, its start-up paid once
+    kw = dict(overwrite=overwrite, quality=quality, half=half, jit=None if len(files) == 1 else True)
     if scheduler:
         return _develop_dask(files, outdir, config, fmt, scheduler, progress, kw)
     if jobs <= 1:

@@ -27,9 +27,10 @@ def test_the_fused_develop_imports_neither_torch_nor_colour_science(synthetic_dn
     code = ("import sys; from pathlib import Path; from rawfield.workflows.develop import develop_file; "
             "from rawfield.isp.config import get_preset; "
             f"r = develop_file(Path({str(dng)!r}), Path({str(tmp_path)!r}), get_preset('default'), 'png'); "
-            "print(r.status, 'torch' in sys.modules, 'colour' in sys.modules)")
+            "print(r.status, 'torch' in sys.modules, 'colour' in sys.modules, 'numba' in sys.modules)")
     res = _run([sys.executable, "-c", code])
-    assert res.stdout.split() == ["done", "False", "False"], res.stderr
+    # nor numba, for one small frame: the numpy Menon costs less than numba's start-up
+    assert res.stdout.split() == ["done", "False", "False", "False"], res.stderr
 
 
 def test_a_second_process_loads_every_numba_kernel_from_the_cache(synthetic_dng, tmp_path):

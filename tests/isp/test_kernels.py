@@ -13,16 +13,16 @@ from rawfield.isp.display import apply_view, list_views
 ACES = "ACES 2.0 - SDR 100 nits (Rec.709)"
 
 
-@pytest.mark.parametrize("demosaic", ["bilinear", "menon2007"])
+@pytest.mark.parametrize("demosaic,jit", [("bilinear", True), ("menon2007", True), ("menon2007", False)])
 @pytest.mark.parametrize("cfa", ["RGGB", "BGGR", "GRBG", "GBRG"])
 @pytest.mark.parametrize("settings,tol", [({}, 1), ({"tonemap": "hable", "ev": 1.0}, 1),
                                           ({"tonemap": "aces_narkowicz2015"}, 1), ({"bits": 16}, 8),
                                           ({"encoding": "linear", "bits": 32, "clip_highlights": False}, 1e-5)])
-def test_fused_equals_staged(synthetic_dng, demosaic, cfa, settings, tol):
+def test_fused_equals_staged(synthetic_dng, demosaic, jit, cfa, settings, tol):
     raw = read_raw(synthetic_dng(cfa, read_noise=1e-4, shot_noise=1e-4, ev=0.8))  # noisy, with clipped highlights
     assert bool(raw.saturated.any())
     staged = develop(raw, demosaic=demosaic, fast=False, **settings)
-    fused = develop(raw, demosaic=demosaic, **settings)
+    fused = develop(raw, demosaic=demosaic, jit=jit, **settings)
     assert fused.dtype == staged.dtype and fused.shape == staged.shape
     diff = np.abs(fused.astype(np.float64) - staged.astype(np.float64))
     if demosaic == "menon2007" and fused.dtype == np.float32:
@@ -32,13 +32,33 @@ def test_fused_equals_staged(synthetic_dng, demosaic, cfa, settings, tol):
         assert diff.max() <= tol
 
 
-@pytest.mark.parametrize("demosaic", ["bilinear", "menon2007"])
+@pytest.mark.parametrize("demosaic,jit", [("bilinear", True), ("menon2007", True), ("menon2007", False)])
 @pytest.mark.parametrize("shape", [(2, 2), (3, 5), (7, 2), (4, 4), (5, 9), (33, 70)])
-def test_fused_odd_and_tiny_sizes(shape, demosaic, rng):
+def test_fused_odd_and_tiny_sizes(shape, demosaic, jit, rng):
     raw = read_bayer_array(rng.integers(0, 4000, shape), cfa="GBRG", black=100, white=4095, wb=[2, 1, 1.5])
     a = develop(raw, demosaic=demosaic, encoding="linear", bits=32, fast=False)
-    b = develop(raw, demosaic=demosaic, encoding="linear", bits=32)
+    b = develop(raw, demosaic=demosaic, encoding="linear", bits=32, jit=jit)
     np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+@pytest.mark.parametrize("cfa", ["RGGB", "BGGR", "GRBG", "GBRG"])
+@pytest.mark.parametrize("shape", [(6, 6), (64, 97), (101, 64)])
+def test_numpy_menon_equals_numba_menon(cfa, shape, rng):
+    """The numpy twin (lone small frames) against the numba passes, on noise (every decision exercised)."""
+    from rawfield.isp.kernels.menon_np import menon_planes_np
+
+    m = rng.uniform(0, 1, shape).astype(np.float32)
+    a, b = np.stack(menon_planes_np(m, cfa)), np.stack(kernels.menon_planes(m, cfa))
+    assert a.dtype == b.dtype == np.float32
+    assert np.abs(a - b).max() < 1e-5
+
+
+def test_one_small_frame_takes_numpy_and_large_or_many_take_numba(monkeypatch):
+    import sys
+
+    monkeypatch.delitem(sys.modules, "numba", raising=False)
+    assert not kernels.use_jit(2_000_000) and kernels.use_jit(2_000_000, files=2)
+    assert kernels.use_jit(kernels.JIT_PIXELS + 1)
 
 
 @pytest.mark.parametrize("cfa", ["RGGB", "GRBG"])

@@ -1,21 +1,49 @@
-"""Fused numba kernels of the default develop, picked from a registry by demosaic method.
+"""Fused kernels of the default develop, picked from a registry by demosaic method.
 
 :data:`KERNELS` maps a demosaic name to its fused develop (``bilinear`` → :func:`.bilinear.fused_bilinear`,
-``menon2007`` → :func:`.menon.fused_menon`); :func:`can_fuse` says when the fused path reproduces
-the staged, differentiable :class:`~rawfield.isp.Pipeline` (a registered demosaic, a tone curve in
-:data:`.tone.FAST_TONEMAPS`, no defect repair, no denoising) — within one code value, tests check it. Every
-kernel is compiled with ``cache=True``.
+``menon2007`` → :func:`.menon.fused_menon`, numba, or its numpy twin :func:`.menon_np.fused_menon_np`);
+:func:`can_fuse` says when the fused path reproduces the staged, differentiable
+:class:`~rawfield.isp.Pipeline` (a registered demosaic, a tone curve in :data:`.tone.FAST_TONEMAPS`, no
+defect repair, no denoising) — within one code value, tests check it. Every numba kernel is compiled
+with ``cache=True``; :func:`use_jit` picks numba or numpy. Importing this package does not import numba.
 """
 
 from __future__ import annotations
 
-from rawfield.isp.kernels.bilinear import fused_bilinear
-from rawfield.isp.kernels.menon import fused_menon, menon_planes
+import sys
+from typing import Any
+
 from rawfield.isp.kernels.tone import FAST_TONEMAPS, tone_lut
 
-KERNELS = {"bilinear": fused_bilinear, "menon2007": fused_menon}
+JIT_PIXELS = 6_000_000
+"""Frames above this many pixels take the numba kernels even in a process that has not loaded numba:
+its start-up (importing numba, loading the cached kernels: ~0.6–1.4 s on this 2-core machine) is then
+repaid by its speed (the numpy Menon runs at ~0.15–0.25 s/MP, the numba one at ~0.015)."""
+
+
+def use_jit(pixels: int, files: int = 1) -> bool:
+    """Numba for a frame of ``pixels`` in a run of ``files``: yes when numba is already loaded, for
+    more than one file (the start-up is paid once) or a large frame (:data:`JIT_PIXELS`); else numpy."""
+    return "numba" in sys.modules or files > 1 or pixels > JIT_PIXELS
+
+
+def _menon(*args: Any, jit: bool = True, **kw: Any):
+    if jit:
+        from rawfield.isp.kernels.menon import fused_menon as f
+    else:
+        from rawfield.isp.kernels.menon_np import fused_menon_np as f
+    return f(*args, **kw)
+
+
+def _bilinear(*args: Any, jit: bool = True, **kw: Any):
+    from rawfield.isp.kernels.bilinear import fused_bilinear  # numba only (it is 3 ms/MP once loaded)
+
+    return fused_bilinear(*args, **kw)
+
+
+KERNELS = {"bilinear": _bilinear, "menon2007": _menon}
 """Demosaic method → fused develop ``f(counts, cfa, black2x2, white2x2, gains, matrix, ev, clip, *, tonemap_name,
-encoding, bits) -> (H, W, 3)``."""
+tonemap_white, encoding, bits, jit) -> (H, W, 3)``."""
 
 
 def can_fuse(config) -> bool:
@@ -24,4 +52,16 @@ def can_fuse(config) -> bool:
             and getattr(config, "denoise", "none") == "none")
 
 
-__all__ = ["FAST_TONEMAPS", "KERNELS", "can_fuse", "fused_bilinear", "fused_menon", "menon_planes", "tone_lut"]
+_NUMBA = {"fused_bilinear": "bilinear", "fused_menon": "menon", "menon_planes": "menon"}
+
+
+def __getattr__(name: str):  # the numba kernels, imported on first use
+    if name in _NUMBA:
+        import importlib
+
+        return getattr(importlib.import_module(f"rawfield.isp.kernels.{_NUMBA[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["FAST_TONEMAPS", "JIT_PIXELS", "KERNELS", "can_fuse", "fused_bilinear", "fused_menon", "menon_planes",
+           "tone_lut", "use_jit"]
