@@ -15,10 +15,10 @@ from typing import Any
 
 from rawfield.isp.kernels.tone import FAST_TONEMAPS, tone_lut
 
-JIT_PIXELS = 6_000_000
+JIT_PIXELS = 4_000_000
 """Frames above this many pixels take the numba kernels even in a process that has not loaded numba:
-its start-up (importing numba, loading the cached kernels: ~0.6–1.4 s on this 2-core machine) is then
-repaid by its speed (the numpy Menon runs at ~0.15–0.25 s/MP, the numba one at ~0.015)."""
+its start-up (importing numba, loading the cached kernels: 0.6–1.4 s on this 2-core machine, measured
+2026-12-16/17) is then repaid by its speed (the numpy Menon: 0.2–0.4 s/MP; the numba one: ~0.015)."""
 
 
 def use_jit(pixels: int, files: int = 1) -> bool:
