@@ -53,6 +53,15 @@ def test_numpy_menon_equals_numba_menon(cfa, shape, rng):
     assert np.abs(a - b).max() < 1e-5
 
 
+@pytest.mark.parametrize("threads", [2, 3])
+def test_numpy_menon_bands_have_exact_seams(threads, rng):
+    from rawfield.isp.kernels.menon_np import menon_planes_np
+
+    m = rng.uniform(0, 1, (301, 97)).astype(np.float32)  # noise: any reach beyond the overlap would show
+    whole = np.stack(menon_planes_np(m, "GRBG", threads=1))
+    assert np.array_equal(whole, np.stack(menon_planes_np(m, "GRBG", threads=threads)))
+
+
 def test_one_small_frame_takes_numpy_and_large_or_many_take_numba(monkeypatch):
     import sys
 

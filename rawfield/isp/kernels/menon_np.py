@@ -41,12 +41,42 @@ def _along(a: _Taps, o: _Taps, horiz: np.ndarray) -> np.ndarray:
     return np.where(horiz, hz, vt) / np.float32(3.0)
 
 
-def menon_planes_np(mosaic: np.ndarray, cfa: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+REACH = 12
+"""Rows (and columns) of the mosaic one output pixel depends on, each side: the passes' ±2, +2, ±2,
+then eight ±1 steps."""
+
+
+def menon_planes_np(mosaic: np.ndarray, cfa: str, threads: int | None = None) -> tuple[np.ndarray, np.ndarray,
+                                                                                      np.ndarray]:
     """Menon 2007 with refining on a normalised float32 mosaic ``(H, W)`` → R, G, B planes (as
-    :func:`rawfield.isp.kernels.menon.menon_planes`)."""
+    :func:`rawfield.isp.kernels.menon.menon_planes`). ``threads`` > 1 splits the rows into bands that
+    overlap by more than :data:`REACH` (numpy releases the GIL in its loops); the bands' seams are exact.
+    Default: one band per core (at most 8)."""
+    import os
+
+    threads = min(os.cpu_count() or 1, 8) if threads is None else threads
+    m = np.ascontiguousarray(mosaic, dtype=np.float32)
+    h = m.shape[0]
+    band = -(-h // max(threads, 1) // 2) * 2  # even: every band starts on the CFA's phase
+    if threads <= 1 or band < 8 * REACH:
+        return _menon_planes_np(m, cfa)
+    from concurrent.futures import ThreadPoolExecutor
+
+    pad = REACH + REACH % 2 + 2  # even, > REACH
+    spans = [(y0, min(y0 + band, h)) for y0 in range(0, h, band)]
+    with ThreadPoolExecutor(len(spans)) as ex:
+        parts = list(ex.map(lambda s: _menon_planes_np(m[max(s[0] - pad, 0) : min(s[1] + pad, h)], cfa), spans))
+    out = tuple(np.empty_like(m) for _ in range(3))
+    for (y0, y1), part in zip(spans, parts, strict=True):
+        off = y0 - max(y0 - pad, 0)
+        for o, p in zip(out, part, strict=True):
+            o[y0:y1] = p[off : off + y1 - y0]
+    return out
+
+
+def _menon_planes_np(m: np.ndarray, cfa: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from rawfield.isp.cfa import channel_index_np
 
-    m = np.ascontiguousarray(mosaic, dtype=np.float32)
     h, w = m.shape
     c, red_row = _site_maps(channel_index_np(cfa), h, w)
     green, red, blue = c == 1, c == 0, c == 2
