@@ -62,12 +62,13 @@ def test_numpy_menon_bands_have_exact_seams(threads, rng):
     assert np.array_equal(whole, np.stack(menon_planes_np(m, "GRBG", threads=threads)))
 
 
-def test_one_small_frame_takes_numpy_and_large_or_many_take_numba(monkeypatch):
+def test_one_small_frame_takes_numpy_and_large_ones_numba(monkeypatch):
     import sys
 
     monkeypatch.delitem(sys.modules, "numba", raising=False)
-    assert not kernels.use_jit(2_000_000) and kernels.use_jit(2_000_000, files=2)
-    assert kernels.use_jit(kernels.JIT_PIXELS + 1)
+    assert not kernels.use_jit(2_000_000) and kernels.use_jit(kernels.JIT_PIXELS + 1)
+    monkeypatch.setitem(sys.modules, "numba", object())  # once loaded, numba is free
+    assert kernels.use_jit(2_000_000)
 
 
 @pytest.mark.parametrize("cfa", ["RGGB", "GRBG"])

@@ -86,6 +86,14 @@ def test_merging_a_static_burst_lowers_the_noise_by_sqrt_n(warp):
     assert stats["reference"] == 0 and len(stats["frames"]) == n
 
 
+def test_the_spatial_step_keeps_dark_levels_unbiased():
+    """Shrinking a tile's mean toward 0 would darken the shadows (−3% at 0.2% of white, ISO 3200 noise)."""
+    g, mu, shot, read = torch.Generator().manual_seed(0), 0.002, 2e-3, 4e-5
+    frames = mu + math.sqrt(shot * mu + read) * torch.randn(8, H, W, generator=g)
+    merged = merge_burst(frames, shot=torch.full((4,), shot), read=torch.full((4,), read), reference=0, cfa="RGGB")[0]
+    assert abs(float(merged[16:-16, 16:-16].mean()) / mu - 1) < 0.01
+
+
 @pytest.mark.parametrize("warp", WARPS)
 def test_a_shaken_burst_merges_within_1_db_of_a_still_one_and_a_moving_region_does_not_ghost(warp):
     scene, g, n = natural(4), torch.Generator().manual_seed(5), 8

@@ -101,3 +101,12 @@ def test_hdr_extremes_in_tonemaps_and_encodings():
         assert bool(torch.isfinite(y).all()) and float(y.min()) >= 0
     for e in ENCODINGS:
         assert bool(torch.isfinite(encode(x.clamp(max=1e4), e)).all())
+
+
+@pytest.mark.parametrize("warp", ["demosaic", "planes"])
+def test_burst_merge_of_a_black_noiseless_burst_stays_finite(warp):
+    """A zero noise model on black tiles (σ² = 0, |D|² = 0) must not divide 0 by 0 in the Wiener weights."""
+    from rawfield.isp.merge import merge_burst
+
+    merged = merge_burst(torch.zeros(4, 64, 64), shot=torch.zeros(4), read=torch.zeros(4), cfa="RGGB", warp=warp)[0]
+    assert bool(torch.isfinite(merged).all()) and float(merged.abs().max()) == 0.0

@@ -21,10 +21,10 @@ its start-up (importing numba, loading the cached kernels: 0.6–1.4 s on this 2
 2026-12-16/17) is then repaid by its speed (the numpy Menon: 0.2–0.4 s/MP; the numba one: ~0.015)."""
 
 
-def use_jit(pixels: int, files: int = 1) -> bool:
-    """Numba for a frame of ``pixels`` in a run of ``files``: yes when numba is already loaded, for
-    more than one file (the start-up is paid once) or a large frame (:data:`JIT_PIXELS`); else numpy."""
-    return "numba" in sys.modules or files > 1 or pixels > JIT_PIXELS
+def use_jit(pixels: int) -> bool:
+    """Numba for a lone frame of ``pixels``: yes when numba is already loaded or the frame is large
+    (:data:`JIT_PIXELS`); else numpy. (A batch asks for numba itself: its start-up is paid once.)"""
+    return "numba" in sys.modules or pixels > JIT_PIXELS
 
 
 def _menon(*args: Any, jit: bool = True, **kw: Any):

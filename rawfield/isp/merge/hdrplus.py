@@ -121,7 +121,8 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
     each merged coefficient ``X`` is shrunk by ``|X|² / (|X|² + k ν σ²)``, where ``ν σ²`` is the noise
     variance the merge left in it, ``ν = ((1 + Σ A_z)² + Σ (1 − A_z)²) / N²`` — the reference's weight and
     each alternate's in ``T̃`` (``1/N`` where all frames averaged, 1 where the reference stood alone), so
-    tiles and frequencies the merge could not average are denoised the most."""
+    tiles and frequencies the merge could not average are denoised the most. The DC coefficient (the
+    tile's mean) is not shrunk: the step removes noise, not signal level."""
     n, c, h, w = planes.shape
     dev = planes.device
     pad = tile + int(max((d.abs().max().item() for d in disps if d is not None), default=0.0)) + 2
@@ -144,6 +145,7 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
         ref_f = torch.fft.rfft2(ref_t)  # real tiles: half the spectrum (Hermitian)
         mean = ref_t.sum((-1, -2)) / win.sum()  # windowed mean signal per tile and plane
         sigma2 = ((shot[:, None, None] * mean.clamp_min(0) + read[:, None, None]) * (win * win).sum())[..., None, None]
+        sigma2 = sigma2.clamp_min(1e-30)  # a noiseless model on a black tile: no 0/0 below
         rs2 = robustness * sigma2
         acc = ref_f.clone()
         if spatial > 0:  # the merge weights' sums, for the noise it leaves
@@ -175,7 +177,9 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
         if spatial > 0:  # HDR+ §5: shrink what the temporal merge left noisy
             nu = ((1.0 + a_sum).square() + b_sq) / (n * n)
             mag = acc.real.square() + acc.imag.square()
-            acc *= mag / (mag + spatial * nu * sigma2)
+            shrink = mag / (mag + spatial * nu * sigma2)
+            shrink[..., 0, 0] = 1.0  # the tile's mean stays: shrinking it darkens shadows (−3% at 0.2% of white)
+            acc *= shrink
         out[:, sl] = torch.fft.irfft2(acc, s=(tile, tile))
     return _overlap_add(out, ys, xs, h, w, tile)
 
