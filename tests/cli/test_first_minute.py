@@ -35,16 +35,18 @@ def test_the_fused_develop_imports_neither_torch_nor_colour_science(synthetic_dn
 
 def test_a_second_process_loads_every_numba_kernel_from_the_cache(synthetic_dng, tmp_path):
     dng = synthetic_dng()
-    code = ("import numba; from rawfield.capture import read_raw; from rawfield.isp import develop; "
-            "from rawfield.isp import kernels; from rawfield.isp.kernels import bilinear, menon; "
+    code = ("import numba, torch; from rawfield.capture import read_raw; from rawfield.isp import develop; "
+            "from rawfield.isp import kernels; from rawfield.isp.kernels import bilinear, menon, resample; "
+            "from rawfield.isp.merge.warp import resample_planes; "
             f"raw = read_raw({str(dng)!r}); develop(raw, demosaic='bilinear'); develop(raw, demosaic='menon2007'); "
-            "ds = [v for m in (bilinear, menon) for v in vars(m).values() "
+            "resample_planes(torch.rand(64, 64), torch.rand(2, 32, 32), 'RGGB'); "
+            "ds = [v for m in (bilinear, menon, resample) for v in vars(m).values() "
             "if isinstance(v, numba.core.registry.CPUDispatcher) and v.signatures]; "
             "print(len(ds), sum(sum(d.stats.cache_misses.values()) for d in ds), "
             "sum(sum(d.stats.cache_hits.values()) for d in ds))")
     _run([sys.executable, "-c", code])  # compiles (or loads) and fills the cache
     n, misses, hits = map(int, _run([sys.executable, "-c", code]).stdout.split())
-    assert n >= 6 and misses == 0 and hits >= n
+    assert n >= 7 and misses == 0 and hits >= n
 
 
 @pytest.mark.parametrize("command", ["inspect", "develop", "simulate", "calibrate-noise", "calibrate-color"])

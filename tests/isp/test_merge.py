@@ -143,6 +143,49 @@ def test_the_plane_convolution_demosaic_equals_malvar2004(cfa):
     assert torch.allclose(demosaic_planes(m, cfa), malvar2004(m[None, None], cfa)[0], atol=1e-6)  # borders too
 
 
+@pytest.mark.parametrize("cfa", ["RGGB", "GBRG"])
+def test_the_numba_resampling_equals_torchs_grid_sample(cfa):
+    """The CPU kernel (rawfield.isp.kernels.resample) against the torch path other devices take
+    (grid_sample, bicubic, border padding): a rough field reaching past every border, the dead zone
+    on still pixels. They differ by torch's float32 round trip through [-1, 1] coordinates (~1e-4 px)."""
+    g = torch.Generator().manual_seed(21)
+    frames = torch.stack([capture(texture(21 + i), g) for i in range(2)])
+    h, w = H // 2, W // 2
+    disp = torch.randn(2, h // 16, w // 16, 2, generator=g) * 3
+    disp[0, :2] = 0.04  # under the dead zone: those sites come back exactly
+    field = displacement_field(disp, h, w, 16)
+    fast = resample_planes(frames, field, cfa, jit=True)
+    ref = resample_planes(frames, field, cfa, jit=False)
+    assert fast.shape == ref.shape == (2, 4, h, w)
+    assert float((fast - ref).abs().max()) < 2e-4 and float((fast - ref).abs().mean()) < 1e-5
+    assert torch.equal(fast[0, :, :8], to_planes(frames[0])[:, :8])
+
+
+def test_aligning_alternates_together_equals_one_by_one():
+    g = torch.Generator().manual_seed(22)
+    scene = texture(22)
+    frames = torch.stack([capture(shift(scene, 1.7 * i, -2.2 * i), g) for i in range(4)])
+    grey = to_planes(frames).mean(1)
+    for subpixel in (True, "lk"):
+        together = align_tiles(grey[0], grey[1:], subpixel=subpixel)
+        alone = torch.stack([align_tiles(grey[0], grey[z], subpixel=subpixel) for z in range(1, 4)])
+        assert together.shape == (3, H // 2 // 16, W // 2 // 16, 2)
+        assert torch.equal(together, alone)
+
+
+def test_the_pyramid_blur_equals_kornias_gaussian():
+    """The strided separable blur of the alignment pyramid against kornia.filters.gaussian_blur2d."""
+    import kornia
+
+    from rawfield.isp.merge.align import _gauss_down
+
+    x = torch.rand(3, 1, 70, 90, generator=torch.Generator().manual_seed(23))
+    for f in (2, 4):
+        s, k = 0.5 * f, 2 * f + 1
+        ref = kornia.filters.gaussian_blur2d(x, (k, k), (s, s), border_type="reflect")[..., ::f, ::f]
+        assert torch.allclose(_gauss_down(x, f), ref, atol=1e-6)
+
+
 def test_displacement_field_is_bilinear_between_tile_centres():
     disp = torch.tensor([[[0.0, 0.0], [0.0, 4.0]]])  # one row of two 16 px tiles: dx 0 then 4
     f = displacement_field(disp, 16, 32, 16)

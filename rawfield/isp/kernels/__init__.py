@@ -4,7 +4,8 @@
 ``menon2007`` → :func:`.menon.fused_menon`, numba, or its numpy twin :func:`.menon_np.fused_menon_np`);
 :func:`can_fuse` says when the fused path reproduces the staged, differentiable
 :class:`~rawfield.isp.Pipeline` (a registered demosaic, a tone curve in :data:`.tone.FAST_TONEMAPS`, no
-defect repair, no denoising) — within one code value, tests check it. Every numba kernel is compiled
+defect repair, no denoising) — within one code value, tests check it. :mod:`.resample` holds the burst
+merge's bicubic resampling (CPU; torch's ``grid_sample`` elsewhere). Every numba kernel is compiled
 with ``cache=True``; :func:`use_jit` picks numba or numpy. Importing this package does not import numba.
 """
 

@@ -20,6 +20,8 @@ white level stays 1), torch on any device.
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from rawfield.errors import InvalidInputError
@@ -38,7 +40,7 @@ def _check(frames: torch.Tensor) -> None:
     if min(frames.shape[-2:]) < 64:
         raise InvalidInputError(f"frames of {frames.shape[-1]}x{frames.shape[-2]} are too small to align",
                                 hint="use frames of at least 64x64 pixels")
-    if not bool(torch.isfinite(frames).all()):
+    if not all(map(math.isfinite, torch.aminmax(frames))):  # one pass; NaN propagates, ±inf shows
         raise InvalidInputError("frames hold NaN or inf")
 
 
@@ -82,13 +84,15 @@ def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tens
     grey = planes.mean(1)
     if norm is not None:
         grey = (grey / norm[:, None, None]).clamp(max=saturation / float(norm[reference]))
+    alts = [z for z in range(planes.shape[0]) if z != reference]
+    found = align_tiles(grey[reference], grey[alts], tile=tile, subpixel=subpixel)  # all alternates at once
     disps, stats = [], []
     for z in range(planes.shape[0]):
         if z == reference:
             disps.append(None)
             stats.append({"frame": z, "reference": True})
             continue
-        d = align_tiles(grey[reference], grey[z], tile=tile, subpixel=subpixel)
+        d = found[alts.index(z)]
         if norm is not None:
             d = _robust_affine(d)
         disps.append(d)
@@ -125,11 +129,10 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
     disps, stats = _align_all(planes, ref, tile, subpixel="lk" if warp == "demosaic" else True)
     if warp == "demosaic":  # alternates resampled onto the reference's sites; the merge then moves nothing
         h, w = planes.shape[-2:]
-        planes = torch.stack([planes[z] if d is None else
-                              resample_planes(frames[z].float(), displacement_field(d, h, w, tile), cfa)
-                              for z, d in enumerate(disps)])
+        planes = [planes[z] if d is None else resample_planes(frames[z].float(), displacement_field(d, h, w, tile), cfa)
+                  for z, d in enumerate(disps)]
         disps = [None if d is None else torch.zeros_like(d) for d in disps]
-    merged = merge_planes(planes, disps, reference=ref, shot=shot.to(planes), read=read.to(planes), tile=tile,
+    merged = merge_planes(planes, disps, reference=ref, shot=shot.to(planes[0]), read=read.to(planes[0]), tile=tile,
                           align_tile=tile, robustness=robustness, spatial=spatial)
     return from_planes(merged), {"reference": ref, "frames": stats}
 

@@ -22,6 +22,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from rawfield.isp._filters import mirror
+
 
 def to_planes(mosaic: torch.Tensor) -> torch.Tensor:
     """``(..., H, W)`` Bayer → ``(..., 4, H/2, W/2)`` CFA planes (sites (0,0), (0,1), (1,0), (1,1))."""
@@ -32,79 +34,89 @@ def to_planes(mosaic: torch.Tensor) -> torch.Tensor:
 
 def from_planes(planes: torch.Tensor) -> torch.Tensor:
     """Inverse of :func:`to_planes`: ``(..., 4, h, w)`` → ``(..., 2h, 2w)``."""
-    *lead, _, h, w = planes.shape
-    out = planes.new_empty(*lead, 2 * h, 2 * w)
-    out[..., 0::2, 0::2], out[..., 0::2, 1::2] = planes[..., 0, :, :], planes[..., 1, :, :]
-    out[..., 1::2, 0::2], out[..., 1::2, 1::2] = planes[..., 2, :, :], planes[..., 3, :, :]
-    return out
+    *lead, c, h, w = planes.shape
+    out = F.pixel_shuffle(planes.reshape(-1, c, h, w), 2)  # channel sy·2 + sx → pixel (2y + sy, 2x + sx)
+    return out.reshape(*lead, 2 * h, 2 * w)
 
 
 def _gauss_down(x: torch.Tensor, factor: int) -> torch.Tensor:
-    """Blur (σ ≈ factor/2) and decimate ``(N, 1, H, W)`` by ``factor``."""
+    """Blur (sampled Gaussian, σ = factor/2, radius 2σ, reflected borders) and decimate ``(N, 1, H, W)``
+    by ``factor``: two separable strided convolutions that compute only the kept samples."""
     if factor == 1:
         return x
-    import kornia
-
     s = 0.5 * factor
-    k = 2 * int(2 * s) + 1
-    return kornia.filters.gaussian_blur2d(x, (k, k), (s, s), border_type="reflect")[..., ::factor, ::factor]
+    r = int(2 * s)
+    t = torch.arange(-r, r + 1, device=x.device, dtype=x.dtype)
+    k = torch.exp(-t * t / (2 * s * s))
+    k = k / k.sum()
+    x = mirror(x, r, r, r, r)  # torch's reflect, repeated on images smaller than the kernel
+    x = F.conv2d(x, k.reshape(1, 1, -1, 1), stride=(factor, 1))
+    return F.conv2d(x, k.reshape(1, 1, 1, -1), stride=(1, factor))
 
 
 def _tile_costs(ref: torch.Tensor, alt: torch.Tensor, base: torch.Tensor, tile: int, radius: int,
                 norm: str) -> torch.Tensor:
-    """Cost ``(ty, tx, 2r+1, 2r+1)`` of each reference tile against ``alt`` at ``base + offset``.
+    """Cost ``(M, ty, tx, 2r+1, 2r+1)`` of each tile of ``ref (H, W)`` against each of the alternates
+    ``alt (M, H, W)`` at ``base (M, ty, tx, 2) + offset``.
 
     Each tile's search window ``(T+2r)²`` of ``alt`` is gathered once; L2 costs then come from a
     grouped correlation (``ΣR² − 2 ΣR·A + ΣA²``), L1 costs from slices of the windows."""
     h, w = ref.shape
+    m = alt.shape[0]
     ty, tx = h // tile, w // tile
     n, span = ty * tx, tile + 2 * radius
     dev = ref.device
     ref_t = ref[: ty * tile, : tx * tile].reshape(ty, tile, tx, tile).permute(0, 2, 1, 3).reshape(n, tile, tile)
+    if radius == 0 and not bool(base.any()):  # the cost of staying put: the alternate's own tiles, no gather
+        alt_t = alt[:, : ty * tile, : tx * tile].reshape(m, ty, tile, tx, tile).transpose(2, 3)
+        alt_t = alt_t.reshape(m, n, tile, tile)
+        return (ref_t - alt_t).abs().sum((-1, -2)).reshape(m, ty, tx, 1, 1)
     pad = radius + int(base.abs().max().item()) + 1
-    altp = F.pad(alt[None, None], (pad, pad, pad, pad), mode="replicate")[0, 0]
-    oy = (torch.arange(ty, device=dev)[:, None] * tile + base[..., 0].long() - radius + pad).reshape(n)
-    ox = (torch.arange(tx, device=dev)[None, :] * tile + base[..., 1].long() - radius + pad).reshape(n)
-    k = torch.arange(span, device=dev)
-    win = altp[(oy[:, None, None] + k[None, :, None]), (ox[:, None, None] + k[None, None, :])]  # (n, span, span)
+    altp = F.pad(alt[:, None], (pad, pad, pad, pad), mode="replicate")[:, 0]
+    oy = (torch.arange(ty, device=dev)[:, None] * tile + base[..., 0].long() - radius + pad).reshape(m, n)
+    ox = (torch.arange(tx, device=dev)[None, :] * tile + base[..., 1].long() - radius + pad).reshape(m, n)
+    windows = altp.unfold(1, span, 1).unfold(2, span, 1)  # a view (M, H', W', span, span): gathering whole
+    win = windows[torch.arange(m, device=dev)[:, None], oy, ox]  # windows is 3x faster than pixels (M, n, span, span)
     if norm == "l2":
-        cross = F.conv2d(win[None], ref_t[:, None], groups=n)[0]  # (n, 2r+1, 2r+1)
-        box = F.conv2d((win * win)[None], torch.ones(n, 1, tile, tile, device=dev, dtype=win.dtype), groups=n)[0]
+        cross = F.conv2d(win, ref_t[:, None], groups=n)  # (M, n, 2r+1, 2r+1)
+        box = F.conv2d(win * win, torch.ones(n, 1, tile, tile, device=dev, dtype=win.dtype), groups=n)
         costs = (ref_t * ref_t).sum((-1, -2))[:, None, None] - 2 * cross + box
     else:
-        costs = ref.new_empty(n, 2 * radius + 1, 2 * radius + 1)
+        costs = ref.new_empty(m, n, 2 * radius + 1, 2 * radius + 1)
         for a in range(2 * radius + 1):
             for b in range(2 * radius + 1):
-                costs[:, a, b] = (ref_t - win[:, a : a + tile, b : b + tile]).abs().sum((-1, -2))
-    return costs.reshape(ty, tx, 2 * radius + 1, 2 * radius + 1)
+                costs[:, :, a, b] = (ref_t - win[:, :, a : a + tile, b : b + tile]).abs().sum((-1, -2))
+    return costs.reshape(m, ty, tx, 2 * radius + 1, 2 * radius + 1)
 
 
 def _subpixel(costs: torch.Tensor, best: torch.Tensor, radius: int) -> torch.Tensor:
-    """Sub-pixel offset ``(ty, tx, 2)`` in [-0.5, 0.5] from a 2D quadratic fit to the 3×3 costs
-    around the integer minimum (least squares, as HDR+ §4.2); 0 at the search border."""
-    ty, tx = costs.shape[:2]
+    """Sub-pixel offset ``(..., 2)`` in [-0.5, 0.5] from a 2D quadratic fit to the 3×3 costs ``(..., 2r+1,
+    2r+1)`` around the integer minimum ``best (..., 2)`` (least squares, as HDR+ §4.2); 0 at the search border."""
+    lead = costs.shape[:-2]
+    costs = costs.reshape(-1, *costs.shape[-2:])
+    best = best.reshape(-1, 2)
     by, bx = best[..., 0] + radius, best[..., 1] + radius
     inside = (by > 0) & (by < 2 * radius) & (bx > 0) & (bx < 2 * radius)
     byc, bxc = by.clamp(1, 2 * radius - 1), bx.clamp(1, 2 * radius - 1)
     off = torch.arange(-1, 2, device=costs.device)
-    ii = torch.arange(ty, device=costs.device)[:, None, None, None]
-    jj = torch.arange(tx, device=costs.device)[None, :, None, None]
-    patch = costs[ii, jj, (byc[..., None, None] + off[:, None]), (bxc[..., None, None] + off[None, :])]  # (ty,tx,3,3)
+    ii = torch.arange(costs.shape[0], device=costs.device)[:, None, None]
+    patch = costs[ii, (byc[:, None, None] + off[:, None]), (bxc[:, None, None] + off[None, :])]  # (L, 3, 3)
     y, x = torch.meshgrid(off.to(costs), off.to(costs), indexing="ij")
     basis = torch.stack([x * x, y * y, x * y, x, y, torch.ones_like(x)], -1).reshape(9, 6)  # f = a x² + b y² + ...
-    coef = (torch.linalg.pinv(basis.double()) @ patch.reshape(ty, tx, 9, 1).double())[..., 0]  # (ty, tx, 6)
+    coef = (torch.linalg.pinv(basis.double()) @ patch.reshape(-1, 9, 1).double())[..., 0]  # (L, 6)
     a, b, c, d, e = coef[..., 0], coef[..., 1], coef[..., 2], coef[..., 3], coef[..., 4]
     det = 4 * a * b - c * c
     ok = inside & (det > 1e-12) & (a > 0) & (b > 0)
     sx = torch.where(ok, (c * e - 2 * b * d) / det.clamp_min(1e-12), torch.zeros_like(a))
     sy = torch.where(ok, (c * d - 2 * a * e) / det.clamp_min(1e-12), torch.zeros_like(a))
-    return torch.stack([sy, sx], -1).clamp(-0.5, 0.5).to(costs.dtype)
+    return torch.stack([sy, sx], -1).clamp(-0.5, 0.5).to(costs.dtype).reshape(*lead, 2)
 
 
 def refine_lk(reference: torch.Tensor, alternate: torch.Tensor, disp: torch.Tensor, tile: int,
               iterations: int = 3, max_step: float = 0.75) -> torch.Tensor:
     """Gauss–Newton (Lucas–Kanade, inverse compositional) refinement of tile displacements ``disp
-    (ty, tx, 2)`` (plane px) so that ``alternate(p + d) ≈ reference(p)`` over each tile: per iteration
+    (M, ty, tx, 2)`` (plane px) so that ``alternate[m](p + d) ≈ reference(p)`` over each tile, for
+    ``reference (H, W)`` and ``alternate (M, H, W)``: per iteration
     the alternate is resampled at ``p + d`` and each tile solves the 2×2 normal equations of the
     reference's gradients (steps clipped to ``max_step``; a tile without texture in two directions
     keeps its estimate). Resampling is bilinear: bicubic's phase error pulls the estimate ~0.03 plane
@@ -112,7 +124,7 @@ def refine_lk(reference: torch.Tensor, alternate: torch.Tensor, disp: torch.Tens
     quadratic fit on the costs (median error 0.03–0.04 against 0.06–0.11 mosaic px on Kodak image 1
     under handheld shake), which matters where the scene holds detail near the sampling rate."""
     h, w = reference.shape
-    ty, tx = disp.shape[:2]
+    m, ty, tx = disp.shape[:3]
     hh, ww = ty * tile, tx * tile
     ref = reference[:hh, :ww].float()
     gy = torch.zeros_like(ref)
@@ -121,20 +133,20 @@ def refine_lk(reference: torch.Tensor, alternate: torch.Tensor, disp: torch.Tens
     gx[:, 1:-1] = (ref[:, 2:] - ref[:, :-2]) / 2
 
     def tiles(x: torch.Tensor) -> torch.Tensor:
-        return x.reshape(ty, tile, tx, tile).sum((1, 3))
+        return x.reshape(*x.shape[:-2], ty, tile, tx, tile).sum((-3, -1))
 
     sxx, syy, sxy = tiles(gx * gx), tiles(gy * gy), tiles(gx * gy)
     det = sxx * syy - sxy * sxy
     ok = det > 1e-3 * (sxx + syy).square().clamp_min(1e-30)  # textured in two directions
-    iy = torch.arange(hh, device=ref.device, dtype=ref.dtype)[:, None]
-    ix = torch.arange(ww, device=ref.device, dtype=ref.dtype)[None, :]
-    alt = alternate.float()[None, None]
+    # the grid in grid_sample's [-1, 1] coordinates: p + d → (p + d)·2/(n−1) − 1
+    gx0 = torch.arange(ww, device=ref.device, dtype=ref.dtype) * (2 / (w - 1)) - 1
+    gy0 = torch.arange(hh, device=ref.device, dtype=ref.dtype) * (2 / (h - 1)) - 1
+    alt = alternate.float()[:, None]
     d = disp.clone().float()
     for _ in range(iterations):
-        full = d.repeat_interleave(tile, 0).repeat_interleave(tile, 1)  # (hh, ww, 2)
-        y, x = iy + full[..., 0], ix + full[..., 1]
-        grid = torch.stack([x / (w - 1) * 2 - 1, y / (h - 1) * 2 - 1], -1)[None]
-        e = F.grid_sample(alt, grid, mode="bilinear", padding_mode="border", align_corners=True)[0, 0] - ref
+        up = lambda v: v.repeat_interleave(tile, -2).repeat_interleave(tile, -1)  # noqa: E731  (M, hh, ww)
+        grid = torch.stack([gx0 + up(d[..., 1] * (2 / (w - 1))), gy0[:, None] + up(d[..., 0] * (2 / (h - 1)))], -1)
+        e = F.grid_sample(alt, grid, mode="bilinear", padding_mode="border", align_corners=True)[:, 0] - ref
         bx, by = tiles(gx * e), tiles(gy * e)
         step_x = -(syy * bx - sxy * by) / det.clamp_min(1e-30)
         step_y = -(sxx * by - sxy * bx) / det.clamp_min(1e-30)
@@ -147,39 +159,42 @@ def align_tiles(reference: torch.Tensor, alternate: torch.Tensor, *, tile: int =
                 factors: tuple[int, ...] = (1, 2, 4, 4), subpixel: bool | str = True,
                 keep_margin: float = 0.02) -> torch.Tensor:
     """Displacements ``(H//tile, W//tile, 2)`` (dy, dx, plane pixels) that map each ``tile``×``tile``
-    tile of the grey ``reference (H, W)`` onto ``alternate (H, W)`` (module doc). A tile whose best
-    move lowers its L1 cost by less than ``keep_margin`` against no move stays put."""
-    ref, alt = reference[None, None].float(), alternate[None, None].float()
-    pyr_r, pyr_a = [ref], [alt]
+    tile of the grey ``reference (H, W)`` onto ``alternate (H, W)`` (module doc); ``alternate (M, H,
+    W)`` aligns M frames at once (one pyramid of the reference, batched searches) → ``(M, ty, tx, 2)``.
+    A tile whose best move lowers its L1 cost by less than ``keep_margin`` against no move stays put."""
+    single = alternate.ndim == 2
+    alts = alternate[None] if single else alternate
+    m = alts.shape[0]
+    pyr_r, pyr_a = [reference[None, None].float()], [alts[:, None].float()]
     for f in factors[1:]:
         pyr_r.append(_gauss_down(pyr_r[-1], f))
         pyr_a.append(_gauss_down(pyr_a[-1], f))
     disp, t_prev = None, 1
     for level in range(len(factors) - 1, -1, -1):
-        r, a = pyr_r[level][0, 0], pyr_a[level][0, 0]
+        r, a = pyr_r[level][0, 0], pyr_a[level][:, 0]
         t = tile if level == 0 else max(tile // 2, 8)
         ty, tx = r.shape[0] // t, r.shape[1] // t
         if ty == 0 or tx == 0:
             continue
         if disp is None:
-            base = torch.zeros(ty, tx, 2, device=r.device)
+            base = torch.zeros(m, ty, tx, 2, device=r.device)
         else:  # the coarser estimate, scaled up, read by each tile's centre
             up = factors[level + 1]  # this level's pixels per coarser-level pixel
-            iy = (((torch.arange(ty, device=r.device) + 0.5) * t / up) // t_prev).long().clamp(0, disp.shape[0] - 1)
-            ix = (((torch.arange(tx, device=r.device) + 0.5) * t / up) // t_prev).long().clamp(0, disp.shape[1] - 1)
-            base = (disp[iy][:, ix] * up).round()
+            iy = (((torch.arange(ty, device=r.device) + 0.5) * t / up) // t_prev).long().clamp(0, disp.shape[1] - 1)
+            ix = (((torch.arange(tx, device=r.device) + 0.5) * t / up) // t_prev).long().clamp(0, disp.shape[2] - 1)
+            base = (disp[:, iy][:, :, ix] * up).round()
         rad = 1 if level == 0 and len(factors) > 1 else radius  # the finest level refines by ±1 (HDR+)
         costs = _tile_costs(r, a, base, t, rad, "l1" if level == 0 else "l2")
         # ties (flat or clipped tiles, where every offset fits) go to the smallest move
         off = torch.arange(-rad, rad + 1, device=r.device, dtype=costs.dtype)
         tie = 1.0 + 1e-4 * (off[:, None] ** 2 + off[None, :] ** 2)
-        flat = (costs * tie + 1e-12 * tie).reshape(ty, tx, -1).argmin(-1)
+        flat = (costs * tie + 1e-12 * tie).reshape(m, ty, tx, -1).argmin(-1)
         best = torch.stack([flat // (2 * rad + 1) - rad, flat % (2 * rad + 1) - rad], -1)
         disp, t_prev = base + best.to(base), t
         if level == 0:  # a move must earn its keep: no clear gain over staying put (noise, flat or clipped
             # tiles) keeps the tile where it is
             zero = _tile_costs(r, a, torch.zeros_like(disp), t, 0, "l1")[..., 0, 0]
-            found = costs.reshape(ty, tx, -1).gather(-1, flat[..., None])[..., 0]
+            found = costs.reshape(m, ty, tx, -1).gather(-1, flat[..., None])[..., 0]
             still = found > (1.0 - keep_margin) * zero
             disp = torch.where(still[..., None], torch.zeros_like(disp), disp)
             best = torch.where(still[..., None], torch.zeros_like(best), best)
@@ -188,4 +203,4 @@ def align_tiles(reference: torch.Tensor, alternate: torch.Tensor, *, tile: int =
         elif level == 0 and subpixel:  # the quadratic fit on L2 costs around the L1 minimum (HDR+ §4.2)
             l2 = _tile_costs(r, a, disp, t, 1, "l2")
             disp = disp + _subpixel(l2, torch.zeros_like(best), 1)
-    return disp
+    return disp[0] if single else disp

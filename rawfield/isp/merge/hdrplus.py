@@ -60,14 +60,11 @@ def _disp_for(disp: torch.Tensor, ys: torch.Tensor, xs: torch.Tensor, tile: int,
 def _gather(planes: torch.Tensor, ys: torch.Tensor, xs: torch.Tensor, offs: torch.Tensor, tile: int,
             pad: int) -> torch.Tensor:
     """Tiles ``(C, my, mx, T, T)`` of padded ``planes (C, H+2p, W+2p)`` at origins + integer offsets."""
-    t = torch.arange(tile, device=planes.device)
     oy = offs[..., 0].long() if offs is not None else 0
     ox = offs[..., 1].long() if offs is not None else 0
-    y = (ys[:, None] + oy + pad)[:, :, None, None] + t[None, None, :, None]
-    x = (xs[None, :] + ox + pad)[:, :, None, None] + t[None, None, None, :]
-    y = y.clamp(0, planes.shape[-2] - 1)
-    x = x.clamp(0, planes.shape[-1] - 1)
-    return planes[:, y, x]
+    y = (ys[:, None] + oy + pad).clamp(0, planes.shape[-2] - tile)
+    x = (xs[None, :] + ox + pad).clamp(0, planes.shape[-1] - tile)
+    return planes.unfold(1, tile, 1).unfold(2, tile, 1)[:, y, x]  # whole windows of a view: no per-pixel index
 
 
 def _tiles(planes: torch.Tensor, my: int, mx: int, tile: int, pad: int) -> torch.Tensor:
@@ -112,7 +109,8 @@ CHUNK = 1 << 19
 def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, reference: int, shot: torch.Tensor,
                  read: torch.Tensor, tile: int = 16, align_tile: int = 16, robustness: float = 32.0,
                  reject: tuple[float, float] = (1.3, 2.0), spatial: float = 0.0) -> torch.Tensor:
-    """Robust frequency-domain merge (module doc) of ``planes (N, 4, h, w)`` (normalised, 0 = black)
+    """Robust frequency-domain merge (module doc) of ``planes (N, 4, h, w)`` (normalised, 0 = black; or
+    a sequence of N ``(4, h, w)``)
     with per-frame displacements ``disps[n] (ty, tx, 2)`` (None for the reference) → ``(4, h, w)``.
     ``shot``/``read`` ``(4,)``: per-plane noise (variance = shot·x + read) of one frame. ``reject``:
     a tile whose difference energy is more than ``reject[0]`` times what noise explains starts to
@@ -123,12 +121,12 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
     each alternate's in ``T̃`` (``1/N`` where all frames averaged, 1 where the reference stood alone), so
     tiles and frequencies the merge could not average are denoised the most. The DC coefficient (the
     tile's mean) is not shrunk: the step removes noise, not signal level."""
-    n, c, h, w = planes.shape
-    dev = planes.device
+    n, (c, h, w) = len(planes), planes[0].shape
+    dev = planes[0].device
     pad = tile + int(max((d.abs().max().item() for d in disps if d is not None), default=0.0)) + 2
     ys, xs = _grid(h, w, tile, dev)
-    win = raised_cosine(tile, dev, planes.dtype)
-    count = torch.full((tile // 2 + 1,), 2.0, device=dev, dtype=planes.dtype)  # each column stands for itself
+    win = raised_cosine(tile, dev, planes[0].dtype)
+    count = torch.full((tile // 2 + 1,), 2.0, device=dev, dtype=planes[0].dtype)  # each column stands for itself
     count[0] = 1.0  # and its mirror, except the first and (even T) the Nyquist column
     if tile % 2 == 0:
         count[-1] = 1.0
@@ -137,7 +135,7 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
     # per frame, once (not per chunk: each test is a host sync on a GPU): does it move, by whole or sub-pixels?
     whole_any = [m is not None and bool(torch.round(m).any()) for m in moves]
     frac_any = [m is not None and bool((m != torch.round(m)).any()) for m in moves]
-    out = planes.new_empty(c, len(ys), len(xs), tile, tile)
+    out = planes[0].new_empty(c, len(ys), len(xs), tile, tile)
     rows = max(1, CHUNK // (c * len(xs) * tile * tile))  # tile rows at a time: the working set stays in cache
     for r0 in range(0, len(ys), rows):
         sl = slice(r0, r0 + rows)
@@ -147,9 +145,13 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
         sigma2 = ((shot[:, None, None] * mean.clamp_min(0) + read[:, None, None]) * (win * win).sum())[..., None, None]
         sigma2 = sigma2.clamp_min(1e-30)  # a noiseless model on a black tile: no 0/0 below
         rs2 = robustness * sigma2
-        acc = ref_f.clone()
-        if spatial > 0:  # the merge weights' sums, for the noise it leaves
-            a_sum, b_sq = torch.zeros_like(ref_f.real), torch.zeros_like(ref_f.real)
+        # T̃ = (1/N)[T_0 + Σ_z (A_z T_0 + B_z T_z)] with B = 1 − A: accumulate Σ B_z T_z, Σ B_z (and Σ B_z²)
+        # on the real and imaginary parts (real products: torch's complex × real broadcasts are slow on CPU)
+        ref_re, ref_im = ref_f.real, ref_f.imag
+        acc_re, acc_im = torch.zeros_like(ref_re), torch.zeros_like(ref_re)
+        b_sum = torch.zeros_like(ref_re)
+        if spatial > 0:
+            b_sq = torch.zeros_like(ref_re)
         for z in range(n):
             if z == reference:
                 continue
@@ -161,25 +163,30 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
             if frac_any[z]:  # sub-pixel part as a phase ramp, before the window
                 alt_t = torch.fft.irfft2(torch.fft.rfft2(alt_t) * _shift_phase(tile, frac), s=(tile, tile))
             alt_f = torch.fft.rfft2(alt_t * win)
-            diff = ref_f - alt_f
-            mag = diff.real.square() + diff.imag.square()
-            a = mag / (mag + rs2)
+            alt_re, alt_im = alt_f.real, alt_f.imag
+            d_im = ref_im - alt_im
+            mag = torch.addcmul((ref_re - alt_re).square_(), d_im, d_im)  # |D|²
             # tile-level rejection: noise alone gives E|D|² = 2σ² per coefficient; a tile whose difference
             # energy is well above that holds motion or a failed alignment, and falls back to the reference
-            excess = (mag * count).sum((-1, -2), keepdim=True) / (2.0 * sigma2 * tile * tile)
-            a = torch.maximum(a, ((excess - reject[0]) / (reject[1] - reject[0])).clamp(0.0, 1.0))
-            acc += alt_f
-            acc += a * diff
+            excess = (mag @ count).sum(-1)[..., None, None] / (2.0 * sigma2 * tile * tile)
+            keep = 1.0 - ((excess - reject[0]) / (reject[1] - reject[0])).clamp(0.0, 1.0)
+            b = torch.minimum(rs2 / mag.add_(rs2), keep)  # B = 1 − A, A = |D|² / (|D|² + c σ²)
+            acc_re.addcmul_(alt_re, b)
+            acc_im.addcmul_(alt_im, b)
+            b_sum += b
             if spatial > 0:
-                a_sum += a
-                b_sq += (1.0 - a).square()
-        acc /= n
+                b_sq.addcmul_(b, b)
+        w0 = (n - b_sum) / n  # the reference's weight, (1 + Σ A) / N
+        acc_re = acc_re.div_(n).addcmul_(ref_re, w0)
+        acc_im = acc_im.div_(n).addcmul_(ref_im, w0)
         if spatial > 0:  # HDR+ §5: shrink what the temporal merge left noisy
-            nu = ((1.0 + a_sum).square() + b_sq) / (n * n)
-            mag = acc.real.square() + acc.imag.square()
-            shrink = mag / (mag + spatial * nu * sigma2)
+            nu = w0.square_().addcmul_(b_sq, b_sq.new_tensor(1.0 / (n * n)))  # ν = ((1 + ΣA)² + ΣB²) / N²
+            mag = torch.addcmul(acc_re.square(), acc_im, acc_im)
+            shrink = mag / mag.add(nu.mul_(sigma2 * spatial))
             shrink[..., 0, 0] = 1.0  # the tile's mean stays: shrinking it darkens shadows (−3% at 0.2% of white)
-            acc *= shrink
+            acc_re *= shrink
+            acc_im *= shrink
+        acc = torch.complex(acc_re, acc_im)
         out[:, sl] = torch.fft.irfft2(acc, s=(tile, tile))
     return _overlap_add(out, ys, xs, h, w, tile)
 
