@@ -41,7 +41,7 @@ def from_planes(planes: torch.Tensor) -> torch.Tensor:
 
 def _gauss_down(x: torch.Tensor, factor: int) -> torch.Tensor:
     """Blur (sampled Gaussian, σ = factor/2, radius 2σ, reflected borders) and decimate ``(N, 1, H, W)``
-    by ``factor``: two separable strided convolutions that compute only the kept samples."""
+    by ``factor``, computing only the kept samples (sums of strided slices, rows then columns)."""
     if factor == 1:
         return x
     s = 0.5 * factor
@@ -50,8 +50,11 @@ def _gauss_down(x: torch.Tensor, factor: int) -> torch.Tensor:
     k = torch.exp(-t * t / (2 * s * s))
     k = k / k.sum()
     x = mirror(x, r, r, r, r)  # torch's reflect, repeated on images smaller than the kernel
-    x = F.conv2d(x, k.reshape(1, 1, -1, 1), stride=(factor, 1))
-    return F.conv2d(x, k.reshape(1, 1, 1, -1), stride=(1, factor))
+    h, w = x.shape[-2] - 2 * r, x.shape[-1] - 2 * r
+    ho, wo = (h + factor - 1) // factor, (w + factor - 1) // factor
+    # one channel: sums of strided slices beat a convolution (only the kept rows, then columns)
+    y = sum(float(k[t]) * x[..., t : t + factor * (ho - 1) + 1 : factor, :] for t in range(2 * r + 1))
+    return sum(float(k[t]) * y[..., t : t + factor * (wo - 1) + 1 : factor] for t in range(2 * r + 1))
 
 
 def _tile_costs(ref: torch.Tensor, alt: torch.Tensor, base: torch.Tensor, tile: int, radius: int,
@@ -83,9 +86,11 @@ def _tile_costs(ref: torch.Tensor, alt: torch.Tensor, base: torch.Tensor, tile: 
         costs = (ref_t * ref_t).sum((-1, -2))[:, None, None] - 2 * cross + box
     else:
         costs = ref.new_empty(m, n, 2 * radius + 1, 2 * radius + 1)
+        buf = ref.new_empty(m, n, tile, tile)  # one buffer for every offset: no large temporaries
         for a in range(2 * radius + 1):
             for b in range(2 * radius + 1):
-                costs[:, :, a, b] = (ref_t - win[:, :, a : a + tile, b : b + tile]).abs().sum((-1, -2))
+                torch.sub(ref_t, win[:, :, a : a + tile, b : b + tile], out=buf)
+                costs[:, :, a, b] = buf.abs_().sum((-1, -2))
     return costs.reshape(m, ty, tx, 2 * radius + 1, 2 * radius + 1)
 
 
@@ -138,16 +143,27 @@ def refine_lk(reference: torch.Tensor, alternate: torch.Tensor, disp: torch.Tens
     sxx, syy, sxy = tiles(gx * gx), tiles(gy * gy), tiles(gx * gy)
     det = sxx * syy - sxy * sxy
     ok = det > 1e-3 * (sxx + syy).square().clamp_min(1e-30)  # textured in two directions
-    # the grid in grid_sample's [-1, 1] coordinates: p + d → (p + d)·2/(n−1) − 1
-    gx0 = torch.arange(ww, device=ref.device, dtype=ref.dtype) * (2 / (w - 1)) - 1
-    gy0 = torch.arange(hh, device=ref.device, dtype=ref.dtype) * (2 / (h - 1)) - 1
-    alt = alternate.float()[:, None]
+
+    def per_tile(x: torch.Tensor) -> torch.Tensor:  # (hh, ww) → (ty, tx, T, T)
+        return x.reshape(ty, tile, tx, tile).transpose(1, 2)
+
+    ref_t, gx_t, gy_t = per_tile(ref), per_tile(gx), per_tile(gy)
     d = disp.clone().float()
+    # each tile's (T+1)² window of the alternate at its whole move, bilinear in the sub-pixel part (the
+    # replicated border equals grid_sample's border clamping); no full-resolution sampling grid
+    pad = int(d.abs().max().item() + max_step * iterations) + 2
+    altp = F.pad(alternate.float()[:, None], (pad, pad, pad, pad), mode="replicate")[:, 0]
+    windows = altp.unfold(1, tile + 1, 1).unfold(2, tile + 1, 1)  # a view (M, H', W', T+1, T+1)
+    frame = torch.arange(m, device=ref.device)[:, None, None]
+    oy = torch.arange(ty, device=ref.device)[:, None] * tile + pad
+    ox = torch.arange(tx, device=ref.device)[None, :] * tile + pad
     for _ in range(iterations):
-        up = lambda v: v.repeat_interleave(tile, -2).repeat_interleave(tile, -1)  # noqa: E731  (M, hh, ww)
-        grid = torch.stack([gx0 + up(d[..., 1] * (2 / (w - 1))), gy0[:, None] + up(d[..., 0] * (2 / (h - 1)))], -1)
-        e = F.grid_sample(alt, grid, mode="bilinear", padding_mode="border", align_corners=True)[:, 0] - ref
-        bx, by = tiles(gx * e), tiles(gy * e)
+        whole = torch.floor(d)
+        f = (d - whole)[..., None, None]  # (M, ty, tx, 2, 1, 1)
+        win = windows[frame, oy + whole[..., 0].long(), ox + whole[..., 1].long()]  # (M, ty, tx, T+1, T+1)
+        rows = torch.lerp(win[..., :tile], win[..., 1:], f[..., 1, :, :])
+        e = torch.lerp(rows[..., :tile, :], rows[..., 1:, :], f[..., 0, :, :]) - ref_t
+        bx, by = (gx_t * e).sum((-1, -2)), (gy_t * e).sum((-1, -2))
         step_x = -(syy * bx - sxy * by) / det.clamp_min(1e-30)
         step_y = -(sxx * by - sxy * bx) / det.clamp_min(1e-30)
         step = torch.stack([step_y, step_x], -1).clamp(-max_step, max_step)
