@@ -117,7 +117,8 @@ def merge_section(out: Path, quick: bool) -> Section:
                      "(rawfield.isp.merge.warp); planes = each CFA plane shifted on its own inside the merge "
                      "(integer gather + Fourier phase, HDR+, with its quadratic sub-pixel fit; the demosaic "
                      "warp refines it by Lucas–Kanade); the same tile search and Wiener merge for both; "
-                     "time: best of 2 runs, alignment included, 2 CPU threads")
+                     "time: best of 2 runs (numba's one-time start-up for the demosaic warp's CPU resampling "
+                     "kernel falls in the first), alignment included, 2 CPU threads")
     sec.notes.append(f"merges: temporal Wiener merge, then HDR+'s spatial denoising of the merged tiles (§5) at "
                      f"strength {SPATIAL:g} (chosen on kodim10/13/20, not these images); 'temporal only' = strength 0")
     sec.notes.append("BM3D-VST: the reference frame alone, its four Bayer planes stabilised by the generalised "
