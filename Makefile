@@ -14,6 +14,8 @@ $(STAMP): pyproject.toml
 	# torch first, pinned: the CPU build on this disk (anything else pulls a multi-GB CUDA build)
 	$(BIN)/pip install -q torch==2.13.0
 	$(BIN)/pip install -q -e '.[dev]'
+	# byte-compile our sources once (pip does it for installed packages): a command then skips compiling them
+	$(BIN)/python -m compileall -q rawfield
 	touch $(STAMP)
 
 test: setup

@@ -20,6 +20,12 @@ if TYPE_CHECKING:
 
 FORMATS = {"exr": ".exr", "tiff": ".tif", "png": ".png", "jpg": ".jpg"}
 
+PNG_LEVEL, PNG_FILTER = 4, 0x40
+"""zlib level and row filter (libpng's PNG_FILTER_AVG) of PNG files. libpng's defaults (level 6, every filter
+tried on every row) took 0.80–1.0 s to write a developed 2 MP frame — most of a one-file develop; level 4
+with the average filter takes 0.24–0.28 s for a file 2.3% larger (3.21 against 3.14 MB; the other single
+filters are faster still but 6–9% larger; measured 2026-12-17 on canon550d_colorchecker.dng)."""
+
 
 def write_image(path: str | Path, pixels: np.ndarray, *, attributes: dict[str, Any] | None = None,
                 half: bool = False, quality: int = 95) -> Path:
@@ -46,6 +52,9 @@ def write_image(path: str | Path, pixels: np.ndarray, *, attributes: dict[str, A
         spec.attribute("Compression", f"jpeg:{int(quality)}")
     if ext == ".exr":
         spec.attribute("compression", "zip")
+    if ext == ".png":
+        spec.attribute("png:compressionLevel", PNG_LEVEL)
+        spec.attribute("png:filter", PNG_FILTER)
     for k, v in (attributes or {}).items():
         if v is None:
             continue
