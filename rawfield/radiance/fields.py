@@ -207,7 +207,8 @@ class SDFField(_GridField):
     + MLP(grid(x_n))`` — a sphere of radius ``r₀`` (in the box's normalised units, ``s`` its mean
     half-size) to start from (geometric initialisation, Atzmon & Lipman 2020), the grid and MLP
     learning the rest; the MLP's other outputs are the feature the colour branch reads. β (world
-    units) is learned, from ``beta_init``, floored at ``beta_min``. :meth:`eikonal` is the
+    units) is learned, from ``beta_init``, floored at ``beta_min`` and capped by ``beta_cap`` (the trainer's
+    schedule, :attr:`rawfield.radiance.model.RadianceConfig.beta_end`). :meth:`eikonal` is the
     regulariser ``E(‖∇sdf‖ − 1)²`` (Gropp et al. 2020) the trainer adds; :meth:`sdf` and
     :meth:`normals` serve mesh export. The box never re-grids (``set_box``/``upsample``: the sphere
     start is tied to the original box)."""
@@ -224,15 +225,22 @@ class SDFField(_GridField):
             self.geo[-1].bias[0] = 0.0
         self.radius, self.beta_min = radius, beta_min
         self.log_beta = nn.Parameter(torch.tensor(math.log(beta_init)))  # at the MLPs' learning rate
+        # the trainer's schedule caps β (RadianceConfig.beta_end); a buffer, so a saved run renders with it
+        self.register_buffer("beta_cap", torch.tensor(math.inf))
+        self.beta_start = beta_init
         self.register_buffer("half_size", ((aabb[1] - aabb[0]) / 2).float().mean())
         self._make_colour(hidden, hidden)
 
     def grids(self) -> list[nn.Module]:
         return [self.grid]
 
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):  # runs saved before the β cap: none
+        state_dict.setdefault(prefix + "beta_cap", torch.tensor(math.inf))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     @property
     def beta(self) -> torch.Tensor:
-        return self.beta_min + torch.exp(self.log_beta)
+        return torch.minimum(self.beta_min + torch.exp(self.log_beta), self.beta_cap)
 
     def _geometry(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         xn = self.norm(pts)

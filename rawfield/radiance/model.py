@@ -93,6 +93,14 @@ class RadianceConfig:
     0.1 over 200k steps; at our budgets of hundreds to thousands of steps 0.1 leaves a fog shell
     of near-constant small distance outside the surface (measured on the spheres scene), 1.0 does not."""
     eikonal_points: int = 1024
+    beta_end: float = 0.005
+    """SDF fields: the Laplace scale β (world units) is capped by a schedule falling geometrically from the
+    field's start (0.05) to ``beta_end`` over the first 80% of the steps (0: no cap, β learned alone).
+    Learned alone, β does not fall: on the spheres scene under RawNeRF's relative loss it settled at
+    0.05–0.06 (learned even 10× faster), and the zero level sat ~β inside the true surface (radius 0.41–0.45
+    for 0.5), half the opacity being reached before it; annealing sharpness is also what NeuS-style
+    trainers do. Measured: Chamfer 22.0 → 14.4% of the radius after 1000 steps (median vertex error
+    19.7 → 5.3%)."""
     depth_weight: float = 0.1
     """Weight of the depth-cue loss (MonoSDF's scale-and-shift-invariant depth term) when the trainer
     is given cues (:class:`rawfield.radiance.cues.DepthCues`)."""

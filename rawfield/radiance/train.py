@@ -82,6 +82,13 @@ def lr_at(step: int, cfg: RadianceConfig) -> float:
     return lr * min(1.0, (step + 1) / max(cfg.warmup, 1))
 
 
+def beta_cap_at(step: int, cfg: RadianceConfig, start: float = 0.05) -> float:
+    """The SDF field's β cap at ``step``: geometric from ``start`` (the field's initial β) to
+    ``cfg.beta_end`` over the first 80% of ``cfg.steps``, then constant."""
+    t = min(step / max(0.8 * cfg.steps, 1.0), 1.0)
+    return start * (cfg.beta_end / start) ** t
+
+
 def resolve_device(device: str | torch.device | None = None) -> torch.device:
     """``auto`` / None → ``cuda`` when present, else ``cpu``; ``cpu``, ``cuda``, ``cuda:N``, ``mps``
     as named (a typed error when that device is not available here)."""
@@ -254,6 +261,8 @@ class Trainer:
         if res is not None:
             for f in model.fields():
                 f.upsample(res, self.opt.state)
+        if cfg.beta_end > 0 and hasattr(model.field, "beta_cap"):  # SDF sharpness schedule (RadianceConfig.beta_end)
+            model.field.beta_cap.fill_(beta_cap_at(self.step, cfg, model.field.beta_start))
         n = self.batch_size()
         idx = torch.randint(0, len(r), (n,), generator=self.gen, device=self.device)
         jitter = torch.rand((n, cfg.coarse_samples + 1), generator=self.gen, device=self.device)

@@ -142,3 +142,29 @@ def test_sdf_trains_to_a_distance_field_and_the_depth_cue_pulls_depth_to_it(sphe
         assert tr.history[-1]["psnr"] > tr.history[0]["psnr"] + 0.5  # measured +1 dB (the loss also holds the
         # eikonal term, which starts at 0 on the exact initial sphere)
         assert _surface_error(tr.model.field) < 0.5  # the main sphere is there, roughly (measured 0.22–0.27)
+
+
+def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():
+    """β = min(learned, cap); the cap falls geometrically from the field's start to ``beta_end`` over 80%
+    of the steps and the trainer sets it every step; a state dict saved before the cap existed loads
+    with no cap."""
+    from rawfield.radiance.train import beta_cap_at
+
+    cfg = get_preset("sdf").replace(steps=100, beta_end=0.005)
+    assert beta_cap_at(0, cfg) == pytest.approx(0.05) and beta_cap_at(80, cfg) == pytest.approx(0.005)
+    assert beta_cap_at(40, cfg) == pytest.approx(math.sqrt(0.05 * 0.005))
+    assert beta_cap_at(100, cfg) == beta_cap_at(80, cfg)
+    field = make_field("sdf", Spheres().aabb)
+    assert float(field.beta) == pytest.approx(0.05 + 1e-4)  # no cap until a trainer sets one
+    field.beta_cap.fill_(0.01)
+    assert float(field.beta) == pytest.approx(0.01)
+    old = {k: v for k, v in field.state_dict().items() if k != "beta_cap"}
+    fresh = make_field("sdf", Spheres().aabb)
+    fresh.load_state_dict(old)
+    assert math.isinf(float(fresh.beta_cap))
+    cams = orbit_cameras(4, 16, cfa=None)
+    tr = Trainer(cfg.replace(steps=10, batch_rays=64),
+                 RayBatchSource.from_frames(cams, [render_truth(Spheres(), c)[0] for c in cams]), Spheres().aabb)
+    tr.train(until=6, progress=False)
+    assert float(tr.model.field.beta_cap) == pytest.approx(beta_cap_at(5, tr.cfg))
+    assert float(tr.model.field.beta) <= float(tr.model.field.beta_cap) + 1e-9
