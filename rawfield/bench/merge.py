@@ -44,6 +44,7 @@ def _bursts(quick: bool) -> list[tuple[str, list[torch.Tensor]]]:
 
 
 def merge_section(out: Path, quick: bool) -> Section:
+    import rawfield.isp.kernels.resample  # noqa: F401  (numba loaded: the demosaic warp's CPU kernel is measured)
     from rawfield.isp.cfa import channel_index_np, mosaic
     from rawfield.isp.merge import SPATIAL, WARPS, merge_burst
     from rawfield.isp.unprocess import unprocess
@@ -117,8 +118,9 @@ def merge_section(out: Path, quick: bool) -> Section:
                      "(rawfield.isp.merge.warp); planes = each CFA plane shifted on its own inside the merge "
                      "(integer gather + Fourier phase, HDR+, with its quadratic sub-pixel fit; the demosaic "
                      "warp refines it by Lucas–Kanade); the same tile search and Wiener merge for both; "
-                     "time: best of 2 runs (numba's one-time start-up for the demosaic warp's CPU resampling "
-                     "kernel falls in the first), alignment included, 2 CPU threads")
+                     "time: best of 2 runs, alignment included, 2 CPU threads, the demosaic warp's numba resampling "
+                     "kernel loaded (a process that has not loaded numba resamples bursts under 50 MP in all with "
+                     "torch's grid_sample: numba's start-up would cost more than the kernel saves)")
     sec.notes.append(f"merges: temporal Wiener merge, then HDR+'s spatial denoising of the merged tiles (§5) at "
                      f"strength {SPATIAL:g} (chosen on kodim10/13/20, not these images); 'temporal only' = strength 0")
     sec.notes.append("BM3D-VST: the reference frame alone, its four Bayer planes stabilised by the generalised "

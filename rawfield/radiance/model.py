@@ -95,7 +95,9 @@ class RadianceConfig:
     eikonal_points: int = 1024
     beta_end: float = 0.005
     """SDF fields: the Laplace scale β (world units) is capped by a schedule falling geometrically from the
-    field's start (0.05) to ``beta_end`` over the first 80% of the steps (0: no cap, β learned alone).
+    field's start (0.05) to ``beta_end`` over the first 80% of the steps (0: no cap, β learned alone); the
+    cap only falls (a run resumed for more steps keeps its sharpness). β is the smaller of the learned
+    value and the cap — and since the learned value does not fall, β follows the cap.
     Learned alone, β does not fall: on the spheres scene under RawNeRF's relative loss it settled at
     0.05–0.06 (learned even 10× faster), and the zero level sat ~β inside the true surface (radius 0.41–0.45
     for 0.5), half the opacity being reached before it; annealing sharpness is also what NeuS-style
@@ -111,6 +113,12 @@ class RadianceConfig:
     ``auto`` (bf16 on a CUDA device that supports it, fp32 elsewhere: on CPU it does not pay).
     Compositing, losses and optimiser state stay float32."""
 
+    @classmethod
+    def from_saved(cls, d: dict) -> RadianceConfig:
+        """The config a run saved (JSON lists back to tuples); settings added since take the value that
+        reproduces how that run was trained (:data:`SAVED_BEFORE`)."""
+        return cls(**{**SAVED_BEFORE, **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}})
+
     def replace(self, **kw) -> RadianceConfig:
         valid = {f.name for f in dataclasses.fields(self)}
         bad = set(kw) - valid
@@ -120,6 +128,9 @@ class RadianceConfig:
             raise ConfigError(f"unknown setting(s) {', '.join(sorted(bad))}", hint=f"valid: {', '.join(sorted(valid))}")
         return dataclasses.replace(self, **kw)
 
+
+SAVED_BEFORE = {"beta_end": 0.0}
+"""Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
 PRESETS = {
     "fast": RadianceConfig(),

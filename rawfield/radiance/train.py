@@ -261,8 +261,10 @@ class Trainer:
         if res is not None:
             for f in model.fields():
                 f.upsample(res, self.opt.state)
-        if cfg.beta_end > 0 and hasattr(model.field, "beta_cap"):  # SDF sharpness schedule (RadianceConfig.beta_end)
-            model.field.beta_cap.fill_(beta_cap_at(self.step, cfg, model.field.beta_start))
+        if cfg.beta_end > 0:  # SDF sharpness schedule (RadianceConfig.beta_end); the cap only falls
+            for f in model.fields():
+                if hasattr(f, "beta_cap"):
+                    f.beta_cap.clamp_(max=beta_cap_at(self.step, cfg, f.beta_start))
         n = self.batch_size()
         idx = torch.randint(0, len(r), (n,), generator=self.gen, device=self.device)
         jitter = torch.rand((n, cfg.coarse_samples + 1), generator=self.gen, device=self.device)

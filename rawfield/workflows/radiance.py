@@ -156,7 +156,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
         info = run.info()
         from rawfield.radiance.model import RadianceConfig
 
-        cfg = RadianceConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in info["config"].items()})
+        cfg = RadianceConfig.from_saved(info["config"])
         if steps is not None:
             cfg = cfg.replace(steps=steps)
         binning = info["binning"]
@@ -259,7 +259,7 @@ def load_model(run_dir: str | Path | Run, device: str | None = None):
 
     dev = resolve_device(device)
     state = torch.load(run.checkpoint, weights_only=False, map_location=dev)
-    cfg = RadianceConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in state["config"].items()})
+    cfg = RadianceConfig.from_saved(state["config"])
     with dev:
         model = RadianceModel(cfg, torch.tensor(info["aabb"], device=dev), state["model"]["log_gain"].shape[0])
     model.load_checkpoint_state(state["model"], state.get("grid"))

@@ -161,6 +161,23 @@ def test_the_numba_resampling_equals_torchs_grid_sample(cfa):
     assert torch.equal(fast[0, :, :8], to_planes(frames[0])[:, :8])
 
 
+@pytest.mark.parametrize("warp", WARPS)
+def test_the_merge_is_differentiable_in_the_frames_and_takes_integer_frames(warp):
+    """Gradients reach the frames through the torch path (the numba kernel is for inputs without
+    gradients), the spatial step included; integer frames merge as their float values."""
+    g = torch.Generator().manual_seed(24)
+    scene = natural(24)
+    frames = torch.stack([capture(shift(scene, 1.3 * i, -0.8 * i), g) for i in range(3)])
+    x = frames.clone().requires_grad_()
+    merged = merge_burst(x, **NOISE, reference=0, cfa="RGGB", warp=warp)[0]
+    merged.sum().backward()
+    assert x.grad is not None and bool(torch.isfinite(x.grad).all()) and float(x.grad.abs().sum()) > 0
+    counts = (frames * 4000).round().to(torch.int32)
+    a = merge_burst(counts, **NOISE, reference=0, cfa="RGGB", warp=warp)[0]
+    b = merge_burst(counts.float(), **NOISE, reference=0, cfa="RGGB", warp=warp)[0]
+    assert torch.equal(a, b)
+
+
 def test_aligning_alternates_together_equals_one_by_one():
     g = torch.Generator().manual_seed(22)
     scene = texture(22)

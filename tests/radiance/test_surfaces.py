@@ -3,6 +3,7 @@ loss, sparse points), marching-cubes export and PLY files read back by an indepe
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -168,3 +169,10 @@ def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():
     tr.train(until=6, progress=False)
     assert float(tr.model.field.beta_cap) == pytest.approx(beta_cap_at(5, tr.cfg))
     assert float(tr.model.field.beta) <= float(tr.model.field.beta_cap) + 1e-9
+    tr.model.field.beta_cap.fill_(0.003)  # as a finished run resumed for more steps: the cap never rises again
+    tr.train(until=7, progress=False)
+    assert float(tr.model.field.beta_cap) == pytest.approx(0.003)
+    from rawfield.radiance.model import RadianceConfig
+
+    saved = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "beta_end"}  # a run saved before the cap
+    assert RadianceConfig.from_saved(saved).beta_end == 0.0 and RadianceConfig.from_saved(saved).steps == 100

@@ -27,10 +27,15 @@ import torch
 from rawfield.errors import InvalidInputError
 from rawfield.isp.merge.align import align_tiles, from_planes, to_planes
 from rawfield.isp.merge.hdrplus import SPATIAL, merge_planes, warp_planes
-from rawfield.isp.merge.warp import WARPS, displacement_field, resample_planes
+from rawfield.isp.merge.warp import WARPS, displacement_field, resample_planes, use_kernel
 
 __all__ = ["SPATIAL", "WARPS", "align_tiles", "choose_reference", "from_planes", "merge_bracket", "merge_burst",
            "to_planes"]
+
+
+ALIGN_PIXELS = 8_000_000
+"""Grey (2×2-binned) pixels of alternates aligned in one batch: their pyramids and search windows take
+~40 bytes a pixel (8 alternates of a 12 MP burst go 2 at a time, ~300 MB; a Kodak burst all at once)."""
 
 
 def _check(frames: torch.Tensor) -> None:
@@ -40,7 +45,8 @@ def _check(frames: torch.Tensor) -> None:
     if min(frames.shape[-2:]) < 64:
         raise InvalidInputError(f"frames of {frames.shape[-1]}x{frames.shape[-2]} are too small to align",
                                 hint="use frames of at least 64x64 pixels")
-    if not all(map(math.isfinite, torch.aminmax(frames))):  # one pass; NaN propagates, ±inf shows
+    if frames.is_floating_point() and not all(map(math.isfinite, torch.aminmax(frames.detach()))):  # one pass: NaN
+        # propagates, ±inf shows (integer frames are finite)
         raise InvalidInputError("frames hold NaN or inf")
 
 
@@ -85,7 +91,9 @@ def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tens
     if norm is not None:
         grey = (grey / norm[:, None, None]).clamp(max=saturation / float(norm[reference]))
     alts = [z for z in range(planes.shape[0]) if z != reference]
-    found = align_tiles(grey[reference], grey[alts], tile=tile, subpixel=subpixel)  # all alternates at once
+    step = max(1, ALIGN_PIXELS // grey[0].numel())  # alternates aligned together, in groups: bounded memory
+    found = torch.cat([align_tiles(grey[reference], grey[alts[i : i + step]], tile=tile, subpixel=subpixel)
+                       for i in range(0, len(alts), step)])
     disps, stats = [], []
     for z in range(planes.shape[0]):
         if z == reference:
@@ -129,8 +137,11 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
     disps, stats = _align_all(planes, ref, tile, subpixel="lk" if warp == "demosaic" else True)
     if warp == "demosaic":  # alternates resampled onto the reference's sites; the merge then moves nothing
         h, w = planes.shape[-2:]
-        planes = [planes[z] if d is None else resample_planes(frames[z].float(), displacement_field(d, h, w, tile), cfa)
-                  for z, d in enumerate(disps)]
+        mos = frames.float()
+        fields = [None if d is None else displacement_field(d, h, w, tile) for d in disps]
+        some = next(f for f in fields if f is not None)
+        jit = use_kernel(mos, some, mos[0].numel() * (len(disps) - 1))  # the whole burst's size decides
+        planes = [planes[z] if f is None else resample_planes(mos[z], f, cfa, jit=jit) for z, f in enumerate(fields)]
         disps = [None if d is None else torch.zeros_like(d) for d in disps]
     merged = merge_planes(planes, disps, reference=ref, shot=shot.to(planes[0]), read=read.to(planes[0]), tile=tile,
                           align_tile=tile, robustness=robustness, spatial=spatial)

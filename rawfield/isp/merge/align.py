@@ -19,6 +19,8 @@ or clipped tile fits every offset) go to the smallest move. Torch, device-generi
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -46,15 +48,14 @@ def _gauss_down(x: torch.Tensor, factor: int) -> torch.Tensor:
         return x
     s = 0.5 * factor
     r = int(2 * s)
-    t = torch.arange(-r, r + 1, device=x.device, dtype=x.dtype)
-    k = torch.exp(-t * t / (2 * s * s))
-    k = k / k.sum()
+    k = [math.exp(-t * t / (2 * s * s)) for t in range(-r, r + 1)]  # on the host: no device syncs
+    k = [v / sum(k) for v in k]
     x = mirror(x, r, r, r, r)  # torch's reflect, repeated on images smaller than the kernel
     h, w = x.shape[-2] - 2 * r, x.shape[-1] - 2 * r
     ho, wo = (h + factor - 1) // factor, (w + factor - 1) // factor
     # one channel: sums of strided slices beat a convolution (only the kept rows, then columns)
-    y = sum(float(k[t]) * x[..., t : t + factor * (ho - 1) + 1 : factor, :] for t in range(2 * r + 1))
-    return sum(float(k[t]) * y[..., t : t + factor * (wo - 1) + 1 : factor] for t in range(2 * r + 1))
+    y = sum(k[t] * x[..., t : t + factor * (ho - 1) + 1 : factor, :] for t in range(2 * r + 1))
+    return sum(k[t] * y[..., t : t + factor * (wo - 1) + 1 : factor] for t in range(2 * r + 1))
 
 
 def _tile_costs(ref: torch.Tensor, alt: torch.Tensor, base: torch.Tensor, tile: int, radius: int,
@@ -179,7 +180,8 @@ def align_tiles(reference: torch.Tensor, alternate: torch.Tensor, *, tile: int =
     W)`` aligns M frames at once (one pyramid of the reference, batched searches) → ``(M, ty, tx, 2)``.
     A tile whose best move lowers its L1 cost by less than ``keep_margin`` against no move stays put."""
     single = alternate.ndim == 2
-    alts = alternate[None] if single else alternate
+    reference = reference.detach()  # an arg-min: no gradient to carry (and the costs reuse buffers in place)
+    alts = (alternate[None] if single else alternate).detach()
     m = alts.shape[0]
     pyr_r, pyr_a = [reference[None, None].float()], [alts[:, None].float()]
     for f in factors[1:]:

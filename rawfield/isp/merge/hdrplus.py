@@ -165,27 +165,28 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
             alt_f = torch.fft.rfft2(alt_t * win)
             alt_re, alt_im = alt_f.real, alt_f.imag
             d_im = ref_im - alt_im
-            mag = torch.addcmul((ref_re - alt_re).square_(), d_im, d_im)  # |D|²
+            d_re = ref_re - alt_re
+            mag = torch.addcmul(d_re * d_re, d_im, d_im)  # |D|²
             # tile-level rejection: noise alone gives E|D|² = 2σ² per coefficient; a tile whose difference
             # energy is well above that holds motion or a failed alignment, and falls back to the reference
             excess = (mag @ count).sum(-1)[..., None, None] / (2.0 * sigma2 * tile * tile)
             keep = 1.0 - ((excess - reject[0]) / (reject[1] - reject[0])).clamp(0.0, 1.0)
-            b = torch.minimum(rs2 / mag.add_(rs2), keep)  # B = 1 − A, A = |D|² / (|D|² + c σ²)
-            acc_re.addcmul_(alt_re, b)
-            acc_im.addcmul_(alt_im, b)
-            b_sum += b
+            b = torch.minimum(rs2 / (mag + rs2), keep)  # B = 1 − A, A = |D|² / (|D|² + c σ²)
+            acc_re = torch.addcmul(acc_re, alt_re, b)  # out of place throughout: the merge stays differentiable
+            acc_im = torch.addcmul(acc_im, alt_im, b)
+            b_sum = b_sum + b
             if spatial > 0:
-                b_sq.addcmul_(b, b)
+                b_sq = torch.addcmul(b_sq, b, b)
         w0 = (n - b_sum) / n  # the reference's weight, (1 + Σ A) / N
-        acc_re = acc_re.div_(n).addcmul_(ref_re, w0)
-        acc_im = acc_im.div_(n).addcmul_(ref_im, w0)
+        acc_re = torch.addcmul(acc_re / n, ref_re, w0)
+        acc_im = torch.addcmul(acc_im / n, ref_im, w0)
         if spatial > 0:  # HDR+ §5: shrink what the temporal merge left noisy
-            nu = w0.square_().addcmul_(b_sq, b_sq.new_tensor(1.0 / (n * n)))  # ν = ((1 + ΣA)² + ΣB²) / N²
+            nu = w0.square() + b_sq / (n * n)  # ν = ((1 + ΣA)² + ΣB²) / N²
             mag = torch.addcmul(acc_re.square(), acc_im, acc_im)
-            shrink = mag / mag.add(nu.mul_(sigma2 * spatial))
+            shrink = mag / (mag + nu * (sigma2 * spatial))
             shrink[..., 0, 0] = 1.0  # the tile's mean stays: shrinking it darkens shadows (−3% at 0.2% of white)
-            acc_re *= shrink
-            acc_im *= shrink
+            acc_re = acc_re * shrink
+            acc_im = acc_im * shrink
         acc = torch.complex(acc_re, acc_im)
         out[:, sl] = torch.fft.irfft2(acc, s=(tile, tile))
     return _overlap_add(out, ys, xs, h, w, tile)

@@ -21,6 +21,7 @@ convolution of the CFA planes (:func:`demosaic_planes`); on the CPU the resampli
 
 from __future__ import annotations
 
+import sys
 from functools import lru_cache
 
 import numpy as np
@@ -30,6 +31,11 @@ import torch.nn.functional as F
 from rawfield.isp._filters import mirror
 from rawfield.isp.cfa import channel_index_np
 from rawfield.isp.merge.align import from_planes, to_planes
+
+JIT_PIXELS = 50_000_000
+"""Mosaic pixels (all alternates) above which a process that has not loaded numba loads it for the
+resampling: its start-up (0.6–1.4 s) is then repaid (the kernel saves ~20 ms per MP per frame against
+grid_sample on 2 CPU threads)."""
 
 WARPS = ("demosaic", "planes")
 """``demosaic``: this module (accurate); ``planes``: each plane shifted on its own (HDR+, faster)."""
@@ -90,13 +96,22 @@ def demosaic_planes(mosaic: torch.Tensor, cfa: str) -> torch.Tensor:
     return rgb[0] if single else rgb
 
 
+def use_kernel(mosaic: torch.Tensor, field: torch.Tensor, pixels: int) -> bool:
+    """Whether :func:`resample_planes` takes the numba kernel for ``pixels`` mosaic pixels in all: on the
+    CPU, float32, no gradients wanted, and numba already loaded or more than :data:`JIT_PIXELS`."""
+    return (mosaic.device.type == "cpu" and mosaic.dtype == torch.float32
+            and not (mosaic.requires_grad or field.requires_grad)
+            and ("numba" in sys.modules or pixels > JIT_PIXELS))
+
+
 def resample_planes(mosaic: torch.Tensor, field: torch.Tensor, cfa: str, *, deadzone: float = 0.1,
                     jit: bool | None = None) -> torch.Tensor:
     """The alternate ``mosaic ([M,] H, W)`` (even size) read at the reference's CFA sites moved by ``field
     ([M,] 2, H/2, W/2)`` (plane px) → its planes ``([M,] 4, H/2, W/2)``: demosaic, bicubic resampling of
     each site's own colour at ``site + 2·field``, borders replicated. ``jit``: the numba kernel
-    (:mod:`rawfield.isp.kernels.resample`; the default on CPU) or torch's ``grid_sample`` (any device;
-    the same values to float rounding)."""
+    (:mod:`rawfield.isp.kernels.resample`; the default on the CPU for float32 inputs without gradients
+    once numba is loaded or above :data:`JIT_PIXELS`) or torch's ``grid_sample`` (any device,
+    differentiable; the same values to float rounding)."""
     single = mosaic.ndim == 2
     mos, fld = (mosaic[None], field[None]) if single else (mosaic, field)
     hh, ww = mos.shape[-2:]
@@ -104,7 +119,7 @@ def resample_planes(mosaic: torch.Tensor, field: torch.Tensor, cfa: str, *, dead
     dev, dt = mos.device, fld.dtype
     chan = [int(c) for c in channel_index_np(cfa).reshape(-1)]
     if jit is None:
-        jit = dev.type == "cpu" and not (mos.requires_grad or fld.requires_grad)  # numba is not differentiable
+        jit = use_kernel(mos, fld, mos.numel())
     if jit:  # the numba kernel (module doc of rawfield.isp.kernels.resample)
         from rawfield.isp.kernels.resample import bicubic_sites
 
