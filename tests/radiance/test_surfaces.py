@@ -156,9 +156,9 @@ def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():
     assert beta_cap_at(40, cfg) == pytest.approx(math.sqrt(0.05 * 0.005))
     assert beta_cap_at(100, cfg) == beta_cap_at(80, cfg)
     field = make_field("sdf", Spheres().aabb)
-    assert float(field.beta) == pytest.approx(0.05 + 1e-4)  # no cap until a trainer sets one
+    assert float(field.beta.detach()) == pytest.approx(0.05 + 1e-4)  # no cap until a trainer sets one
     field.beta_cap.fill_(0.01)
-    assert float(field.beta) == pytest.approx(0.01)
+    assert float(field.beta.detach()) == pytest.approx(0.01)
     old = {k: v for k, v in field.state_dict().items() if k != "beta_cap"}
     fresh = make_field("sdf", Spheres().aabb)
     fresh.load_state_dict(old)
@@ -168,7 +168,7 @@ def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():
                  RayBatchSource.from_frames(cams, [render_truth(Spheres(), c)[0] for c in cams]), Spheres().aabb)
     tr.train(until=6, progress=False)
     assert float(tr.model.field.beta_cap) == pytest.approx(beta_cap_at(5, tr.cfg))
-    assert float(tr.model.field.beta) <= float(tr.model.field.beta_cap) + 1e-9
+    assert float(tr.model.field.beta.detach()) <= float(tr.model.field.beta_cap) + 1e-9
     tr.model.field.beta_cap.fill_(0.003)  # as a finished run resumed for more steps: the cap never rises again
     tr.train(until=7, progress=False)
     assert float(tr.model.field.beta_cap) == pytest.approx(0.003)
