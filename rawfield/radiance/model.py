@@ -101,8 +101,8 @@ class RadianceConfig:
     Learned alone, β does not fall: on the spheres scene under RawNeRF's relative loss it settled at
     0.05–0.06 (learned even 10× faster), and the zero level sat ~β inside the true surface (radius 0.41–0.45
     for 0.5), half the opacity being reached before it; annealing sharpness is also what NeuS-style
-    trainers do. Measured: Chamfer 22.0 → 14.4% of the radius after 1000 steps (median vertex error
-    19.7 → 5.3%)."""
+    trainers do. Measured (``rawfield bench surface --full``): Chamfer 20.6 → 14.3% of the radius after
+    1000 steps (median vertex error 19.7 → 5.3%)."""
     depth_weight: float = 0.1
     """Weight of the depth-cue loss (MonoSDF's scale-and-shift-invariant depth term) when the trainer
     is given cues (:class:`rawfield.radiance.cues.DepthCues`)."""

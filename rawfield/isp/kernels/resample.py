@@ -1,13 +1,14 @@
 """Bicubic resampling of a demosaiced frame at moved CFA sites (numba), the hot loop of the burst
 merge's demosaic warp (:func:`rawfield.isp.merge.warp.resample_planes`).
 
-It reads the demosaic as its 12 site planes (colour × CFA phase, as the plane convolution makes them:
-no full-resolution image is assembled) and samples, for each reference site ``s`` of colour ``c``,
-colour ``c`` at ``(2i + sy + 2·dy, 2j + sx + 2·dx)`` mosaic px with Keys' cubic convolution
-(a = −0.75) and each tap clamped to the frame — exactly what ``torch.nn.functional.grid_sample(...,
-mode="bicubic", padding_mode="border", align_corners=True)`` computes (the torch path, kept for other
-devices, is the oracle in the tests), 5× faster on 2 CPU threads. Sub-pixel parts under ``deadzone``
-plane px are dropped, as in the torch path.
+It reads the demosaic as its 12 site planes (colour × CFA phase, as the plane convolution makes them),
+lays each frame's three colours out at full resolution (one pass), and samples, for each reference site
+``s`` of colour ``c``, colour ``c`` at ``(2i + sy + 2·dy, 2j + sx + 2·dx)`` mosaic px with Keys' cubic
+convolution (a = −0.75) and each tap clamped to the frame — what ``torch.nn.functional.grid_sample(...,
+mode="bicubic", padding_mode="border", align_corners=True)`` computes, to its float32 coordinate rounding
+(the torch path, kept for other devices, is the oracle in the tests). On 2 CPU threads the sampling is ~4×
+faster than grid_sample, the whole resampling (with the demosaic convolution) 1.8×. Sub-pixel parts under
+``deadzone`` plane px are dropped, as in the torch path.
 """
 
 from __future__ import annotations

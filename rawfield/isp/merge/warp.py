@@ -16,7 +16,8 @@ staircase); :func:`resample_planes` samples each CFA site only in its own colour
 resampling costs one channel per pixel. Sub-pixel parts under ``deadzone`` plane pixels are dropped
 (alignment noise on a still frame), so a still frame comes back exactly. The demosaic runs as one
 convolution of the CFA planes (:func:`demosaic_planes`); on the CPU the resampling is a numba kernel
-(:mod:`rawfield.isp.kernels.resample`, 4× faster than ``grid_sample``), elsewhere torch (device-generic).
+(:mod:`rawfield.isp.kernels.resample`; the whole resampling 1.8× faster than with ``grid_sample``),
+elsewhere torch (device-generic).
 """
 
 from __future__ import annotations
