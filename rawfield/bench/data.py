@@ -70,6 +70,15 @@ def demosaic_cpsnr(methods: dict[str, Callable[[np.ndarray], np.ndarray]], image
     return scores
 
 
+def scene_preset(scene: Path | None) -> str:
+    """The radiance preset a benchmark scene trains with, the same for every method on it: ``unbounded``
+    (scene contraction) for a posed capture folder other than lego — a real capture's walls and floor
+    run past any box —, ``fast`` for lego and the built-in tabletop (bounded, plain backgrounds)."""
+    if scene is None or Path(scene).resolve() == LEGO.resolve():
+        return "fast"
+    return "unbounded"
+
+
 def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None, *, builtin: bool = False):
     """``(train_cams, train_imgs, test_cams, test_imgs, aabb, name, background)``: a scene folder of
     any posed layout of :mod:`rawfield.capture.datasets` (poses normalised, the scene box from them;

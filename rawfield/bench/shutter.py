@@ -26,7 +26,9 @@ camera makes dark captures and scored as the paper's code scores them.
    many captures at the held-out pose as there are training views (the same total light), noise
    fitted from that burst, HDR+ align-and-merge (:func:`rawfield.isp.merge.merge_burst`),
    developed and scored like the noisy input.
-6. **Methods**, equal fixed step budgets with the learning rate decaying to its end value: LDR NeRF
+6. **Methods**, equal fixed step budgets with the learning rate decaying to its end value, the same
+   preset for every method on a scene (:func:`rawfield.bench.data.scene_preset`: ``unbounded``, with
+   scene contraction, on a real capture; ``fast`` on lego): LDR NeRF
    (L2 on the 8-bit images), RawNeRF (its weighted L2), and the noise-aware NLL with noise
    **estimated from the training frames** (:func:`rawfield.calibration.noise.fit_frames`), never
    taken from the simulator. Mean ± std over seeds (noise and training seed).
@@ -43,7 +45,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rawfield.bench.data import SHARED_DATA, scene_views
+from rawfield.bench.data import SHARED_DATA, scene_preset, scene_views
 from rawfield.bench.report import Section, Table, plot_lines
 
 T_REF = 1 / 7
@@ -194,8 +196,9 @@ def _scene(scene: Path | None, size: int, n_train: int, n_test: int) -> dict:
 
     clean2 = [space.srgb_to_raw(crop(x)) for x in imgs2]
     test2 = [space.srgb_to_raw(crop(x)) for x in timgs2]
-    return {"name": name, "space": space, "aabb": aabb, "bg": bg, "cams": [cam1(c) for c in cams2],
-            "tcams": [cam1(c) for c in tcams2], "train_mosaics2": [mosaic(x, "RGGB") for x in clean2],
+    return {"name": name, "preset": scene_preset(scene), "space": space, "aabb": aabb, "bg": bg,
+            "cams": [cam1(c) for c in cams2], "tcams": [cam1(c) for c in tcams2],
+            "train_mosaics2": [mosaic(x, "RGGB") for x in clean2],
             "test_mosaics2": [mosaic(x, "RGGB") for x in test2],
             "test_clean": [torch.nn.functional.avg_pool2d(x[None], 2)[0] for x in test2], "size": (w4 // 2, h4 // 2)}
 
@@ -275,7 +278,7 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
         out.update({m: float("nan") for m in TRAINED})
         return {"scores": out, "seconds": {}, "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
     raw_bg = tuple(space.srgb_to_raw(torch.full((3,), float(sc["bg"]))).tolist())
-    base = get_preset("fast").replace(steps=steps, seed=seed, background=raw_bg)
+    base = get_preset(sc["preset"]).replace(steps=steps, seed=seed, background=raw_bg)
     runs = {"LDR NeRF": (base.replace(loss="l2", background=min(sc["bg"] * ldr_gain, 1.0)), sc["cams"], ldr, None),
             "RawNeRF": (base.replace(loss="rawnerf"), bayer, mosaics, None),
             "ours (noise-aware NLL)": (base.replace(loss="nll"), bayer, mosaics, est)}
@@ -361,15 +364,18 @@ def _targets(res: dict) -> list[str]:
 
 def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: int | None = None,
                     steps: int | None = None, views: tuple[int, int] | None = None, seeds: int | None = None,
-                    target_db: float = 23.33, log=None, train: bool = True) -> Section:
+                    target_db: float = 23.33, log=None, train: bool = True,
+                    columns: list[str] | None = None) -> Section:
     """The experiment of the module doc: on ``scene`` (else beer, with lego as the synthetic
     control; the built-in tabletop without shared data). Quick mode: the built-in tabletop (unless
-    ``scene``) at 64 px, 3 columns, 1 seed."""
+    ``scene``) at 64 px, 3 columns, 1 seed. ``columns``: shutter labels to run (default all)."""
     size = size or (64 if quick else 160)
     steps = steps or (300 if quick else 1000)
     seeds = seeds or (1 if quick else 3)
     n_train, n_test = views or ((10, 2) if quick else (40, 5))
     shutters = [SHUTTERS[0], SHUTTERS[1], SHUTTERS[-1]] if quick else SHUTTERS
+    if columns:  # a chosen subset, in the table's order
+        shutters = [s for s in SHUTTERS if s[0] in columns]
     if scene is not None:
         scenes = [(scene, shutters)]
     elif quick:

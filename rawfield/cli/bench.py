@@ -26,6 +26,8 @@ def bench_cli(
     = None,
     seeds: Annotated[int | None, typer.Option(help="shutter: seeds per cell (noise and training).")] = None,
     views: Annotated[str | None, typer.Option(help="shutter: TRAIN,TEST view counts (e.g. 40,4).")] = None,
+    columns: Annotated[str | None, typer.Option(help="shutter: the shutter columns to run, e.g. '∞,1/60,1/240' "
+                                                "(default: all seven; lego's control keeps ∞, 1/7, 1/240).")] = None,
     skip_training: Annotated[bool, typer.Option(help="shutter: score only the rows that need no training (noisy "
                                                 "input, BM3D-VST, burst merge), on the same captures.")] = False,
 ) -> None:
@@ -39,6 +41,14 @@ def bench_cli(
         if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):
             raise InvalidInputError(f"--views {views!r}", hint="give TRAIN,TEST view counts, e.g. 40,4")
         shutter["views"] = (int(parts[0]), int(parts[1]))
+    if columns is not None:
+        from rawfield.bench.shutter import SHUTTERS
+
+        labels = [c.strip() for c in columns.split(",") if c.strip()]
+        known = [lbl for lbl, _ in SHUTTERS]
+        if not labels or any(lbl not in known for lbl in labels):
+            raise InvalidInputError(f"--columns {columns!r}", hint=f"give shutter labels among {', '.join(known)}")
+        shutter["columns"] = labels
     js, md = run_suite(output, quick=quick, sections=sections, scene=scene, merge=merge,
                        shutter={k: v for k, v in shutter.items() if v is not None},
                        log=lambda m: console.print(f"  {m}"))

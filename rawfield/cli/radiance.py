@@ -52,8 +52,9 @@ def train_cli(
                                           "or a folder of raw files (posed by structure from motion).")],
     run: RunOpt,
     preset: Annotated[str, typer.Option(
-        help="fast (CPU: factorised grid), paper (the RawNeRF MLP) or sdf (a surface: signed distance "
-             "field, eikonal term, SfM points as depth cues; export it with rawfield export).")] = "fast",
+        help="fast (CPU: factorised grid), unbounded (fast with scene contraction: real captures whose "
+             "walls and floor run past the scene box), paper (the RawNeRF MLP) or sdf (a surface: signed "
+             "distance field, eikonal term, SfM points as depth cues; export it with rawfield export).")] = "fast",
     steps: Annotated[int | None, typer.Option(help="Training steps (default: the preset's).")] = None,
     resume: Annotated[bool, typer.Option(help="Continue from the run's last checkpoint.")] = False,
     loss: Annotated[str | None, typer.Option(help="rawnerf (weighted L2), l2, or nll (noise-aware: noise from "

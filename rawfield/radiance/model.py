@@ -7,7 +7,11 @@ al. 2022) that skips empty space after a short warm-up, the box shrunk to the oc
 step 300 (TensoRF), colour evaluated only where density is, and small batches while the field is
 still fog; ``sdf`` — the ``sdf`` field (a signed distance field with VolSDF density, for surfaces
 and mesh export) with 96 samples and the eikonal regulariser, no occupancy skipping or box shrinking,
-and a lower learning rate (3e-3: at 1e-2 the surface drifts outward over 1000 steps, measured).
+and a lower learning rate (3e-3: at 1e-2 the surface drifts outward over 1000 steps, measured);
+``unbounded`` — ``fast`` for real captures whose walls and floor run past the scene box: scene
+contraction (mip-NeRF 360, :func:`contract`) and a learning rate ending at 3e-3 (on beer, 160 px,
+1000 steps, held-out sRGB PSNR: fast 21.0 dB; fast with lr ending at 3e-3 21.2; contraction with
+lr ending at 5e-4 20.7; ``unbounded`` 23.1).
 Measured accuracy against time: ``benchmarks/results/``.
 
 Rays: origins and unit directions ``(R, 3)``; ``t`` interval endpoints ``(R, N+1)`` (see
@@ -108,6 +112,17 @@ class RadianceConfig:
     is given cues (:class:`rawfield.radiance.cues.DepthCues`)."""
     depth_batch: int = 256
     """Cue rays per step."""
+    contract: bool = False
+    """Unbounded scenes (real captures with walls, sky, a floor running off): the scene box is the inner
+    region, and positions beyond it are contracted into the cube ``[-2, 2]³`` where the field and the
+    occupancy grid live (:func:`contract`: mip-NeRF 360's contraction, Barron et al. 2022 eq. 10, with
+    the L∞ norm so the contracted space is a cube a grid tiles, as MERF does); rays run from the camera
+    to :data:`FAR_RATIO` × the box exit, half their samples uniform in distance inside the box, half
+    uniform in disparity beyond (:func:`contracted_t`). Density is per unit of contracted length (optical
+    depth ``σ · |Δ contract(x)|``): a far cell is as thick as a near one, so the field does not start as an
+    opaque far shell (with world lengths, the transparent start's σ ≈ 0.007 is opaque over a far interval
+    of hundreds of units: measured on beer, every ray's depth ended up > 1.7, the can never formed).
+    No box shrinking; not for SDF fields."""
     precision: str = "fp32"
     """Autocast of the field queries: ``fp32`` (off), ``bf16``, ``fp16`` (with a gradient scaler), or
     ``auto`` (bf16 on a CUDA device that supports it, fp32 elsewhere: on CPU it does not pay).
@@ -129,13 +144,14 @@ class RadianceConfig:
         return dataclasses.replace(self, **kw)
 
 
-SAVED_BEFORE = {"beta_end": 0.0}
+SAVED_BEFORE = {"beta_end": 0.0, "contract": False}
 """Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
 PRESETS = {
     "fast": RadianceConfig(),
     "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=96, target_samples=0, lr=3e-3,
                           lr_final=1.5e-4),
+    "unbounded": RadianceConfig(contract=True, lr_final=3e-3),
     "paper": RadianceConfig(field="mlp", coarse_samples=64, fine_samples=128, separate_coarse=True, occupancy=False,
                             lr=5e-4, lr_final=5e-5, warmup=100, batch_rays=1024, target_samples=0),
 }
@@ -145,6 +161,30 @@ def get_preset(name: str) -> RadianceConfig:
     if name not in PRESETS:
         raise unknown_method("radiance preset", name, list(PRESETS))
     return dataclasses.replace(PRESETS[name])
+
+
+FAR_RATIO = 1000.0
+"""Contracted rays end at this multiple of their box-exit distance (contracted radius ≈ 2 − 1/1000)."""
+
+
+def contract(pts: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    """World points ``(..., 3)`` → contracted coordinates in ``[-2, 2]³``: the box ``[lo, hi]`` maps
+    affinely onto ``[-1, 1]³``; beyond, ``u ↦ (2 − 1/‖u‖∞) u / ‖u‖∞`` (continuous, monotone along rays
+    from the box; mip-NeRF 360's contraction with the L∞ norm)."""
+    u = (pts - (hi + lo) / 2) / ((hi - lo) / 2)
+    n = u.abs().amax(-1, keepdim=True).clamp_min(1.0)
+    return u * ((2.0 - 1.0 / n) / n)
+
+
+def contracted_t(s: torch.Tensor, near: torch.Tensor, exit: torch.Tensor) -> torch.Tensor:
+    """Sample positions ``s (R, N+1)`` in ``[0, 1]`` → distances: ``s ≤ ½`` uniform from ``near (R,)`` to
+    the box exit ``exit (R,)``, beyond uniform in disparity from ``exit`` to ``FAR_RATIO · exit``
+    (mip-NeRF 360's s-space with g(t) = 1/t, Barron et al. 2022 §4, piecewise). Monotone in ``s``."""
+    near, exit = near[..., None], exit[..., None]
+    t_in = near + (exit - near) * (2 * s).clamp(max=1.0)
+    r = (2 * s - 1).clamp(min=0.0)
+    t_out = 1.0 / ((1 - r) / exit + r / (FAR_RATIO * exit))
+    return torch.where(s <= 0.5, t_in, t_out)
 
 
 def field_for(cfg: RadianceConfig, aabb: torch.Tensor) -> RadianceField:
@@ -157,6 +197,21 @@ def field_for(cfg: RadianceConfig, aabb: torch.Tensor) -> RadianceField:
                       density_components=cfg.density_components, **extra)
 
 
+class WorldField(nn.Module):
+    """A contracted model's field seen from world points (``density``/``appearance`` contract them
+    first): what mesh export samples over the scene box."""
+
+    def __init__(self, field: RadianceField, lo: torch.Tensor, hi: torch.Tensor) -> None:
+        super().__init__()
+        self.field, self.lo, self.hi = field, lo, hi
+
+    def density(self, pts: torch.Tensor):
+        return self.field.density(contract(pts, self.lo, self.hi))
+
+    def appearance(self, pts: torch.Tensor, dirs: torch.Tensor, h: torch.Tensor | None) -> torch.Tensor:
+        return self.field.appearance(contract(pts, self.lo, self.hi), dirs, h)
+
+
 class RadianceModel(nn.Module):
     """Field(s), optional occupancy grid, and per-exposure gains. ``render_rays`` returns linear
     HDR colour (scene-referred, before each frame's exposure scaling)."""
@@ -165,10 +220,17 @@ class RadianceModel(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.register_buffer("aabb", aabb.float())
-        self.field = field_for(cfg, aabb)
-        self.coarse = field_for(cfg, aabb) if cfg.separate_coarse else None
+        if cfg.contract and cfg.field == "sdf":
+            from rawfield.errors import ConfigError
+
+            raise ConfigError("contract (unbounded scenes) is not available for the sdf field",
+                              hint="train the sdf field on a bounded scene, or use the fast preset")
+        # the box the field and occupancy grid live in: the scene box, or the contracted cube
+        inner = torch.tensor([[-2.0] * 3, [2.0] * 3], device=aabb.device) if cfg.contract else aabb
+        self.field = field_for(cfg, inner)
+        self.coarse = field_for(cfg, inner) if cfg.separate_coarse else None
         self.register_buffer("box", aabb.float().clone())
-        self.grid = OccupancyGrid(aabb, cfg.occupancy_resolution, cfg.occupancy_threshold) if cfg.occupancy else None
+        self.grid = OccupancyGrid(inner, cfg.occupancy_resolution, cfg.occupancy_threshold) if cfg.occupancy else None
         # log-gains per exposure group and channel; group 0 (the reference) is not learned
         self.log_gain = nn.Parameter(torch.zeros(max(n_exposures, 1), 3), requires_grad=cfg.learn_exposure)
 
@@ -197,10 +259,50 @@ class RadianceModel(nn.Module):
         r0 = min(cfg.grid_start, cfg.grid_resolution)
         return round(r0 * (cfg.grid_resolution / r0) ** (k / len(cfg.upsample_steps)))
 
+    def to_field(self, pts: torch.Tensor) -> torch.Tensor:
+        """World points → the coordinates the field and occupancy grid take (contracted when ``contract``)."""
+        return contract(pts, self.aabb[0], self.aabb[1]) if self.cfg.contract else pts
+
+    def world_field(self) -> nn.Module:
+        """The field as a function of world points (the field itself unless ``contract``)."""
+        return WorldField(self.field, self.aabb[0], self.aabb[1]) if self.cfg.contract else self.field
+
+    def ray_t(self, origins: torch.Tensor, dirs: torch.Tensor, n: int, *, randomized: bool = False,
+              generator: torch.Generator | None = None, jitter: torch.Tensor | None = None) -> torch.Tensor:
+        """Interval endpoints ``(R, n+1)`` along the rays: stratified between the box's near and far, or
+        (``contract``) stratified in the s-space of :func:`contracted_t`."""
+        near, far = self.near_far(origins, dirs)
+        if not self.cfg.contract:
+            return stratified(near, far, n, randomized=randomized, generator=generator, u=jitter)
+        s = stratified(torch.zeros_like(near), torch.ones_like(near), n, randomized=randomized, generator=generator,
+                       u=jitter)
+        return contracted_t(s, near, far)
+
+    def _optical_t(self, t: torch.Tensor, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
+        """The endpoints density is integrated over: ``t`` itself, or (``contract``) the arc length of
+        the contracted ray at ``t`` (from 0 at ``t[..., 0]``)."""
+        if not self.cfg.contract:
+            return t
+        c = self.to_field(origins[..., None, :] + dirs[..., None, :] * t[..., None])
+        seg = (c[..., 1:, :] - c[..., :-1, :]).norm(dim=-1)
+        return torch.cat([torch.zeros_like(seg[..., :1]), torch.cumsum(seg, -1)], -1)
+
+    def _composite(self, sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor, origins: torch.Tensor,
+                   dirs: torch.Tensor) -> dict[str, torch.Tensor]:
+        """:func:`volume_render` over world endpoints ``t``; with ``contract`` the optical depth is taken
+        over contracted lengths (the arc length of the contracted ray) and ``depth`` stays in world units."""
+        if not self.cfg.contract:
+            return volume_render(sigma, rgb, t, self.cfg.background)
+        out = volume_render(sigma, rgb, self._optical_t(t, origins, dirs), self.cfg.background)
+        w, acc = out["weights"], out["acc"]
+        mid = 0.5 * (t[..., 1:] + t[..., :-1])
+        out["depth"] = ((w * mid).sum(-1) + (1.0 - acc).clamp_min(0) * t[..., -1]).clamp(t[..., 0], t[..., -1])
+        return out
+
     @torch.no_grad()
     def shrink(self, margin: int = 1, opt_state: dict | None = None) -> None:
-        """Shrink the sampling box (and re-grid the fields onto it) to the occupied cells."""
-        if self.grid is None or not bool(self.grid.occupied.any()):
+        """Shrink the sampling box (and re-grid the fields onto it) to the occupied cells (not with ``contract``)."""
+        if self.cfg.contract or self.grid is None or not bool(self.grid.occupied.any()):
             return
         r = self.grid.resolution
         idx = self.grid.occupied.nonzero()
@@ -240,7 +342,7 @@ class RadianceModel(nn.Module):
         only in occupied cells (all without a grid), colour only where a sample matters (weight
         above ``colour_threshold``, or any density); ``samples`` counts the density queries."""
         mid = 0.5 * (t[..., 1:] + t[..., :-1])
-        pts = (origins[..., None, :] + dirs[..., None, :] * mid[..., None]).reshape(-1, 3)
+        pts = self.to_field((origins[..., None, :] + dirs[..., None, :] * mid[..., None]).reshape(-1, 3))
         keep = self.grid.mask(pts).nonzero()[:, 0] if self.grid is not None else None
         sigma = pts.new_zeros(pts.shape[0])
         rgb = pts.new_zeros(pts.shape[0], 3)
@@ -252,7 +354,7 @@ class RadianceModel(nn.Module):
             h = None
         sigma = sigma.reshape(mid.shape)
         if self.cfg.colour_threshold > 0:
-            sel = compute_weights(sigma.detach(), t)[0] > self.cfg.colour_threshold
+            sel = compute_weights(sigma.detach(), self._optical_t(t, origins, dirs))[0] > self.cfg.colour_threshold
         else:
             sel = sigma.detach() > 0
         sel = sel.reshape(-1) if keep is None else sel.reshape(-1)[keep]
@@ -272,16 +374,15 @@ class RadianceModel(nn.Module):
         density queries, for batch sizing). ``jitter (R, coarse_samples + 1)`` in [0, 1): the
         stratified sampler's randoms, drawn by the caller (distributed training slices one global draw)."""
         cfg = self.cfg
-        near, far = self.near_far(origins, dirs)
-        t = stratified(near, far, cfg.coarse_samples, randomized=randomized, generator=generator, u=jitter)
+        t = self.ray_t(origins, dirs, cfg.coarse_samples, randomized=randomized, generator=generator, jitter=jitter)
         coarse_field = self.coarse if self.coarse is not None else self.field
         sigma, rgb, n = self._query(coarse_field, origins, dirs, t)
-        out = volume_render(sigma, rgb, t, cfg.background)
+        out = self._composite(sigma, rgb, t, origins, dirs)
         if cfg.fine_samples > 0:
             tf = sample_pdf(t, out["weights"], cfg.fine_samples, randomized=randomized, generator=generator)
             t_all = torch.sort(torch.cat([t, tf], -1), -1).values if self.coarse is None else tf
             sigma_f, rgb_f, n_f = self._query(self.field, origins, dirs, t_all)
-            fine = volume_render(sigma_f, rgb_f, t_all, cfg.background)
+            fine = self._composite(sigma_f, rgb_f, t_all, origins, dirs)
             fine["coarse_rgb"] = out["rgb"]
             fine["samples"] = n + n_f
             return fine

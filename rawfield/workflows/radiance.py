@@ -409,8 +409,9 @@ def export(run_dir: str | Path, *, mesh: str | Path | None = None, points: str |
 
     out: dict = {"run": str(run_dir), "field": model.cfg.field}
     if mesh is not None:
-        verts, faces, normals = extract_mesh(model.field, model.box, resolution=resolution, level=level)
-        cols = developed(vertex_colours(model.field, verts, normals))
+        field = model.world_field()  # world points in (contracted first for an unbounded run)
+        verts, faces, normals = extract_mesh(field, model.box, resolution=resolution, level=level)
+        cols = developed(vertex_colours(field, verts, normals))
         write_ply(mesh, verts, faces=faces, colours=cols, normals=normals)
         out["mesh"] = {"path": str(mesh), "vertices": len(verts), "faces": len(faces), "resolution": resolution}
     if points is not None:
