@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rawfield.bench.data import KODAK, scene_views, seconds_to, train_curve
+from rawfield.bench.data import KODAK, scene_preset, scene_views, seconds_to, train_curve
 from rawfield.bench.report import Section, Table, plot_lines
 from rawfield.metrics import psnr, srgb8_psnr
 
@@ -34,6 +34,8 @@ def radiance_section(out: Path, quick: bool, scene: Path | None = None) -> Secti
         mlp: get_preset("paper").replace(**base, batch_rays=256, coarse_samples=64, fine_samples=64,
                                          density_shift=-5.0),
     }
+    if scene_preset(scene) == "unbounded":  # a real capture: the preset for it beside the bounded one
+        configs["unbounded (fast + scene contraction)"] = get_preset("unbounded").replace(**base)
     if quick:
         configs.pop("fast + importance pass")
     curves, models = {}, {}

@@ -92,8 +92,11 @@ def test_contracted_training_renders_and_exports(tmp_path):
     aabb = scene.aabb
     with torch.device("meta"):  # no tensor made off the model's device
         tr = Trainer(cfg, rays, aabb, device="cpu")
-        hist = tr.train(progress=False)
+        hist = tr.train(progress=False, checkpoint=tmp_path / "ck.pt")
         out = render_view(tr.model, cams[0], aperture_radius=0.05, focus_distance=3.0, lens_samples=2)
+        again = Trainer(cfg, rays, aabb, device="cpu")
+        again.load(tmp_path / "ck.pt")
+    torch.testing.assert_close(render_view(again.model, cams[1])["rgb"], render_view(tr.model, cams[1])["rgb"])
     assert tr.model.field.norm.lo.tolist() == [-2.0] * 3 and tr.model.grid.aabb[1].tolist() == [2.0] * 3
     first, last = np.mean([h["psnr"] for h in hist[:10]]), np.mean([h["psnr"] for h in hist[-10:]])
     assert last > first + 1 and bool(torch.isfinite(out["rgb"]).all())
