@@ -399,7 +399,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                    f"to 23.33 dB at 1/7 s): {r['sensor']['electrons_at_white']:.0f} e⁻ at white, read 3 e⁻")
         table = [[m] + [_fmt(v) for v in vals] for m, vals in r["rows"].items()]
         if r is main:
-            table += [[f"paper: {m}"] + ["" if v is None else v for v in vals] for m, vals in PAPER.items()]
+            pick = [[lbl for lbl, _ in SHUTTERS].index(c) for c in r["columns"]]  # the paper's values, by column
+            table += [[f"paper: {m}"] + ["" if vals[i] is None else vals[i] for i in pick] for m, vals in PAPER.items()]
         sec.tables.append(Table(caption, header, table))
         sec.tables.append(Table(f"{r['name']}: held-out SSIM (mean over seeds)", header,
                                 [[m] + [("—" if not any(map(math.isfinite, v)) else round(float(np.mean(v)), 3))
