@@ -407,7 +407,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                                         for v in vals] for m, vals in r["ssim"].items()]))
     xs = [T_REF / t for lbl, t in SHUTTERS if lbl in main["columns"] and t is not None]
     sec.plots.append(plot_lines(out / "shutter_psnr.png",
-                                {m: (xs, [float(np.mean(v)) for v in vals[1:]]) for m, vals in main["rows"].items()},
+                                {m: (xs, [float(np.mean(v)) for c, v in zip(main["columns"], vals, strict=True)
+                                          if c != "∞"]) for m, vals in main["rows"].items()},
                                 title=f"PSNR against shutter speed on {main['name']}",
                                 xlabel="light reduction vs 1/7 s (×)", ylabel="PSNR (dB)", logx=True))
     sec.notes += [
