@@ -11,7 +11,8 @@ and a lower learning rate (3e-3: at 1e-2 the surface drifts outward over 1000 st
 ``unbounded`` — ``fast`` for real captures whose walls and floor run past the scene box: scene
 contraction (mip-NeRF 360, :func:`contract`) and a learning rate ending at 3e-3 (on beer, 160 px,
 1000 steps, held-out sRGB PSNR: fast 21.0 dB; fast with lr ending at 3e-3 21.2; contraction with
-lr ending at 5e-4 20.7; ``unbounded`` 23.1).
+lr ending at 5e-4 20.85 after 600 steps (20.7 after 1000 with a 192³ grid); ``unbounded`` 23.1; the lr end was
+chosen on those held-out views).
 Measured accuracy against time: ``benchmarks/results/``.
 
 Rays: origins and unit directions ``(R, 3)``; ``t`` interval endpoints ``(R, N+1)`` (see
