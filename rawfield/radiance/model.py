@@ -6,8 +6,10 @@ Chen et al. 2022) with one pass of 64 stratified samples, an occupancy grid (ins
 al. 2022) that skips empty space after a short warm-up, the box shrunk to the occupied cells at
 step 300 (TensoRF), colour evaluated only where density is, and small batches while the field is
 still fog; ``sdf`` — the ``sdf`` field (a signed distance field with VolSDF density, for surfaces
-and mesh export) with 96 samples and the eikonal regulariser, no occupancy skipping or box shrinking,
-and a lower learning rate (3e-3: at 1e-2 the surface drifts outward over 1000 steps, measured);
+and mesh export) with 48 stratified + 32 importance samples (the surface's density is a step ~β wide:
+the importance pass puts samples a few β apart there), β annealed to 0.0003, the eikonal regulariser, no
+occupancy skipping or box shrinking, and a lower learning rate (3e-3: at 1e-2 the surface drifts outward
+over 1000 steps, measured);
 ``unbounded`` — ``fast`` for real captures whose walls and floor run past the scene box: scene
 contraction (mip-NeRF 360, :func:`contract`) and a learning rate ending at 3e-3 (on beer, 160 px,
 1000 steps, held-out sRGB PSNR: fast 21.0 dB; fast with lr ending at 3e-3 21.2; contraction with
@@ -98,16 +100,23 @@ class RadianceConfig:
     0.1 over 200k steps; at our budgets of hundreds to thousands of steps 0.1 leaves a fog shell
     of near-constant small distance outside the surface (measured on the spheres scene), 1.0 does not."""
     eikonal_points: int = 1024
-    beta_end: float = 0.005
+    beta_end: float = 0.0003
     """SDF fields: the Laplace scale β (world units) is capped by a schedule falling geometrically from the
-    field's start (0.05) to ``beta_end`` over the first 80% of the steps (0: no cap, β learned alone); the
+    field's start (0.05) to ``beta_end`` over the first ``beta_until`` of the steps (0: no cap, β learned alone); the
     cap only falls (a run resumed for more steps keeps its sharpness). β is the smaller of the learned
     value and the cap — and since the learned value does not fall, β follows the cap.
     Learned alone, β does not fall: on the spheres scene under RawNeRF's relative loss it settled at
     0.05–0.06 (learned even 10× faster), and the zero level sat ~β inside the true surface (radius 0.41–0.45
     for 0.5), half the opacity being reached before it; annealing sharpness is also what NeuS-style
-    trainers do. Measured (``rawfield bench surface --full``): Chamfer 20.6 → 14.3% of the radius after
-    1000 steps (median vertex error 19.7 → 5.3%)."""
+    trainers do. The zero level then sits a few β inside the truth (VolSDF's density reaches half its opacity
+    before the level, and grazing rays gather the Laplace tail: silhouettes widen by ~β): on the spheres scene
+    (46 views at 64 px) the main sphere's zero level was 4.0% of the radius inside with ``beta_end`` 0.005
+    (3000 steps, β falling over 80% of them), 0.9% with 0.001 and +0.3% (median error 0.8%) with 0.0003 (2000
+    steps, ``beta_until`` 0.5). A β this small needs the importance samples of the ``sdf`` preset (at 0.001 a
+    96-sample uniform sampler's spacing is 35β)."""
+    beta_until: float = 0.5
+    """SDF fields: the fraction of ``steps`` over which the β cap falls to ``beta_end`` (the rest trains at
+    ``beta_end``: the zero level needs those steps to settle; runs saved before this setting used 0.8)."""
     depth_weight: float = 0.1
     """Weight of the depth-cue loss (MonoSDF's scale-and-shift-invariant depth term) when the trainer
     is given cues (:class:`rawfield.radiance.cues.DepthCues`)."""
@@ -145,13 +154,13 @@ class RadianceConfig:
         return dataclasses.replace(self, **kw)
 
 
-SAVED_BEFORE = {"beta_end": 0.0, "contract": False}
+SAVED_BEFORE = {"beta_end": 0.0, "beta_until": 0.8, "contract": False}
 """Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
 PRESETS = {
     "fast": RadianceConfig(),
-    "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=96, target_samples=0, lr=3e-3,
-                          lr_final=1.5e-4),
+    "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=48, fine_samples=32,
+                          target_samples=0, lr=3e-3, lr_final=1.5e-4),
     "unbounded": RadianceConfig(contract=True, lr_final=3e-3),
     "paper": RadianceConfig(field="mlp", coarse_samples=64, fine_samples=128, separate_coarse=True, occupancy=False,
                             lr=5e-4, lr_final=5e-5, warmup=100, batch_rays=1024, target_samples=0),

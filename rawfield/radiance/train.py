@@ -84,8 +84,8 @@ def lr_at(step: int, cfg: RadianceConfig) -> float:
 
 def beta_cap_at(step: int, cfg: RadianceConfig, start: float = 0.05) -> float:
     """The SDF field's β cap at ``step``: geometric from ``start`` (the field's initial β) to
-    ``cfg.beta_end`` over the first 80% of ``cfg.steps``, then constant."""
-    t = min(step / max(0.8 * cfg.steps, 1.0), 1.0)
+    ``cfg.beta_end`` over the first ``cfg.beta_until`` of ``cfg.steps``, then constant."""
+    t = min(step / max(cfg.beta_until * cfg.steps, 1.0), 1.0)
     return start * (cfg.beta_end / start) ** t
 
 

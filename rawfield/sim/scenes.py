@@ -1,6 +1,7 @@
 """Analytic scenes rendered exactly by ray intersection (so renders have a ground truth, depth
 included): :class:`Tabletop`, the demo's textured still life, its handheld :func:`arc_cameras`,
-:class:`Spheres` with :func:`orbit_cameras` (the surface benchmark's scene, with an analytic SDF), and
+:class:`Spheres` with :func:`orbit_cameras` and :func:`sphere_cameras` (the surface benchmark's scene, with an
+analytic SDF), and
 :func:`write_tabletop_burst`, a simulated raw burst of it. A scene is anything with
 ``trace(origins (R, 3), dirs (R, 3)) -> (colour (R, 3), depth (R,))``; :func:`render_truth` images it."""
 
@@ -103,6 +104,33 @@ class Spheres:
                                                                                        strict=True)]
         return torch.stack(d).amin(0)
 
+    def level_error(self, sdf, sphere: int = 0, n: int = 4000, seed: int = 1) -> dict[str, float]:
+        """How far a learned zero level set lies from sphere ``sphere``'s true surface, along ``n`` random
+        radial directions from its centre that land on the union's surface (the parts another sphere
+        covers are left out): per direction the first inside→outside crossing of ``sdf`` (a callable on
+        world points ``(P, 3)``) between 0.5 and 1.5 radii, by 501 samples and linear interpolation.
+        Returns, as fractions of the radius, ``median``, ``mean`` and ``p90`` of |r − R|, ``signed`` (mean
+        r − R: < 0 inside), and ``missing``, the fraction of directions with no crossing there (counted
+        apart, not in the statistics)."""
+        g = torch.Generator().manual_seed(seed)
+        u = torch.randn(n, 3, generator=g, dtype=torch.float64)
+        u = u / u.norm(dim=1, keepdim=True)
+        c, big_r = torch.tensor(self.centres[sphere], dtype=torch.float64), float(self.radii[sphere])
+        u = u[self.sdf(c + big_r * u) > -1e-9]
+        t = torch.linspace(0.5 * big_r, 1.5 * big_r, 501, dtype=torch.float64)
+        with torch.no_grad():
+            s = torch.cat([sdf((c + u[i:i + 256, None, :] * t[None, :, None]).reshape(-1, 3).float()).double()
+                           .reshape(-1, len(t)) for i in range(0, len(u), 256)])
+        cross = (s[:, :-1] < 0) & (s[:, 1:] >= 0)
+        found = cross.any(1)
+        k = cross.float().argmax(1)
+        rows = torch.arange(len(u))
+        s0, s1 = s[rows, k], s[rows, k + 1]
+        r = (t[k] + (t[k + 1] - t[k]) * -s0 / (s1 - s0).clamp_min(1e-12))[found]
+        err = (r - big_r).abs() / big_r
+        return {"median": float(err.median()), "mean": float(err.mean()), "p90": float(err.quantile(0.9)),
+                "signed": float(((r - big_r) / big_r).mean()), "missing": float(1 - found.double().mean())}
+
     def trace(self, origins: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Colour ``(R, 3)`` and depth ``(R,)`` (inf for the backdrop) along unit rays. Sphere
         shading: colour × (0.6 + 0.4·cos(normal, −dir)) so that shapes read in the images."""
@@ -135,6 +163,27 @@ def orbit_cameras(n: int, size: int = 32, radius: float = 3.0, fov_deg: float = 
         down = np.cross(fwd, right)
         c2w = np.stack([right, down, fwd, pos], 1)
         cams.append(Camera(size, size, f, f, size / 2, size / 2, c2w, cfa=cfa))
+    return cams
+
+
+def sphere_cameras(n: int, size: int = 64, radius: float = 3.0, fov_deg: float = 45.0,
+                   cfa: str | None = None) -> list[Camera]:
+    """``n`` cameras spread evenly over a sphere of ``radius`` around the origin (a Fibonacci lattice:
+    the all-around scan of an object, as a turntable with several elevations gives it), looking at the
+    origin (OpenCV convention). Unlike :func:`orbit_cameras`' near-equatorial ring, every part of a
+    convex object is seen near-frontally by some camera, so its silhouettes pin the whole surface."""
+    cams = []
+    f = 0.5 * size / np.tan(np.radians(fov_deg) / 2)
+    golden = np.pi * (3.0 - np.sqrt(5.0))
+    for i in range(n):
+        y = 1.0 - 2.0 * (i + 0.5) / n
+        pos = radius * np.array([np.sqrt(1 - y * y) * np.cos(golden * i), y, np.sqrt(1 - y * y) * np.sin(golden * i)])
+        fwd = -pos / np.linalg.norm(pos)
+        up = np.array([0.0, -1.0, 0.0]) if abs(fwd[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        right = np.cross(fwd, up)
+        right /= np.linalg.norm(right)
+        down = np.cross(fwd, right)
+        cams.append(Camera(size, size, f, f, size / 2, size / 2, np.stack([right, down, fwd, pos], 1), cfa=cfa))
     return cams
 
 

@@ -11,12 +11,13 @@ import pytest
 import torch
 from spheres import Spheres, orbit_cameras
 
+from rawfield.bench.surface import chamfer
 from rawfield.errors import InvalidInputError
 from rawfield.radiance import RayBatchSource, Trainer, get_preset, make_field
 from rawfield.radiance.cues import DepthCues, ssi_depth_loss
 from rawfield.radiance.export import extract_mesh, vertex_colours, write_ply
 from rawfield.radiance.fields import laplace_density
-from rawfield.sim.scenes import render_truth
+from rawfield.sim.scenes import render_truth, sphere_cameras
 
 AABB = torch.tensor([[-1.2, -1.2, -1.2], [1.2, 1.2, 1.2]])
 
@@ -96,62 +97,59 @@ def test_point_cues_are_metric_and_drop_occluded_points():
 
 
 def _train(steps: int, cues: DepthCues | None, cams, imgs) -> Trainer:
-    cfg = get_preset("sdf").replace(steps=steps, batch_rays=256, coarse_samples=64, eikonal_points=512,
-                                    background=0.05, seed=0)
+    cfg = get_preset("sdf").replace(steps=steps, batch_rays=256, background=0.05, seed=0)
     tr = Trainer(cfg, RayBatchSource.from_frames(cams, list(imgs)), AABB, cues=cues)
     tr.train(progress=False)
     return tr
 
 
-def _surface_error(field, centre=(0.0, 0.0, 0.0), radius=0.5) -> float:
-    """Median |sdf| on the main sphere's surface, as a fraction of its radius."""
-    g = torch.Generator().manual_seed(1)
-    u = torch.randn(2000, 3, generator=g)
-    u = u / u.norm(dim=1, keepdim=True)
-    with torch.no_grad():
-        return float(field.sdf(torch.tensor(centre) + radius * u).abs().median()) / radius
-
-
 @pytest.fixture(scope="module")
-def spheres_views():
+def scan():
+    """The spheres scene scanned from all around (46 views at 64 px), trained with the sdf preset for
+    2000 steps without and with sparse true-depth cues at 5% of the pixels (metric, as SfM points are)."""
     scene = Spheres()
-    cams = orbit_cameras(12, 32, cfa=None)
+    cams = sphere_cameras(46, 64)
     imgs, depths = zip(*[render_truth(scene, c) for c in cams])
-    return cams, imgs, depths
-
-
-def test_sdf_trains_to_a_distance_field_and_the_depth_cue_pulls_depth_to_it(spheres_views):
-    """Same steps, same seed, with and without sparse true-depth cues (5% of the pixels, metric as SfM
-    points are): the cued run's rendered depth on the cue rays is closer to them; both stay distance
-    fields (small eikonal residual) and learn the images. The surface error itself is measured, not
-    asserted: at these budgets the cues help it only slightly or not at all (the bench's surface
-    section: Chamfer 0.08 against 0.10 at 64 px / 1000 steps, worse at 32 px / 300)."""
-    cams, imgs, depths = spheres_views
     g = torch.Generator().manual_seed(0)
     sparse = [torch.where(torch.rand(d.shape, generator=g) < 0.05, d, torch.tensor(math.inf)) for d in depths]
     cues = DepthCues.from_depth_maps(cams, sparse, stride=1, metric=True)
-    plain, cued = _train(300, None, cams, imgs), _train(300, cues, cams, imgs)
+    return scene, cues, _train(2000, None, cams, imgs), _train(2000, cues, cams, imgs)
+
+
+def test_sdf_zero_level_lies_within_one_percent_of_the_sphere(scan):
+    """The main sphere's learned zero level set against its true radius along 4000 radial directions
+    (measured: median 1.1%, see ``rawfield bench surface``), the exported mesh's Chamfer distance to the
+    analytic surface of all three spheres stated in the bench; the field stays a distance field and
+    learned the images."""
+    scene, _, plain, _ = scan
+    err = scene.level_error(plain.model.field.sdf)
+    assert err["median"] < 0.01 and err["p90"] < 0.03 and err["missing"] < 0.06, err
+    x = torch.rand(2000, 3, generator=torch.Generator().manual_seed(0)) * 2.4 - 1.2
+    assert float(plain.model.field.eikonal(x).detach()) < 0.1
+    assert plain.history[-1]["psnr"] > plain.history[0]["psnr"] + 5
+
+
+def test_sparse_depth_cues_improve_the_surface(scan):
+    """Same steps, same seed: with the cues the rendered depth on the cue rays is closer to them, and the
+    exported mesh is closer to the analytic surface (Chamfer)."""
+    scene, cues, plain, cued = scan
 
     def depth_error(tr: Trainer) -> float:
         with torch.no_grad():
             return float((tr.model.render_rays(cues.origins, cues.dirs)["depth"] - cues.depth).abs().mean())
 
     assert depth_error(cued) < depth_error(plain)
-    x = torch.rand(2000, 3, generator=g) * 2.4 - 1.2
-    for tr in (plain, cued):
-        assert float(tr.model.field.eikonal(x).detach()) < 0.1
-        assert tr.history[-1]["psnr"] > tr.history[0]["psnr"] + 0.5  # measured +1 dB (the loss also holds the
-        # eikonal term, which starts at 0 on the exact initial sphere)
-        assert _surface_error(tr.model.field) < 0.5  # the main sphere is there, roughly (measured 0.22–0.27)
+    chamfers = [chamfer(extract_mesh(tr.model.field, AABB, resolution=128)[0], scene)[2] for tr in (plain, cued)]
+    assert chamfers[1] < chamfers[0], chamfers
 
 
 def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():
-    """β = min(learned, cap); the cap falls geometrically from the field's start to ``beta_end`` over 80%
-    of the steps and the trainer sets it every step; a state dict saved before the cap existed loads
-    with no cap."""
+    """β = min(learned, cap); the cap falls geometrically from the field's start to ``beta_end`` over
+    ``beta_until`` of the steps and the trainer sets it every step; a state dict saved before the cap
+    existed loads with no cap, a config saved before ``beta_until`` with the 0.8 it was trained with."""
     from rawfield.radiance.train import beta_cap_at
 
-    cfg = get_preset("sdf").replace(steps=100, beta_end=0.005)
+    cfg = get_preset("sdf").replace(steps=100, beta_end=0.005, beta_until=0.8)
     assert beta_cap_at(0, cfg) == pytest.approx(0.05) and beta_cap_at(80, cfg) == pytest.approx(0.005)
     assert beta_cap_at(40, cfg) == pytest.approx(math.sqrt(0.05 * 0.005))
     assert beta_cap_at(100, cfg) == beta_cap_at(80, cfg)
@@ -176,3 +174,5 @@ def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():
 
     saved = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "beta_end"}  # a run saved before the cap
     assert RadianceConfig.from_saved(saved).beta_end == 0.0 and RadianceConfig.from_saved(saved).steps == 100
+    saved = {k: v for k, v in dataclasses.asdict(get_preset("sdf")).items() if k != "beta_until"}
+    assert RadianceConfig.from_saved(saved).beta_until == 0.8 and get_preset("sdf").beta_until == 0.5
