@@ -40,6 +40,89 @@ def level_fn(field):
     return lambda p: 10.0 - field.density(p)[0]
 
 
+def visual_hull(cams, alphas, aabb: torch.Tensor, resolution: int = 128) -> np.ndarray:
+    """Vertices ``(V, 3)`` of the visual hull of silhouettes (space carving, Laurentini 1994): the voxels
+    of ``aabb`` whose centre projects inside ``alpha > 0.5`` in every view it lands in (``alphas[i]``
+    ``(H, W)`` in [0, 1] for ``cams[i]``, pinhole), triangulated by marching cubes. An upper bound of the
+    shape (concavities no silhouette sees are filled): the reference lego's data allows."""
+    from skimage.measure import marching_cubes
+
+    lo, hi = aabb[0].double(), aabb[1].double()
+    axes = [lo[i] + (torch.arange(resolution, dtype=torch.float64) + 0.5) * (hi[i] - lo[i]) / resolution
+            for i in range(3)]
+    pts = torch.stack(torch.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    inside = torch.ones(len(pts), dtype=torch.bool)
+    for cam, a in zip(cams, alphas, strict=True):
+        c2w = torch.as_tensor(cam.c2w, dtype=torch.float64)
+        pc = (pts - c2w[:, 3]) @ c2w[:, :3]
+        z = pc[:, 2].clamp_min(1e-9)
+        u, v = cam.fx * pc[:, 0] / z + cam.cx, cam.fy * pc[:, 1] / z + cam.cy
+        seen = (pc[:, 2] > 0) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        iu, iv = u.clamp(0, cam.width - 1).long(), v.clamp(0, cam.height - 1).long()
+        inside &= ~seen | (a[iv, iu] > 0.5)
+    vol = inside.reshape(resolution, resolution, resolution).double().numpy()
+    spacing = tuple(float(x) for x in ((hi - lo) / resolution).numpy())
+    verts = marching_cubes(vol, 0.5, spacing=spacing)[0]
+    return verts + (lo + (hi - lo) / resolution / 2).numpy()[None]
+
+
+def mesh_chamfer(verts: np.ndarray, ref: np.ndarray) -> tuple[float, float, float]:
+    """``(accuracy, completeness, chamfer)`` between two vertex sets: mean distance of ``verts`` to the
+    nearest ``ref`` vertex, of ``ref`` to ``verts``, and their mean (world units)."""
+    from scipy.spatial import cKDTree
+
+    acc = float(cKDTree(ref).query(verts)[0].mean())
+    comp = float(cKDTree(verts).query(ref)[0].mean())
+    return acc, comp, (acc + comp) / 2
+
+
+def _lego_table(budgets: list[int], res: int) -> tuple[Table, dict] | None:
+    """The SDF field against the density field on lego (100 px, views 0–89 train, 90–99 held out, white
+    background): held-out PSNR and the Chamfer distance of each mesh to the visual hull of lego's own
+    alpha masks (all 100 views) — lego ships no ground-truth mesh or depth. None without the data."""
+    from rawfield.bench.data import LEGO, scene_views
+    from rawfield.metrics import srgb8_psnr
+    from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
+    from rawfield.radiance.export import extract_mesh
+    from rawfield.sim.sources import load_scene
+
+    if not LEGO.exists():
+        return None
+    size = 100
+    tr_c, tr_i, te_c, te_i, aabb, _, bg = scene_views(size, 90, 10)
+    black = [v.radiance for v in load_scene(LEGO, background=0.0, max_size=size, frames=100)]  # same views, order
+    alphas = [1.0 - (w - b).mean(0) for w, b in zip(tr_i + te_i, black, strict=True)]  # c = αf + (1 − α)bg
+    hull = visual_hull(tr_c + te_c, alphas, aabb)
+    half = float((aabb[1] - aabb[0]).mean()) / 2
+    base = dict(steps=budgets[-1], batch_rays=256, background=bg, seed=0)
+    runs = {"sdf": get_preset("sdf").replace(**base), "density field (fast preset)": get_preset("fast").replace(**base)}
+    rows, data = [], {}
+    for label, cfg in runs.items():
+        trainer = Trainer(cfg, RayBatchSource.from_frames(tr_c, tr_i), aabb)
+        secs, pts = 0.0, []
+        for b in budgets:
+            t0 = time.perf_counter()
+            trainer.train(until=b, progress=False)
+            secs += time.perf_counter() - t0  # training only, not the evaluation
+            psnr = float(np.mean([srgb8_psnr(render_view(trainer.model, c)["rgb"], im) for c, im in zip(te_c, te_i,
+                                                                                                      strict=True)]))
+            try:
+                acc, comp, ch = mesh_chamfer(extract_mesh(trainer.model.field, aabb, resolution=res)[0], hull)
+            except Exception:  # noqa: BLE001 - a field with no surface yet: reported as such
+                acc = comp = ch = float("nan")
+            pts.append({"steps": b, "seconds": secs, "psnr": psnr, "accuracy": acc, "completeness": comp,
+                        "chamfer": ch})
+            rows.append([label, b, f"{secs:.0f}", psnr] + [f"{100 * v / half:.2f}" for v in (acc, comp, ch)])
+        data[label] = pts
+    return Table(f"lego, {size} px, 90 views train / 10 held out (held-out 8-bit sRGB PSNR), the same batch of 256 "
+                 f"rays and equal steps; the exported mesh (marching cubes at {res}³) against the visual hull of "
+                 "lego's alpha masks (space carving at 128³, all 100 views: an upper bound of the shape, its "
+                 "concavities filled — lego ships no ground-truth mesh or depth), in % of the box half-size "
+                 f"{half:.2f}; no depth cues (lego has no SfM points)",
+                 ["configuration", "steps", "seconds", "PSNR dB", "accuracy %", "completeness %", "Chamfer %"],
+                 rows), data
+
+
 def surface_section(out: Path, quick: bool) -> Section:
     from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
     from rawfield.radiance.cues import DepthCues
@@ -65,10 +148,11 @@ def surface_section(out: Path, quick: bool) -> Section:
     rows, curves, data = [], {}, {}
     for label, (cfg, cue) in runs.items():
         tr = Trainer(cfg, RayBatchSource.from_frames(train_cams, list(imgs)), scene.aabb, cues=cue)
-        t0, pts = time.perf_counter(), []
+        secs, pts = 0.0, []
         for b in budgets:
+            t0 = time.perf_counter()
             tr.train(until=b, progress=False)
-            secs = time.perf_counter() - t0
+            secs += time.perf_counter() - t0  # training only, not the evaluation
             psnr = float(np.mean([10 * math.log10(1 / float(((render_view(tr.model, c)["rgb"].clamp(0, 1) - t) ** 2)
                                                                 .mean())) for c, t in zip(test_cams, test_imgs,
                                                                                          strict=True)]))
@@ -100,7 +184,10 @@ def surface_section(out: Path, quick: bool) -> Section:
                                 title="Chamfer distance against steps", xlabel="training steps", ylabel="Chamfer"))
     sec.notes.append("the density field's mesh and level are its σ = 10 level set; the cues are the scene's true depth "
                      "at 5% of the training pixels (as SfM points give them: metric, so a plain squared error; a "
-                     "monocular network's would take MonoSDF's scale-and-shift-invariant loss); lego is not run here "
-                     "(no ground-truth mesh or depth in the data, and hours per curve on this CPU)")
+                     "monocular network's would take MonoSDF's scale-and-shift-invariant loss)")
     sec.data = {"curves": data, "size": size, "views": n_views, "resolution": res}
+    lego = None if quick else _lego_table(budgets, res)
+    if lego is not None:
+        sec.tables.append(lego[0])
+        sec.data["lego"] = lego[1]
     return sec

@@ -128,6 +128,9 @@ class Spheres:
         s0, s1 = s[rows, k], s[rows, k + 1]
         r = (t[k] + (t[k + 1] - t[k]) * -s0 / (s1 - s0).clamp_min(1e-12))[found]
         err = (r - big_r).abs() / big_r
+        if not len(err):  # no crossing anywhere (a field with no surface yet)
+            return {"median": float("nan"), "mean": float("nan"), "p90": float("nan"), "signed": float("nan"),
+                    "missing": 1.0}
         return {"median": float(err.median()), "mean": float(err.mean()), "p90": float(err.quantile(0.9)),
                 "signed": float(((r - big_r) / big_r).mean()), "missing": float(1 - found.double().mean())}
 

@@ -176,3 +176,13 @@ def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():
     assert RadianceConfig.from_saved(saved).beta_end == 0.0 and RadianceConfig.from_saved(saved).steps == 100
     saved = {k: v for k, v in dataclasses.asdict(get_preset("sdf")).items() if k != "beta_until"}
     assert RadianceConfig.from_saved(saved).beta_until == 0.8 and get_preset("sdf").beta_until == 0.5
+
+
+def test_level_error_reads_the_radius_of_a_known_sphere():
+    """The untrained SDF is a sphere of radius 0.72 about the origin: the main sphere's (R = 0.5) level
+    error is (0.72 − 0.5)/0.5 = 0.44 in every direction, outward; a field with no crossing is all missing."""
+    scene = Spheres()
+    err = scene.level_error(make_field("sdf", scene.aabb).sdf)
+    assert err["median"] == pytest.approx(0.44, abs=1e-4) and err["p90"] == pytest.approx(0.44, abs=1e-4)
+    assert err["signed"] == pytest.approx(0.44, abs=1e-4) and err["missing"] == 0.0
+    assert scene.level_error(lambda p: torch.ones(len(p)))["missing"] == 1.0
