@@ -1,5 +1,6 @@
 """Surface section: the SDF field with and without sparse depth cues against the density field, on
-the analytic spheres scene (exact SDF): surface error, Chamfer distance of the exported mesh, and
+the analytic spheres scene scanned from all around (exact SDF: the zero level's radial error, the
+exported mesh's Chamfer distance) and on lego (meshes against the visual hull of its alpha masks), with
 held-out PSNR against training steps."""
 
 from __future__ import annotations
