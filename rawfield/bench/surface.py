@@ -34,11 +34,13 @@ def chamfer(verts: np.ndarray, scene, n_surface: int = 20000, seed: int = 0) -> 
 
 
 def level_fn(field):
-    """The callable :meth:`rawfield.sim.scenes.Spheres.level_error` reads: the field's signed distance, or
-    for a density field ``10 − σ`` (its mesh's σ = 10 level set, < 0 inside)."""
+    """The callable :meth:`rawfield.sim.scenes.Spheres.level_error` reads (CPU points in, CPU values out,
+    on any device the field lives on): the field's signed distance, or for a density field ``10 − σ`` (its
+    mesh's σ = 10 level set, < 0 inside)."""
+    dev = next(field.parameters()).device  # the points come from the CPU; the field may live on a GPU
     if hasattr(field, "sdf"):
-        return field.sdf
-    return lambda p: 10.0 - field.density(p)[0]
+        return lambda p: field.sdf(p.to(dev)).cpu()
+    return lambda p: (10.0 - field.density(p.to(dev))[0]).cpu()
 
 
 def visual_hull(cams, alphas, aabb: torch.Tensor, resolution: int = 128) -> np.ndarray:

@@ -11,7 +11,7 @@ import pytest
 import torch
 from spheres import Spheres, orbit_cameras
 
-from rawfield.bench.surface import chamfer
+from rawfield.bench.surface import chamfer, level_fn
 from rawfield.errors import InvalidInputError
 from rawfield.radiance import RayBatchSource, Trainer, get_preset, make_field
 from rawfield.radiance.cues import DepthCues, ssi_depth_loss
@@ -182,7 +182,7 @@ def test_level_error_reads_the_radius_of_a_known_sphere():
     """The untrained SDF is a sphere of radius 0.72 about the origin: the main sphere's (R = 0.5) level
     error is (0.72 − 0.5)/0.5 = 0.44 in every direction, outward; a field with no crossing is all missing."""
     scene = Spheres()
-    err = scene.level_error(make_field("sdf", scene.aabb).sdf)
+    err = scene.level_error(level_fn(make_field("sdf", scene.aabb)))  # through the bench's device-safe wrapper
     assert err["median"] == pytest.approx(0.44, abs=1e-4) and err["p90"] == pytest.approx(0.44, abs=1e-4)
     assert err["signed"] == pytest.approx(0.44, abs=1e-4) and err["missing"] == 0.0
     assert scene.level_error(lambda p: torch.ones(len(p)))["missing"] == 1.0
