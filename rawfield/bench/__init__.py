@@ -71,6 +71,8 @@ def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None
         kw = {"scene": scene} if s in ("radiance", "shutter") else {}
         if s == "shutter":
             kw.update(shutter or {}, log=log)
+        if s == "surface":
+            kw["log"] = log
         sec = table[s](out, quick, **kw)
         sec.seconds = time.perf_counter() - t
         sec.date = time.strftime("%Y-%m-%d %H:%M")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -79,7 +80,7 @@ def mesh_chamfer(verts: np.ndarray, ref: np.ndarray) -> tuple[float, float, floa
     return acc, comp, (acc + comp) / 2
 
 
-def _lego_table(budgets: list[int], res: int) -> tuple[Table, dict] | None:
+def _lego_table(budgets: list[int], res: int, log: Callable[[str], None] | None = None) -> tuple[Table, dict] | None:
     """The SDF field against the density field on lego (100 px, views 0–89 train, 90–99 held out, white
     background): held-out PSNR and the Chamfer distance of each mesh to the visual hull of lego's own
     alpha masks (all 100 views) — lego ships no ground-truth mesh or depth. None without the data."""
@@ -116,6 +117,8 @@ def _lego_table(budgets: list[int], res: int) -> tuple[Table, dict] | None:
             pts.append({"steps": b, "seconds": secs, "psnr": psnr, "accuracy": acc, "completeness": comp,
                         "chamfer": ch})
             rows.append([label, b, f"{secs:.0f}", psnr] + [f"{100 * v / half:.2f}" for v in (acc, comp, ch)])
+            if log:
+                log(f"lego, {label}, {b} steps: {secs:.0f} s, {psnr:.2f} dB, Chamfer {100 * ch / half:.2f}%")
         data[label] = pts
     return Table(f"lego, {size} px, 90 views train / 10 held out (held-out 8-bit sRGB PSNR), the same batch of 256 "
                  f"rays and equal steps; the exported mesh (marching cubes at {res}³) against the visual hull of "
@@ -126,7 +129,8 @@ def _lego_table(budgets: list[int], res: int) -> tuple[Table, dict] | None:
                  rows), data
 
 
-def surface_section(out: Path, quick: bool) -> Section:
+def surface_section(out: Path, quick: bool, log: Callable[[str], None] | None = None) -> Section:
+    """The spheres scan (and lego in full mode): one line to ``log`` per finished row."""
     from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
     from rawfield.radiance.cues import DepthCues
     from rawfield.radiance.export import extract_mesh
@@ -170,6 +174,9 @@ def surface_section(out: Path, quick: bool) -> Section:
             rows.append([label, b, f"{secs:.0f}", psnr, f"{100 * lvl['median']:.2f}", f"{100 * lvl['mean']:.2f}",
                          f"{100 * lvl['signed']:+.2f}", f"{100 * lvl['missing']:.1f}"]
                         + [f"{100 * v / 0.5:.1f}" for v in (acc, comp, ch)])
+            if log:
+                log(f"spheres, {label}, {b} steps: {secs:.0f} s, {psnr:.2f} dB, level median "
+                    f"{100 * lvl['median']:.2f}%, Chamfer {100 * ch / 0.5:.1f}%")
         curves[label], data[label] = pts, pts
     sec = Section("surface", f"Surfaces: SDF field with and without depth cues, on the analytic spheres scene "
                              f"({n_views} views at {size} px spread over a sphere of directions, 2 held out)")
@@ -186,10 +193,11 @@ def surface_section(out: Path, quick: bool) -> Section:
                                 {k: ([p["steps"] for p in c], [p["chamfer"] for p in c]) for k, c in curves.items()},
                                 title="Chamfer distance against steps", xlabel="training steps", ylabel="Chamfer"))
     sec.notes.append("the density field's mesh and level are its σ = 10 level set; the cues are the scene's true depth "
-                     "at 5% of the training pixels (as SfM points give them: metric, so a plain squared error; a "
-                     "monocular network's would take MonoSDF's scale-and-shift-invariant loss)")
+                     "at 5% of the training pixels (as SfM points give them: metric points on the surface, so "
+                     "Geo-NeuS's |sdf| at the points; a monocular network's relative depth would take MonoSDF's "
+                     "scale-and-shift-invariant loss on the rendered depth)")
     sec.data = {"curves": data, "size": size, "views": n_views, "resolution": res}
-    lego = None if quick else _lego_table(budgets, res)
+    lego = None if quick else _lego_table(budgets, res, log)
     if lego is not None:
         sec.tables.append(lego[0])
         sec.data["lego"] = lego[1]

@@ -5,9 +5,11 @@ reconstruction", eq. 8–9) supervises the rendered depth with a monocular depth
 up to scale and shift: per batch, the cue is aligned to the render by least squares,
 ``(w, q) = argmin Σ (w·c + q − d)²``, then ``L = mean((w·c + q − d)²)``. No pretrained network can
 be fetched here, so the built-in cue is the capture's own sparse structure (SfM points seen from
-the training cameras, :meth:`DepthCues.from_points`), which is metric and so supervised by a plain
-squared error; :meth:`DepthCues.from_depth_maps` takes a user's monocular depth maps, which get the
-invariant loss.
+the training cameras, :meth:`DepthCues.from_points`), which is metric: on an SDF field its points
+supervise the distance itself, ``|sdf(o + d·depth)|`` (Geo-NeuS, Fu et al. 2022, "Geometry-consistent
+neural implicit surfaces learning": unbiased at any β, where a soft surface's rendered depth is not), on
+other fields the rendered depth by a plain squared error; :meth:`DepthCues.from_depth_maps` takes a
+user's monocular depth maps, which get the invariant loss.
 
 A cue set is just rays and depths — origins and unit directions ``(C, 3)``, depth ``(C,)`` (distance
 along the ray, world units), weight ``(C,)`` — handed to :class:`~rawfield.radiance.train.Trainer`

@@ -7,9 +7,10 @@ al. 2022) that skips empty space after a short warm-up, the box shrunk to the oc
 step 300 (TensoRF), colour evaluated only where density is, and small batches while the field is
 still fog; ``sdf`` — the ``sdf`` field (a signed distance field with VolSDF density, for surfaces
 and mesh export) with 48 stratified + 32 importance samples (the surface's density is a step ~β wide:
-the importance pass puts samples a few β apart there), β annealed to 0.0003, the eikonal regulariser, no
-occupancy skipping or box shrinking, and a lower learning rate (3e-3: at 1e-2 the surface drifts outward
-over 1000 steps, measured);
+the importance pass puts samples a few β apart there), β held soft for 40% of the steps then annealed to
+0.0003 by 80%, the eikonal regulariser at MonoSDF's 0.1, the MLPs at the grids' learning rate, no
+occupancy skipping or box shrinking (lego, 100 px, 2000 steps: 14.6 dB and a blob with the earlier β falling
+from step 0, the MLPs at 0.1× and eikonal 1.0; 20.1 dB and Chamfer 2.5% to the visual hull with these);
 ``unbounded`` — ``fast`` for real captures whose walls and floor run past the scene box: scene
 contraction (mip-NeRF 360, :func:`contract`) and a learning rate ending at 3e-3 (on beer, 160 px,
 1000 steps, held-out sRGB PSNR: fast 21.0 dB; fast with lr ending at 3e-3 21.2; contraction with
@@ -94,15 +95,16 @@ class RadianceConfig:
     seed: int = 0
     checkpoint_every: int = 500
     background: float = 0.0
-    eikonal_weight: float = 1.0
+    eikonal_weight: float = 0.1
     """SDF fields: weight of the eikonal regulariser ``(‖∇sdf‖ − 1)²`` on ``eikonal_points`` points
-    per step, half uniform in the box, half along the batch's rays (Gropp et al. 2020). MonoSDF uses
-    0.1 over 200k steps; at our budgets of hundreds to thousands of steps 0.1 leaves a fog shell
-    of near-constant small distance outside the surface (measured on the spheres scene), 1.0 does not."""
+    per step, half uniform in the box, half along the batch's rays (Gropp et al. 2020); MonoSDF's 0.1.
+    At 1.0 the field is too stiff to carve a shape from its start sphere (lego: a blob after 2000 steps);
+    with the soft-β phase (``beta_from``) 0.1 leaves no fog shell (spheres scan: eikonal residual < 0.1)."""
     eikonal_points: int = 1024
     beta_end: float = 0.0003
     """SDF fields: the Laplace scale β (world units) is capped by a schedule falling geometrically from the
-    field's start (0.05) to ``beta_end`` over the first ``beta_until`` of the steps (0: no cap, β learned alone); the
+    field's start (0.05) to ``beta_end`` between ``beta_from`` and ``beta_until`` of the steps (0: no cap, β learned
+    alone); the
     cap only falls (a run resumed for more steps keeps its sharpness). β is the smaller of the learned
     value and the cap — and since the learned value does not fall, β follows the cap.
     Learned alone, β does not fall: on the spheres scene under RawNeRF's relative loss it settled at
@@ -112,14 +114,23 @@ class RadianceConfig:
     before the level, and grazing rays gather the Laplace tail: silhouettes widen by ~β): on the spheres scene
     (46 views at 64 px) the main sphere's zero level was 4.0% of the radius inside with ``beta_end`` 0.005
     (3000 steps, β falling over 80% of them), 0.9% with 0.001 and +0.3% (median error 0.8%) with 0.0003 (2000
-    steps, ``beta_until`` 0.5). A β this small needs the importance samples of the ``sdf`` preset (at 0.001 a
+    steps, ``beta_until`` 0.5; with the soft phase first, ``beta_from`` 0.4 and ``beta_until`` 0.8: median
+    0.86%, signed −0.85%). A β this small needs the importance samples of the ``sdf`` preset (at 0.001 a
     96-sample uniform sampler's spacing is 35β)."""
-    beta_until: float = 0.5
-    """SDF fields: the fraction of ``steps`` over which the β cap falls to ``beta_end`` (the rest trains at
+    beta_from: float = 0.4
+    """SDF fields: the fraction of ``steps`` during which the β cap stays at the field's start (the shape
+    forms at a soft β first, where every sample along a ray gets a gradient), before it falls to ``beta_end`` at
+    ``beta_until`` (runs saved before this setting used 0)."""
+    beta_until: float = 0.8
+    """SDF fields: the fraction of ``steps`` by which the β cap has fallen to ``beta_end`` (the rest trains at
     ``beta_end``: the zero level needs those steps to settle; runs saved before this setting used 0.8)."""
     depth_weight: float = 0.1
-    """Weight of the depth-cue loss (MonoSDF's scale-and-shift-invariant depth term) when the trainer
-    is given cues (:class:`rawfield.radiance.cues.DepthCues`)."""
+    """Weight of the depth-cue loss when the trainer is given cues (:class:`rawfield.radiance.cues.DepthCues`):
+    relative cues (a monocular network's) through MonoSDF's scale-and-shift-invariant depth term; metric cues
+    (SfM points) on an SDF field as Geo-NeuS's ``|sdf|`` at the cue points (Fu et al. 2022) — the points lie
+    on the surface, while a soft surface's rendered depth lies ~β before its zero level (the depth term
+    made the spheres mesh worse than no cues once β starts soft: Chamfer 1.69 against 1.35%r; the point
+    term 1.21%r, level median 0.36%)."""
     depth_batch: int = 256
     """Cue rays per step."""
     contract: bool = False
@@ -154,13 +165,13 @@ class RadianceConfig:
         return dataclasses.replace(self, **kw)
 
 
-SAVED_BEFORE = {"beta_end": 0.0, "beta_until": 0.8, "contract": False}
+SAVED_BEFORE = {"beta_end": 0.0, "beta_from": 0.0, "beta_until": 0.8, "contract": False}
 """Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
 PRESETS = {
     "fast": RadianceConfig(),
     "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=48, fine_samples=32,
-                          target_samples=0, lr=3e-3, lr_final=1.5e-4),
+                          target_samples=0, mlp_lr_scale=1.0),
     "unbounded": RadianceConfig(contract=True, lr_final=3e-3),
     "paper": RadianceConfig(field="mlp", coarse_samples=64, fine_samples=128, separate_coarse=True, occupancy=False,
                             lr=5e-4, lr_final=5e-5, warmup=100, batch_rays=1024, target_samples=0),
@@ -303,11 +314,7 @@ class RadianceModel(nn.Module):
         over contracted lengths (the arc length of the contracted ray) and ``depth`` stays in world units."""
         if not self.cfg.contract:
             return volume_render(sigma, rgb, t, self.cfg.background)
-        out = volume_render(sigma, rgb, self._optical_t(t, origins, dirs), self.cfg.background)
-        w, acc = out["weights"], out["acc"]
-        mid = 0.5 * (t[..., 1:] + t[..., :-1])
-        out["depth"] = ((w * mid).sum(-1) + (1.0 - acc).clamp_min(0) * t[..., -1]).clamp(t[..., 0], t[..., -1])
-        return out
+        return volume_render(sigma, rgb, self._optical_t(t, origins, dirs), self.cfg.background, depth_t=t)
 
     @torch.no_grad()
     def shrink(self, margin: int = 1, opt_state: dict | None = None) -> None:

@@ -83,9 +83,10 @@ def lr_at(step: int, cfg: RadianceConfig) -> float:
 
 
 def beta_cap_at(step: int, cfg: RadianceConfig, start: float = 0.05) -> float:
-    """The SDF field's β cap at ``step``: geometric from ``start`` (the field's initial β) to
-    ``cfg.beta_end`` over the first ``cfg.beta_until`` of ``cfg.steps``, then constant."""
-    t = min(step / max(cfg.beta_until * cfg.steps, 1.0), 1.0)
+    """The SDF field's β cap at ``step``: ``start`` (the field's initial β) until ``cfg.beta_from`` of
+    ``cfg.steps``, then geometric to ``cfg.beta_end`` at ``cfg.beta_until`` of them, then constant."""
+    t0, t1 = cfg.beta_from * cfg.steps, cfg.beta_until * cfg.steps
+    t = min(max(step - t0, 0.0) / max(t1 - t0, 1.0), 1.0)
     return start * (cfg.beta_end / start) ** t
 
 
@@ -230,9 +231,17 @@ class Trainer:
                 pts.append(o[j] + d[j] * t[:, None])
             total = total + cfg.eikonal_weight * model.field.eikonal(torch.cat(pts))
         if self.cues is not None and cfg.depth_weight > 0:
-            ci = torch.randint(0, len(self.cues), (cfg.depth_batch,), generator=self.gen, device=self.device)
-            out = model.render_rays(self.cues.origins[ci], self.cues.dirs[ci], randomized=True, generator=self.gen)
-            total = total + cfg.depth_weight * self.cues.loss(out["depth"].float(), ci)
+            c = self.cues
+            ci = torch.randint(0, len(c), (cfg.depth_batch,), generator=self.gen, device=self.device)
+            if c.metric and hasattr(model.field, "sdf"):
+                # metric cues are points on the surface: |sdf| there (Geo-NeuS, Fu et al. 2022), unbiased at any
+                # β — the rendered depth of a soft surface lies ~β before its zero level
+                p = c.origins[ci] + c.dirs[ci] * c.depth[ci, None]
+                w = c.weight[ci]
+                total = total + cfg.depth_weight * (w * model.field.sdf(p).abs()).sum() / w.sum().clamp_min(1e-12)
+            else:
+                out = model.render_rays(c.origins[ci], c.dirs[ci], randomized=True, generator=self.gen)
+                total = total + cfg.depth_weight * c.loss(out["depth"].float(), ci)
         return total
 
     def _all_reduce_grads(self, samples: int) -> int:

@@ -27,7 +27,8 @@ def compute_weights(sigma: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor,
 
 
 def volume_render(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor,
-                  background: torch.Tensor | float | None = None) -> dict[str, torch.Tensor]:
+                  background: torch.Tensor | float | None = None,
+                  depth_t: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """Composite samples along rays.
 
     Args:
@@ -35,6 +36,8 @@ def volume_render(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor,
         rgb: ``(..., N, 3)`` linear colours (HDR, unbounded).
         t: ``(..., N+1)`` interval endpoints, non-decreasing.
         background: colour added with weight ``1 − acc`` (None: black).
+        depth_t: ``(..., N+1)`` the same endpoints in the units ``depth`` is reported in (default ``t``;
+            e.g. world distances where ``t`` measures optical length along a contracted ray).
     Returns:
         dict with ``rgb (..., 3)``, ``depth (...)``, ``acc (...)``, ``weights (..., N)``, ``trans (..., N)``.
     """
@@ -43,6 +46,7 @@ def volume_render(sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor,
     colour = (w[..., None] * rgb).sum(-2)
     if background is not None:
         colour = colour + (1.0 - acc[..., None]) * torch.as_tensor(background, dtype=colour.dtype, device=colour.device)
-    mid = 0.5 * (t[..., 1:] + t[..., :-1])
-    depth = ((w * mid).sum(-1) + (1.0 - acc).clamp_min(0) * t[..., -1]).clamp(t[..., 0], t[..., -1])
+    d = t if depth_t is None else depth_t
+    mid = 0.5 * (d[..., 1:] + d[..., :-1])
+    depth = ((w * mid).sum(-1) + (1.0 - acc).clamp_min(0) * d[..., -1]).clamp(d[..., 0], d[..., -1])
     return {"rgb": colour, "depth": depth, "acc": acc, "weights": w, "trans": trans}

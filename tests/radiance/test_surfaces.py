@@ -78,6 +78,21 @@ def test_ssi_depth_loss_ignores_scale_and_shift_of_the_cue():
     assert float(ssi_depth_loss(pred, torch.rand(100, generator=g))) > 1e-3
 
 
+def test_metric_cues_on_an_sdf_field_pull_its_distance_at_the_cue_points_to_zero():
+    """Geo-NeuS's term: the cue term of an SDF field given metric cues is ``depth_weight · mean |sdf|`` at
+    the cue points — 0 for points on the untrained field's 0.72 sphere, 0.22 for points at radius 0.5."""
+    cams = orbit_cameras(4, 16, cfa=None)
+    rays = RayBatchSource.from_frames(cams, [render_truth(Spheres(), c)[0] for c in cams])
+    cfg = get_preset("sdf").replace(eikonal_weight=0.0, depth_batch=64)
+    dirs = torch.nn.functional.normalize(torch.randn(32, 3, generator=torch.Generator().manual_seed(1)), dim=-1)
+    origins = -3.0 * dirs
+    for radius, expected in ((0.72, 0.0), (0.5, 0.22)):
+        cues = DepthCues(origins, dirs, torch.full((32,), 3.0 - radius), torch.ones(32), metric=True)
+        torch.manual_seed(0)
+        tr = Trainer(cfg, rays, AABB, cues=cues)
+        assert float(tr._geometry_terms().detach()) == pytest.approx(cfg.depth_weight * expected, abs=1e-5)
+
+
 def test_point_cues_are_metric_and_drop_occluded_points():
     """Points on the spheres seen from orbit cameras: each kept cue's depth equals its point's
     distance; a point behind the main sphere (its far side) is hidden from a camera in front."""
@@ -118,7 +133,7 @@ def scan():
 
 def test_sdf_zero_level_lies_within_one_percent_of_the_sphere(scan):
     """The main sphere's learned zero level set against its true radius along 4000 radial directions
-    (measured: median 1.1%, see ``rawfield bench surface``), the exported mesh's Chamfer distance to the
+    (bench: median 0.86%, see ``rawfield bench surface``), the exported mesh's Chamfer distance to the
     analytic surface of all three spheres stated in the bench; the field stays a distance field and
     learned the images."""
     scene, _, plain, _ = scan
@@ -145,14 +160,17 @@ def test_sparse_depth_cues_improve_the_surface(scan):
 
 def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():
     """β = min(learned, cap); the cap falls geometrically from the field's start to ``beta_end`` over
-    ``beta_until`` of the steps and the trainer sets it every step; a state dict saved before the cap
-    existed loads with no cap, a config saved before ``beta_until`` with the 0.8 it was trained with."""
+    ``beta_from``..``beta_until`` of the steps and the trainer sets it every step; a state dict saved before the
+    cap existed loads with no cap, a config saved before ``beta_from`` with the 0 it was trained with."""
     from rawfield.radiance.train import beta_cap_at
 
-    cfg = get_preset("sdf").replace(steps=100, beta_end=0.005, beta_until=0.8)
+    cfg = get_preset("sdf").replace(steps=100, beta_end=0.005, beta_from=0.0, beta_until=0.8)
     assert beta_cap_at(0, cfg) == pytest.approx(0.05) and beta_cap_at(80, cfg) == pytest.approx(0.005)
     assert beta_cap_at(40, cfg) == pytest.approx(math.sqrt(0.05 * 0.005))
     assert beta_cap_at(100, cfg) == beta_cap_at(80, cfg)
+    held = cfg.replace(beta_from=0.4)  # held at the start, then the same geometric fall over 40..80
+    assert beta_cap_at(40, held) == pytest.approx(0.05) and beta_cap_at(80, held) == pytest.approx(0.005)
+    assert beta_cap_at(60, held) == pytest.approx(math.sqrt(0.05 * 0.005))
     field = make_field("sdf", Spheres().aabb)
     assert float(field.beta.detach()) == pytest.approx(0.05 + 1e-4)  # no cap until a trainer sets one
     field.beta_cap.fill_(0.01)
@@ -174,8 +192,10 @@ def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():
 
     saved = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "beta_end"}  # a run saved before the cap
     assert RadianceConfig.from_saved(saved).beta_end == 0.0 and RadianceConfig.from_saved(saved).steps == 100
-    saved = {k: v for k, v in dataclasses.asdict(get_preset("sdf")).items() if k != "beta_until"}
-    assert RadianceConfig.from_saved(saved).beta_until == 0.8 and get_preset("sdf").beta_until == 0.5
+    saved = {k: v for k, v in dataclasses.asdict(get_preset("sdf")).items() if k not in ("beta_until", "beta_from")}
+    saved["beta_until"] = 0.5  # a run saved between the two settings
+    assert RadianceConfig.from_saved(saved).beta_from == 0.0 and get_preset("sdf").beta_from == 0.4
+    assert RadianceConfig.from_saved(saved).beta_until == 0.5
 
 
 def test_level_error_reads_the_radius_of_a_known_sphere():

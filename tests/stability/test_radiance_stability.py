@@ -22,7 +22,7 @@ def test_volume_render_extreme_densities(sigma_value):
     assert all(bool(torch.isfinite(v).all()) for v in out.values())
     (out["rgb"].sum() + out["depth"].sum()).backward()
     assert bool(torch.isfinite(sigma.grad).all()) and bool(torch.isfinite(rgb.grad).all())
-    assert float(out["acc"].max()) <= 1.0 + 1e-6
+    assert float(out["acc"].detach().max()) <= 1.0 + 1e-6
 
 
 def test_zero_length_and_degenerate_intervals():
