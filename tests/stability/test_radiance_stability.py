@@ -112,7 +112,7 @@ def test_sdf_density_finite_for_tiny_beta_and_huge_distances(beta):
     s = torch.tensor([-1e6, -10.0, -1e-9, 0.0, 1e-9, 10.0, 1e6], dtype=torch.float64, requires_grad=True)
     b = torch.tensor(beta, dtype=torch.float64, requires_grad=True)
     sigma = laplace_density(s, b)
-    assert bool(torch.isfinite(sigma).all()) and float(sigma.max()) <= 1 / beta * (1 + 1e-12)
+    assert bool(torch.isfinite(sigma).all()) and float(sigma.detach().max()) <= 1 / beta * (1 + 1e-12)
     sigma.sum().backward()
     assert bool(torch.isfinite(s.grad).all()) and bool(torch.isfinite(b.grad))
 
