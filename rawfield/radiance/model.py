@@ -104,8 +104,7 @@ class RadianceConfig:
     beta_end: float = 0.0003
     """SDF fields: the Laplace scale β (world units) is capped by a schedule falling geometrically from the
     field's start (0.05) to ``beta_end`` between ``beta_from`` and ``beta_until`` of the steps (0: no cap, β learned
-    alone); the
-    cap only falls (a run resumed for more steps keeps its sharpness). β is the smaller of the learned
+    alone); the cap only falls (a run resumed for more steps keeps its sharpness). β is the smaller of the learned
     value and the cap — and since the learned value does not fall, β follows the cap.
     Learned alone, β does not fall: on the spheres scene under RawNeRF's relative loss it settled at
     0.05–0.06 (learned even 10× faster), and the zero level sat ~β inside the true surface (radius 0.41–0.45
@@ -129,8 +128,8 @@ class RadianceConfig:
     relative cues (a monocular network's) through MonoSDF's scale-and-shift-invariant depth term; metric cues
     (SfM points) on an SDF field as Geo-NeuS's ``|sdf|`` at the cue points (Fu et al. 2022) — the points lie
     on the surface, while a soft surface's rendered depth lies ~β before its zero level (the depth term
-    made the spheres mesh worse than no cues once β starts soft: Chamfer 1.69 against 1.35%r; the point
-    term 1.21%r, level median 0.36%)."""
+    made the spheres mesh worse than no cues once β starts soft: Chamfer 1.69 against 1.35%r on the
+    test's 46-view scan; the point term 1.21%r there, but no gain on the bench's scan — see the README)."""
     depth_batch: int = 256
     """Cue rays per step."""
     contract: bool = False
