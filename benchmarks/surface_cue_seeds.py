@@ -11,40 +11,31 @@ cues act on — the learned distance at the cue points (true surface points) and
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from pathlib import Path
 
 import torch
 from _common import ROOT, write_results
 
-from rawfield.bench.surface import chamfer, level_fn
+from rawfield.bench.surface import chamfer, level_fn, spheres_scan
 from rawfield.radiance import RayBatchSource, Trainer, get_preset
-from rawfield.radiance.cues import DepthCues
 from rawfield.radiance.export import extract_mesh
-from rawfield.sim.scenes import Spheres, render_truth, sphere_cameras
 
 
 def run(seed: int, steps: int, views: int, weight: float | None, fraction: float) -> dict:
     """One training (``weight`` None: no cues) and its surface figures."""
-    scene = Spheres()
-    cams = sphere_cameras(views + 2, 64)
-    train = [c for i, c in enumerate(cams) if i not in (3, 10)]  # the bench's two held-out views left out
-    imgs, depths = zip(*[render_truth(scene, c) for c in train], strict=True)
-    g = torch.Generator().manual_seed(seed)
-    sparse = [torch.where(torch.rand(d.shape, generator=g) < fraction, d, torch.tensor(math.inf)) for d in depths]
-    all_cues = DepthCues.from_depth_maps(train, sparse, stride=1, metric=True)
+    scene, train, imgs, _, _, all_cues = spheres_scan(views, 64, seed, fraction)
     cfg = get_preset("sdf").replace(steps=steps, batch_rays=256, background=0.05, seed=seed)
     if weight is not None:
         cfg = cfg.replace(depth_weight=weight)
-    tr = Trainer(cfg, RayBatchSource.from_frames(train, list(imgs)), scene.aabb,
+    tr = Trainer(cfg, RayBatchSource.from_frames(train, imgs), scene.aabb,
                  cues=all_cues if weight is not None else None)
     t0 = time.perf_counter()
     tr.train(progress=False)
     secs = time.perf_counter() - t0
     lvl = scene.level_error(level_fn(tr.model.field))
     acc, comp, ch = chamfer(extract_mesh(tr.model.field, scene.aabb, resolution=192)[0], scene)
-    pts = (all_cues.origins + all_cues.dirs * all_cues.depth[:, None]).requires_grad_()
+    pts = (all_cues.origins + all_cues.dirs * all_cues.depth[:, None]).to(tr.device).requires_grad_()
     s = tr.model.field.sdf(pts)
     (grad,) = torch.autograd.grad(s.sum(), pts)
     return {"seed": seed, "steps": steps, "views": views, "cues": weight, "seconds": secs,

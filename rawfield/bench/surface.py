@@ -129,24 +129,33 @@ def _lego_table(budgets: list[int], res: int, log: Callable[[str], None] | None 
                  rows), data
 
 
-def surface_section(out: Path, quick: bool, log: Callable[[str], None] | None = None) -> Section:
-    """The spheres scan (and lego in full mode): one line to ``log`` per finished row."""
-    from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
+def spheres_scan(n_views: int, size: int, seed: int = 0, fraction: float = 0.05):
+    """The bench's spheres scan: ``n_views + 2`` cameras over a sphere of directions (views 3 and 10 held
+    out) at ``size`` px; returns ``(scene, train_cams, train_imgs, test_cams, test_imgs, cues)`` — the cues
+    the scene's true depth at a random ``fraction`` of the training pixels (drawn with ``seed``; metric)."""
     from rawfield.radiance.cues import DepthCues
-    from rawfield.radiance.export import extract_mesh
     from rawfield.sim.scenes import Spheres, render_truth, sphere_cameras
 
     scene = Spheres()
-    size, n_views = (32, 14) if quick else (64, 46)
-    budgets = [100] if quick else [500, 1000, 2000]
     cams = sphere_cameras(n_views + 2, size)
     test_cams = [cams[i] for i in (3, 10)]
     train_cams = [c for i, c in enumerate(cams) if i not in (3, 10)]
-    imgs, depths = zip(*[render_truth(scene, c) for c in train_cams])
+    imgs, depths = zip(*[render_truth(scene, c) for c in train_cams], strict=True)
     test_imgs = [render_truth(scene, c)[0] for c in test_cams]
-    g = torch.Generator().manual_seed(0)
-    sparse = [torch.where(torch.rand(d.shape, generator=g) < 0.05, d, torch.tensor(math.inf)) for d in depths]
+    g = torch.Generator().manual_seed(seed)
+    sparse = [torch.where(torch.rand(d.shape, generator=g) < fraction, d, torch.tensor(math.inf)) for d in depths]
     cues = DepthCues.from_depth_maps(train_cams, sparse, stride=1, metric=True)
+    return scene, train_cams, list(imgs), test_cams, test_imgs, cues
+
+
+def surface_section(out: Path, quick: bool, log: Callable[[str], None] | None = None) -> Section:
+    """The spheres scan (and lego in full mode): one line to ``log`` per finished row."""
+    from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
+    from rawfield.radiance.export import extract_mesh
+
+    size, n_views = (32, 14) if quick else (64, 46)
+    budgets = [100] if quick else [500, 1000, 2000]
+    scene, train_cams, imgs, test_cams, test_imgs, cues = spheres_scan(n_views, size)
     base = dict(steps=budgets[-1], batch_rays=256, background=0.05, seed=0)
     runs = {"sdf (photometric + eikonal)": (get_preset("sdf").replace(**base), None),
             "sdf + sparse depth cues (5% of pixels)": (get_preset("sdf").replace(**base), cues),

@@ -129,7 +129,8 @@ class RadianceConfig:
     (SfM points) on an SDF field as Geo-NeuS's ``|sdf|`` at the cue points (Fu et al. 2022) — the points lie
     on the surface, while a soft surface's rendered depth lies ~β before its zero level (the depth term
     made the spheres mesh worse than no cues once β starts soft: Chamfer 1.69 against 1.35%r on the
-    test's 46-view scan; the point term 1.21%r there, but no gain on the bench's scan — see the README)."""
+    test's 46-view scan; the point term 1.21%r there, but on the bench's scan worse than no cues after 2000
+    steps for each of three seeds, while better after 1000 — see the README)."""
     depth_batch: int = 256
     """Cue rays per step."""
     contract: bool = False
