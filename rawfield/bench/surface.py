@@ -157,8 +157,9 @@ def surface_section(out: Path, quick: bool, log: Callable[[str], None] | None = 
     budgets = [100] if quick else [500, 1000, 2000]
     scene, train_cams, imgs, test_cams, test_imgs, cues = spheres_scan(n_views, size)
     base = dict(steps=budgets[-1], batch_rays=256, background=0.05, seed=0)
-    runs = {"sdf (photometric + eikonal)": (get_preset("sdf").replace(**base), None),
-            "sdf + sparse depth cues (5% of pixels)": (get_preset("sdf").replace(**base), cues),
+    runs = {"sdf (photometric + eikonal; VolSDF)": (get_preset("sdf").replace(**base), None),
+            "sdf, NeuS rendering, no cues": (get_preset("sdf").replace(**base, sdf_render="neus"), None),
+            "sdf + sparse depth cues (5% of pixels; NeuS)": (get_preset("sdf").replace(**base), cues),
             "density field (fast preset)": (get_preset("fast").replace(**base, occupancy=False), None)}
     res = 128 if quick else 192
     rows, curves, data = [], {}, {}
@@ -203,8 +204,10 @@ def surface_section(out: Path, quick: bool, log: Callable[[str], None] | None = 
                                 title="Chamfer distance against steps", xlabel="training steps", ylabel="Chamfer"))
     sec.notes.append("the density field's mesh and level are its σ = 10 level set; the cues are the scene's true depth "
                      "at 5% of the training pixels (as SfM points give them: metric points on the surface, so "
-                     "Geo-NeuS's |sdf| at the points; a monocular network's relative depth would take MonoSDF's "
-                     "scale-and-shift-invariant loss on the rendered depth)")
+                     "Geo-NeuS's |sdf| at the points, weight point_weight 1.0; a monocular network's relative depth "
+                     "would take MonoSDF's scale-and-shift-invariant loss on the rendered depth); the sdf preset "
+                     "renders with NeuS's unbiased opacity when given metric cues and with VolSDF's density "
+                     "otherwise (sdf_render auto); the NeuS row without cues is the ablation of the cues alone")
     sec.data = {"curves": data, "size": size, "views": n_views, "resolution": res}
     lego = None if quick else _lego_table(budgets, res, log)
     if lego is not None:

@@ -13,7 +13,8 @@ user's monocular depth maps, which get the invariant loss.
 
 A cue set is just rays and depths — origins and unit directions ``(C, 3)``, depth ``(C,)`` (distance
 along the ray, world units), weight ``(C,)`` — handed to :class:`~rawfield.radiance.train.Trainer`
-as ``cues=``; its ``depth_weight`` and ``depth_batch`` settings weigh and size the term.
+as ``cues=``; its ``point_weight`` (metric cues on an SDF field, which the trainer then renders with NeuS's
+unbiased opacity), ``depth_weight`` (rendered-depth terms) and ``depth_batch`` settings weigh and size the term.
 """
 
 from __future__ import annotations

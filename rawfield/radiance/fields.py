@@ -192,6 +192,18 @@ class HashField(_GridField):
         return self._colour(h, dirs)
 
 
+def neus_optical_depth(sdf: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+    """NeuS's discrete opacity (Wang et al. 2021, eq. 13) as optical depth per interval: for the signed
+    distances ``sdf (..., N+1)`` at the interval endpoints, ``α_i = max(1 − Φ(f_{i+1})/Φ(f_i), 0)`` with
+    ``Φ(f) = sigmoid(f/β)``, returned as ``τ_i = −log(1 − α_i) = max(softplus(−f_{i+1}/β) − softplus(−f_i/β), 0)``
+    ``(..., N)`` (≥ 0, finite for any |sdf| and β > 0). Unbiased to first order: a ray through a plane has
+    its weight peak at the zero level, and one passing at distance d outside the surface gathers opacity
+    ``≈ 1 − Φ(d)/Φ(∞)`` whatever the curvature — the silhouette's half opacity lies on the zero level, where
+    VolSDF's density (:func:`laplace_density`) widens it by a few β."""
+    sp = F.softplus(-sdf / beta)
+    return (sp[..., 1:] - sp[..., :-1]).clamp_min(0.0)
+
+
 def laplace_density(sdf: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
     """VolSDF density (Yariv et al. 2021, eq. 2–3): ``σ = (1/β) Ψ_β(−sdf)`` with Ψ_β the CDF of a
     zero-mean Laplace of scale β — ``½ exp(−sdf/β)`` outside (sdf > 0), ``1 − ½ exp(sdf/β)`` inside.
@@ -268,6 +280,16 @@ class SDFField(_GridField):
     def density(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         sdf, h = self._geometry(pts)
         return laplace_density(sdf, self.beta), h
+
+    def interval_density(self, pts: torch.Tensor, delta: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """NeuS rendering (:func:`neus_optical_depth`): ``pts (R, N+1, 3)`` interval endpoints along each ray,
+        ``delta (R, N)`` the interval lengths → densities ``(R, N)`` (optical depth / length, so that
+        :func:`rawfield.radiance.volrend.volume_render` composites NeuS's α) and the interval features
+        ``(R, N, F)`` (the endpoints' mean)."""
+        sdf, h = self._geometry(pts.reshape(-1, 3))
+        sdf, h = sdf.reshape(pts.shape[:-1]), h.reshape(*pts.shape[:-1], -1)
+        tau = neus_optical_depth(sdf, self.beta)
+        return tau / delta.clamp_min(1e-12), 0.5 * (h[..., 1:, :] + h[..., :-1, :])
 
     def appearance(self, pts: torch.Tensor, dirs: torch.Tensor, h: torch.Tensor | None) -> torch.Tensor:
         return self._colour(h, dirs)

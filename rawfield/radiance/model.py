@@ -5,9 +5,10 @@ Presets (:data:`PRESETS`): ``paper`` — the paper's MLP with 64 coarse + 128 fi
 Chen et al. 2022) with one pass of 64 stratified samples, an occupancy grid (instant-ngp, Müller et
 al. 2022) that skips empty space after a short warm-up, the box shrunk to the occupied cells at
 step 300 (TensoRF), colour evaluated only where density is, and small batches while the field is
-still fog; ``sdf`` — the ``sdf`` field (a signed distance field with VolSDF density, for surfaces
-and mesh export) with 48 stratified + 32 importance samples (the surface's density is a step ~β wide:
-the importance pass puts samples a few β apart there), β held soft for 40% of the steps then annealed to
+still fog; ``sdf`` — the ``sdf`` field (a signed distance field, for surfaces and mesh export; VolSDF's
+density, or NeuS's unbiased opacity when trained with metric depth cues: :attr:`RadianceConfig.sdf_render`)
+with 48 stratified + 32 importance samples (the surface's density is a step ~β wide: the importance pass
+puts samples a few β apart there), β held soft for 40% of the steps then annealed to
 0.0003 by 80%, the eikonal regulariser at MonoSDF's 0.1, the MLPs at the grids' learning rate, no
 occupancy skipping or box shrinking (lego, 100 px, 2000 steps: 14.6 dB and a blob with the earlier β falling
 from step 0, the MLPs at 0.1× and eikonal 1.0; 20.1 dB and Chamfer 2.5% to the visual hull with these);
@@ -123,14 +124,26 @@ class RadianceConfig:
     beta_until: float = 0.8
     """SDF fields: the fraction of ``steps`` by which the β cap has fallen to ``beta_end`` (the rest trains at
     ``beta_end``: the zero level needs those steps to settle; runs saved before this setting used 0.8)."""
+    coarse_loss: bool = True
+    """Add the photometric loss of the coarse (stratified) pass to the fine one's (NeRF's two-pass loss)."""
+    sdf_render: str = "auto"
+    """SDF fields: how the distance becomes opacity — ``volsdf`` (Laplace density at the interval midpoints,
+    Yariv et al. 2021), ``neus`` (NeuS's unbiased α from the distances at the interval endpoints, Wang et al.
+    2021: the silhouettes do not widen with β; one more field query per ray), or ``auto``: ``neus`` when the
+    trainer is given metric cues, ``volsdf`` otherwise (:func:`resolve_sdf_render`; a saved run records the
+    choice). Spheres scan, 2000 steps, three seeds (level median % / Chamfer %r): plain VolSDF 0.86 / 1.32,
+    0.42 / 1.11, 0.40 / 1.17, plain NeuS 1.03 / 1.64, 0.77 / 1.51, 0.84 / 1.90; with cues, VolSDF's biased
+    silhouettes fight the cue points (worse than plain for every seed) while NeuS agrees with them (README)."""
     depth_weight: float = 0.1
-    """Weight of the depth-cue loss when the trainer is given cues (:class:`rawfield.radiance.cues.DepthCues`):
-    relative cues (a monocular network's) through MonoSDF's scale-and-shift-invariant depth term; metric cues
-    (SfM points) on an SDF field as Geo-NeuS's ``|sdf|`` at the cue points (Fu et al. 2022) — the points lie
-    on the surface, while a soft surface's rendered depth lies ~β before its zero level (the depth term
-    made the spheres mesh worse than no cues once β starts soft: Chamfer 1.69 against 1.35%r on the
-    test's 46-view scan; the point term 1.21%r there, but on the bench's scan worse than no cues after 2000
-    steps for each of three seeds, while better after 1000 — see the README)."""
+    """Weight of the rendered-depth cue loss when the trainer is given cues (:class:`rawfield.radiance.cues.DepthCues`):
+    relative cues (a monocular network's) through MonoSDF's scale-and-shift-invariant depth term (MonoSDF's 0.1),
+    metric cues on a density field through the same term. Metric cues on an SDF field use ``point_weight``
+    instead: the points lie on the surface, while a soft surface's rendered depth lies ~β before its zero level
+    (the depth term made the spheres mesh worse than no cues once β starts soft: Chamfer 1.69 against 1.35%r)."""
+    point_weight: float = 1.0
+    """Weight of the metric-cue term on an SDF field, Geo-NeuS's mean ``|sdf|`` at the cue points (SfM points
+    or true depth): spheres scan, NeuS rendering, 2000 steps, seed 0: level median 0.60% at 0.1 against 0.29%
+    at 1.0 (plain 1.03%)."""
     depth_batch: int = 256
     """Cue rays per step."""
     contract: bool = False
@@ -165,7 +178,8 @@ class RadianceConfig:
         return dataclasses.replace(self, **kw)
 
 
-SAVED_BEFORE = {"beta_end": 0.0, "beta_from": 0.0, "beta_until": 0.8, "contract": False}
+SAVED_BEFORE = {"beta_end": 0.0, "beta_from": 0.0, "beta_until": 0.8, "contract": False, "sdf_render": "volsdf",
+                "point_weight": 0.1}
 """Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
 PRESETS = {
@@ -186,6 +200,14 @@ def get_preset(name: str) -> RadianceConfig:
 
 FAR_RATIO = 1000.0
 """Contracted rays end at this multiple of their box-exit distance (contracted radius ≈ 2 − 1/1000)."""
+
+
+def resolve_sdf_render(cfg: RadianceConfig, metric_cues: bool) -> RadianceConfig:
+    """``cfg`` with ``sdf_render="auto"`` made concrete: ``neus`` for an SDF field trained with metric depth cues,
+    ``volsdf`` otherwise (:attr:`RadianceConfig.sdf_render`)."""
+    if cfg.sdf_render != "auto":
+        return cfg
+    return cfg.replace(sdf_render="neus" if metric_cues and cfg.field == "sdf" else "volsdf")
 
 
 def contract(pts: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
@@ -239,6 +261,11 @@ class RadianceModel(nn.Module):
 
     def __init__(self, cfg: RadianceConfig, aabb: torch.Tensor, n_exposures: int = 1) -> None:
         super().__init__()
+        if cfg.sdf_render not in ("auto", "volsdf", "neus"):
+            from rawfield.errors import ConfigError
+
+            raise ConfigError(f"unknown sdf_render {cfg.sdf_render!r}", hint="use auto, volsdf or neus")
+        cfg = resolve_sdf_render(cfg, False)  # a model built from an auto config alone: no cues, VolSDF
         self.cfg = cfg
         self.register_buffer("aabb", aabb.float())
         if cfg.contract and cfg.field == "sdf":
@@ -359,6 +386,8 @@ class RadianceModel(nn.Module):
         only in occupied cells (all without a grid), colour only where a sample matters (weight
         above ``colour_threshold``, or any density); ``samples`` counts the density queries."""
         mid = 0.5 * (t[..., 1:] + t[..., :-1])
+        if self.cfg.sdf_render == "neus" and hasattr(field, "interval_density"):
+            return self._query_neus(field, origins, dirs, t, mid)
         pts = self.to_field((origins[..., None, :] + dirs[..., None, :] * mid[..., None]).reshape(-1, 3))
         keep = self.grid.mask(pts).nonzero()[:, 0] if self.grid is not None else None
         sigma = pts.new_zeros(pts.shape[0])
@@ -382,6 +411,19 @@ class RadianceModel(nn.Module):
             c = field.appearance(pts[flat], d[flat], None if h is None else h[idx])
             rgb = rgb.index_put((flat,), c.to(rgb.dtype))
         return sigma, rgb.reshape(*mid.shape, 3), p_keep.shape[0]
+
+    def _query_neus(self, field: RadianceField, origins: torch.Tensor, dirs: torch.Tensor, t: torch.Tensor,
+                    mid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, int]:
+        """:meth:`_query` for ``sdf_render="neus"``: distances at the endpoints ``t (R, N+1)``, NeuS's α per
+        interval (:meth:`rawfield.radiance.fields.SDFField.interval_density`), colour at the midpoints from
+        the endpoints' mean feature (every interval: an SDF field has no occupancy grid)."""
+        ends = self.to_field(origins[..., None, :] + dirs[..., None, :] * t[..., None])
+        sigma, h = field.interval_density(ends, (t[..., 1:] - t[..., :-1]).clamp_min(0.0))
+        sigma = sigma.to(t.dtype)
+        pts = self.to_field(origins[..., None, :] + dirs[..., None, :] * mid[..., None])
+        d = dirs[..., None, :].expand(*mid.shape, 3)
+        rgb = field.appearance(pts.reshape(-1, 3), d.reshape(-1, 3), h.reshape(-1, h.shape[-1]))
+        return sigma, rgb.to(t.dtype).reshape(*mid.shape, 3), ends.shape[0] * ends.shape[1]
 
     def render_rays(self, origins: torch.Tensor, dirs: torch.Tensor, *, randomized: bool = False,
                     generator: torch.Generator | None = None,

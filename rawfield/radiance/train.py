@@ -20,7 +20,7 @@ import torch
 from rawfield.errors import ConfigError, InvalidInputError, unknown_method
 from rawfield.radiance.cameras import Camera, bayer_mask, pixel_rays
 from rawfield.radiance.losses import LOSSES, observed_psnr
-from rawfield.radiance.model import RadianceConfig, RadianceModel
+from rawfield.radiance.model import RadianceConfig, RadianceModel, resolve_sdf_render
 
 
 @dataclass
@@ -166,6 +166,7 @@ class Trainer:
             raise unknown_method("loss", cfg.loss, list(LOSSES))
         if cfg.loss == "nll" and noise is None:
             raise ConfigError("the nll loss needs the sensor noise model", hint="pass noise=NoiseModel(...)")
+        cfg = resolve_sdf_render(cfg, cues is not None and cues.metric)  # NeuS where metric cues are given
         self.cfg, self.log_every = cfg, max(int(log_every), 1)
         self.device = resolve_device(device)
         self.rank, self.world = _world()
@@ -230,15 +231,16 @@ class Trainer:
                 t = near + (far - near) * torch.rand((k,), generator=self.gen, device=self.device)
                 pts.append(o[j] + d[j] * t[:, None])
             total = total + cfg.eikonal_weight * model.field.eikonal(torch.cat(pts))
-        if self.cues is not None and cfg.depth_weight > 0:
-            c = self.cues
+        c = self.cues
+        point_term = c is not None and c.metric and hasattr(model.field, "sdf")
+        if c is not None and (cfg.point_weight if point_term else cfg.depth_weight) > 0:
             ci = torch.randint(0, len(c), (cfg.depth_batch,), generator=self.gen, device=self.device)
-            if c.metric and hasattr(model.field, "sdf"):
+            if point_term:
                 # metric cues are points on the surface: |sdf| there (Geo-NeuS, Fu et al. 2022), unbiased at any
                 # β — the rendered depth of a soft surface lies ~β before its zero level
                 p = c.origins[ci] + c.dirs[ci] * c.depth[ci, None]
                 w = c.weight[ci]
-                total = total + cfg.depth_weight * (w * model.field.sdf(p).abs()).sum() / w.sum().clamp_min(1e-12)
+                total = total + cfg.point_weight * (w * model.field.sdf(p).abs()).sum() / w.sum().clamp_min(1e-12)
             else:
                 out = model.render_rays(c.origins[ci], c.dirs[ci], randomized=True, generator=self.gen)
                 total = total + cfg.depth_weight * c.loss(out["depth"].float(), ci)
@@ -287,7 +289,7 @@ class Trainer:
         pred = out["rgb"] * scale
         tgt, m = r.targets[idx], r.masks[idx]
         loss = self._loss(pred, tgt, m, idx)
-        if "coarse_rgb" in out:
+        if "coarse_rgb" in out and cfg.coarse_loss:
             loss = loss + self._loss(out["coarse_rgb"] * scale, tgt, m, idx)
         loss = loss + self._geometry_terms((r.origins[idx], r.dirs[idx]))
         for g in self.opt.param_groups:

@@ -141,7 +141,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
     raise the total). Without it, a run that already has a checkpoint is refused. ``seconds`` stops
     training after that wall-clock budget (checkpointed; ``--resume`` continues the schedule).
     Returns a summary (steps, seconds, last loss/PSNR, paths)."""
-    from rawfield.radiance.model import get_preset
+    from rawfield.radiance.model import get_preset, resolve_sdf_render
     from rawfield.radiance.train import RayBatchSource, Trainer, init_distributed
 
     rank, world, dev = init_distributed(device)
@@ -187,6 +187,13 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
         by_name = dict(zip(burst.names, ids, strict=True))
         noise, noise_ids = models, [by_name[n] for n in burst.names if n in poses.names]
         say(f"noise for the nll loss: {noise_record['source']} ({len(models)} model(s))")
+    cues = None
+    if cfg.field == "sdf" and cfg.point_weight > 0 and poses.points is not None and len(poses.points) >= 8:
+        from rawfield.radiance.cues import DepthCues  # the capture's sparse structure as MonoSDF's depth cue
+
+        cues = DepthCues.from_points(cams, poses.points)
+        say(f"depth cues: {len(cues)} rays through the {len(poses.points)} scene points")
+    cfg = resolve_sdf_render(cfg, cues is not None)  # the saved config names the renderer the run trains with
     aabb = torch.as_tensor(poses.bounds(), dtype=torch.float32)
     if rank == 0 and not resume:
         run.write_info({"input": str(Path(folder).resolve()), "layout": ds.layout, "binning": binning, "preset": preset,
@@ -202,12 +209,6 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
         info["config"] = asdict(cfg)
         run.write_info(info)
     rays = RayBatchSource.from_frames(cams, images, noise_ids)
-    cues = None
-    if cfg.field == "sdf" and cfg.depth_weight > 0 and poses.points is not None and len(poses.points) >= 8:
-        from rawfield.radiance.cues import DepthCues  # the capture's sparse structure as MonoSDF's depth cue
-
-        cues = DepthCues.from_points(cams, poses.points)
-        say(f"depth cues: {len(cues)} rays through the {len(poses.points)} scene points")
     trainer = Trainer(cfg, rays, aabb, noise=noise, device=dev, cues=cues)
     if resume:
         trainer.load(run.checkpoint)

@@ -16,7 +16,7 @@ from rawfield.errors import InvalidInputError
 from rawfield.radiance import RayBatchSource, Trainer, get_preset, make_field
 from rawfield.radiance.cues import DepthCues, ssi_depth_loss
 from rawfield.radiance.export import extract_mesh, vertex_colours, write_ply
-from rawfield.radiance.fields import laplace_density
+from rawfield.radiance.fields import laplace_density, neus_optical_depth
 from rawfield.sim.scenes import render_truth, sphere_cameras
 
 AABB = torch.tensor([[-1.2, -1.2, -1.2], [1.2, 1.2, 1.2]])
@@ -32,6 +32,62 @@ def test_laplace_density_is_volsdf_and_matches_a_numerical_cdf():
     psi = torch.from_numpy(np.interp((-s).numpy(), grid.numpy(), cdf.numpy()))
     torch.testing.assert_close(laplace_density(s, beta), psi / beta, atol=1e-3, rtol=1e-3)
     assert float(laplace_density(torch.tensor(-5.0), torch.tensor(0.1))) == pytest.approx(10.0, rel=1e-6)
+
+
+def _grazing_opacity(render: str, impact: float, beta: float, radius: float = 0.5, n: int = 20000) -> float:
+    """Opacity of a ray along x passing at distance ``impact`` from the centre of an analytic sphere."""
+    t = torch.linspace(-2.0, 2.0, n + 1, dtype=torch.float64)
+    pts = torch.stack([t, torch.full_like(t, impact), torch.zeros_like(t)], -1)
+    if render == "neus":
+        tau = neus_optical_depth(pts.norm(dim=-1) - radius, torch.tensor(beta, dtype=torch.float64))
+    else:
+        mid = 0.5 * (pts[1:] + pts[:-1])
+        tau = laplace_density(mid.norm(dim=-1) - radius, torch.tensor(beta, dtype=torch.float64)) * (t[1] - t[0])
+    return float(1 - torch.exp(-tau.sum()))
+
+
+def _half_opacity_impact(render: str, beta: float, radius: float = 0.5) -> float:
+    lo, hi = radius - 20 * beta, radius + 40 * beta
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _grazing_opacity(render, mid, beta, radius) > 0.5 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+@pytest.mark.parametrize("beta", [0.002, 0.01])
+def test_neus_silhouettes_lie_on_the_zero_level_and_volsdf_ones_widen(beta):
+    """The analytic sphere's silhouette (where a grazing ray reaches half opacity): NeuS's α puts it on
+    the zero level (Wang et al. 2021: Φ(0)/Φ(∞) = ½), within 0.05 β; VolSDF's density puts it more than
+    2 β outside (the grazing chord gathers the Laplace tail). A head-on ray's NeuS weights are centred on
+    the surface (expected depth within 0.05 β)."""
+    assert abs(_half_opacity_impact("neus", beta) - 0.5) < 0.05 * beta
+    assert _half_opacity_impact("volsdf", beta) - 0.5 > 2 * beta
+    assert _grazing_opacity("neus", 0.5 + 3 * beta, beta) == pytest.approx(1 - 1 / (1 + math.exp(-3)), abs=2e-3)
+    t = torch.linspace(0.0, 2.0, 20001, dtype=torch.float64)
+    tau = neus_optical_depth(1.5 - t - 0.5, torch.tensor(beta, dtype=torch.float64))  # a sphere's pole at t = 1
+    w = torch.exp(-torch.cat([tau.new_zeros(1), torch.cumsum(tau, 0)[:-1]])) * -torch.expm1(-tau)
+    depth = float((w * 0.5 * (t[1:] + t[:-1])).sum() / w.sum())
+    assert abs(depth - 1.0) < 0.05 * beta
+
+
+def test_neus_rendering_of_an_untrained_sdf_field_sees_its_start_sphere():
+    """``sdf_render="neus"`` through the model: rays through the start sphere (radius 0.72 in this box) are
+    opaque with their depth on it, rays missing it are clear; an unknown renderer is a clear error."""
+    from rawfield.errors import ConfigError
+    from rawfield.radiance.model import RadianceModel
+
+    torch.manual_seed(0)
+    cfg = get_preset("sdf").replace(sdf_render="neus")
+    model = RadianceModel(cfg, AABB)
+    model.field.beta_cap.fill_(0.002)
+    origins = torch.tensor([[0.0, 0.0, 3.0], [0.0, 0.9, 3.0]])
+    dirs = torch.tensor([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
+    with torch.no_grad():
+        out = model.render_rays(origins, dirs)
+    assert float(out["acc"][0]) > 0.999 and float(out["acc"][1]) < 1e-3
+    assert float(out["depth"][0]) == pytest.approx(3.0 - 0.72, abs=0.01)
+    with pytest.raises(ConfigError, match="sdf_render"):
+        RadianceModel(cfg.replace(sdf_render="neuss"), AABB)
 
 
 def test_untrained_sdf_is_its_initial_sphere_and_exports_exactly():
@@ -79,8 +135,9 @@ def test_ssi_depth_loss_ignores_scale_and_shift_of_the_cue():
 
 
 def test_metric_cues_on_an_sdf_field_pull_its_distance_at_the_cue_points_to_zero():
-    """Geo-NeuS's term: the cue term of an SDF field given metric cues is ``depth_weight · mean |sdf|`` at
-    the cue points — 0 for points on the untrained field's 0.72 sphere, 0.22 for points at radius 0.5."""
+    """Geo-NeuS's term: the cue term of an SDF field given metric cues is ``point_weight · mean |sdf|`` at
+    the cue points — 0 for points on the untrained field's 0.72 sphere, 0.22 for points at radius 0.5; with
+    ``sdf_render="auto"`` the trainer renders such a field with NeuS, and without cues with VolSDF."""
     cams = orbit_cameras(4, 16, cfa=None)
     rays = RayBatchSource.from_frames(cams, [render_truth(Spheres(), c)[0] for c in cams])
     cfg = get_preset("sdf").replace(eikonal_weight=0.0, depth_batch=64)
@@ -90,7 +147,10 @@ def test_metric_cues_on_an_sdf_field_pull_its_distance_at_the_cue_points_to_zero
         cues = DepthCues(origins, dirs, torch.full((32,), 3.0 - radius), torch.ones(32), metric=True)
         torch.manual_seed(0)
         tr = Trainer(cfg, rays, AABB, cues=cues)
-        assert float(tr._geometry_terms().detach()) == pytest.approx(cfg.depth_weight * expected, abs=1e-5)
+        assert float(tr._geometry_terms().detach()) == pytest.approx(cfg.point_weight * expected, abs=1e-5)
+        assert tr.model.cfg.sdf_render == tr.cfg.sdf_render == "neus"
+    assert Trainer(cfg, rays, AABB).model.cfg.sdf_render == "volsdf"
+    assert Trainer(cfg.replace(sdf_render="volsdf"), rays, AABB, cues=cues).cfg.sdf_render == "volsdf"
 
 
 def test_point_cues_are_metric_and_drop_occluded_points():
@@ -111,8 +171,8 @@ def test_point_cues_are_metric_and_drop_occluded_points():
     assert len(dense) == int(torch.isfinite(depth[::3, ::3]).sum())
 
 
-def _train(steps: int, cues: DepthCues | None, cams, imgs) -> Trainer:
-    cfg = get_preset("sdf").replace(steps=steps, batch_rays=256, background=0.05, seed=0)
+def _train(steps: int, cues: DepthCues | None, cams, imgs, **settings) -> Trainer:
+    cfg = get_preset("sdf").replace(steps=steps, batch_rays=256, background=0.05, seed=0, **settings)
     tr = Trainer(cfg, RayBatchSource.from_frames(cams, list(imgs)), AABB, cues=cues)
     tr.train(progress=False)
     return tr
@@ -121,14 +181,16 @@ def _train(steps: int, cues: DepthCues | None, cams, imgs) -> Trainer:
 @pytest.fixture(scope="module")
 def scan():
     """The spheres scene scanned from all around (46 views at 64 px), trained with the sdf preset for
-    2000 steps without and with sparse true-depth cues at 5% of the pixels (metric, as SfM points are)."""
+    2000 steps: without cues (VolSDF), without cues rendered with NeuS (the cued run's renderer), and with
+    sparse true-depth cues at 5% of the pixels (metric, as SfM points are; NeuS by ``sdf_render="auto"``)."""
     scene = Spheres()
     cams = sphere_cameras(46, 64)
     imgs, depths = zip(*[render_truth(scene, c) for c in cams])
     g = torch.Generator().manual_seed(0)
     sparse = [torch.where(torch.rand(d.shape, generator=g) < 0.05, d, torch.tensor(math.inf)) for d in depths]
     cues = DepthCues.from_depth_maps(cams, sparse, stride=1, metric=True)
-    return scene, cues, _train(2000, None, cams, imgs), _train(2000, cues, cams, imgs)
+    return (scene, cues, _train(2000, None, cams, imgs), _train(2000, None, cams, imgs, sdf_render="neus"),
+            _train(2000, cues, cams, imgs))
 
 
 def test_sdf_zero_level_lies_within_one_percent_of_the_sphere(scan):
@@ -136,7 +198,7 @@ def test_sdf_zero_level_lies_within_one_percent_of_the_sphere(scan):
     (bench: median 0.86%, see ``rawfield bench surface``), the exported mesh's Chamfer distance to the
     analytic surface of all three spheres stated in the bench; the field stays a distance field and
     learned the images."""
-    scene, _, plain, _ = scan
+    scene, _, plain, _, _ = scan
     err = scene.level_error(plain.model.field.sdf)
     assert err["median"] < 0.01 and err["p90"] < 0.03 and err["missing"] < 0.06, err
     x = torch.rand(2000, 3, generator=torch.Generator().manual_seed(0)) * 2.4 - 1.2
@@ -144,18 +206,23 @@ def test_sdf_zero_level_lies_within_one_percent_of_the_sphere(scan):
     assert plain.history[-1]["psnr"] > plain.history[0]["psnr"] + 5
 
 
-def test_sparse_depth_cues_hold_the_surface_to_the_cue_points(scan):
-    """Same steps, same seed: with metric cues the learned distance at the cue points (true surface points)
-    is closer to zero than without (measured: mean |sdf| 0.0073 → 0.0055), and the cued zero level is still
-    within 1% of the sphere.
-    (The cues do not robustly improve the whole surface on this scene — see the README's surfaces section:
-    the bench's scan and a 12-view scan came out worse with them — so no Chamfer ordering is asserted.)"""
-    scene, cues, plain, cued = scan
+def test_sparse_depth_cues_improve_the_surface(scan):
+    """Same steps, same seed, same renderer (NeuS) with and without metric cues at 5% of the pixels: with them
+    the learned distance at the cue points (true surface points) is nearer zero, the main sphere's zero level
+    nearer its radius and the mesh's Chamfer distance to the three analytic spheres smaller; the cued level is
+    also nearer than the VolSDF preset's without cues (bench's scan, three seeds: README)."""
+    from rawfield.bench.surface import chamfer
+
+    scene, cues, volsdf, neus, cued = scan
+    assert cued.cfg.sdf_render == "neus" and volsdf.cfg.sdf_render == "volsdf"
     pts = cues.origins + cues.dirs * cues.depth[:, None]
     with torch.no_grad():
-        off = [float(tr.model.field.sdf(pts).abs().mean()) for tr in (plain, cued)]
-    assert off[1] < 0.85 * off[0], off
-    assert scene.level_error(cued.model.field.sdf)["median"] < 0.01
+        off = [float(tr.model.field.sdf(pts).abs().mean()) for tr in (neus, cued)]
+    assert off[1] < 0.5 * off[0], off
+    level = [scene.level_error(tr.model.field.sdf)["median"] for tr in (volsdf, neus, cued)]
+    assert level[2] < 0.8 * level[1] and level[2] < level[0], level
+    ch = [chamfer(extract_mesh(tr.model.field, AABB, resolution=128)[0], scene)[2] for tr in (neus, cued)]
+    assert ch[1] < ch[0], ch
 
 
 def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():

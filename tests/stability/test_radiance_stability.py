@@ -117,6 +117,22 @@ def test_sdf_density_finite_for_tiny_beta_and_huge_distances(beta):
     assert bool(torch.isfinite(s.grad).all()) and bool(torch.isfinite(b.grad))
 
 
+@pytest.mark.parametrize("beta", [1e-8, 1e-4, 0.1, 10.0])
+def test_neus_opacity_finite_for_tiny_beta_and_huge_distances(beta):
+    """NeuS's optical depth per interval at β → 0 and endpoint distances up to ±1e6 (entering, leaving, deep
+    inside): non-negative, finite values and gradients; zero on intervals that leave the surface."""
+    from rawfield.radiance.fields import neus_optical_depth
+
+    s = torch.tensor([1e6, 10.0, 1e-9, 0.0, -1e-9, -10.0, -1e6, -10.0, 0.0, 1e6], dtype=torch.float64,
+                     requires_grad=True)
+    b = torch.tensor(beta, dtype=torch.float64, requires_grad=True)
+    tau = neus_optical_depth(s, b)
+    assert bool(torch.isfinite(tau).all()) and float(tau.detach().min()) >= 0.0
+    assert float(tau.detach()[-3:].abs().max()) == 0.0  # leaving: no opacity
+    tau.sum().backward()
+    assert bool(torch.isfinite(s.grad).all()) and bool(torch.isfinite(b.grad))
+
+
 def test_sdf_field_finite_far_outside_and_at_the_centre():
     """The SDF field at its box centre (where ‖x‖ has no gradient), far outside the box, and its
     eikonal term there: finite values and parameter gradients."""
