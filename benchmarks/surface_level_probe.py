@@ -60,7 +60,7 @@ def main() -> None:
     lines = [f"# Photometric loss against a shift of the learned distance ({a.render}, coarse loss "
              f"{cfg.coarse_loss}, β end {cfg.beta_end:g}, {a.steps} steps, seed {a.seed})", "",
              f"Trained level: median {100 * lvl['median']:.2f}%, signed {100 * lvl['signed']:+.2f}% of the radius; "
-             f"final β {float(field.beta):.4g}.", "",
+             f"final β {float(field.beta.detach()):.4g}.", "",
              "| δ (sdf + δ; > 0 moves the level in) | hitting rays | missing rays | total |", "|---|---|---|---|"]
     lines += [f"| {x['delta']:+.3f} | {x['hit']:.1f} | {x['miss']:.1f} | {x['hit'] + x['miss']:.1f} |" for x in rows]
     args = {k: str(v) for k, v in vars(a).items()}
