@@ -130,3 +130,24 @@ def test_two_gloo_ranks_give_the_parameters_of_one(tmp_path):
     far = max(float((half.model.state_dict()[k] - v).abs().max()) for k, v in single.model.state_dict().items()
               if v.dtype != torch.bool and half.model.state_dict()[k].shape == v.shape)
     assert far > 20 * near, (far, near)
+
+
+def test_sdf_training_with_cues_under_neus_creates_every_tensor_on_the_models_device():
+    """The NeuS path (an SDF field given metric cues: endpoint queries, the point term, the eikonal term) and
+    a render, with no tensor made off the model's device."""
+    from rawfield.radiance.cues import DepthCues
+
+    rays = _rays(cfa=None)
+    cam = orbit_cameras(1, size=8, cfa=None)[0]
+    dirs = torch.nn.functional.normalize(torch.randn(16, 3, generator=torch.Generator().manual_seed(0)), dim=-1)
+    cues = DepthCues(-3.0 * dirs, dirs, torch.full((16,), 2.5), torch.ones(16), metric=True)
+    cfg = get_preset("sdf").replace(steps=4, batch_rays=64, coarse_samples=8, fine_samples=8, eikonal_points=64,
+                                    depth_batch=16, background=0.05)
+    aabb = SCENE.aabb
+    with torch.device("meta"):  # a tensor made without device= would land here and fail
+        tr = Trainer(cfg, rays, aabb, device=DEVICE, cues=cues)
+        hist = tr.train(4, progress=False)
+        out = render_view(tr.model, cam)
+    assert tr.model.cfg.sdf_render == "neus"
+    assert all(torch.isfinite(torch.tensor([h["loss"], h["psnr"]])).all() for h in hist)
+    assert out["rgb"].device.type == "cpu" and out["rgb"].shape == (3, 8, 8)
