@@ -1,22 +1,26 @@
 """Configs, the model (field + sampler + exposure gains), and ray rendering.
 
-Presets (:data:`PRESETS`): ``paper`` — the paper's MLP with 64 coarse + 128 fine samples
-(hierarchical, two fields as in NeRF); ``fast`` — the ``planes`` field (TensoRF plane/line grids,
-Chen et al. 2022) with one pass of 64 stratified samples, an occupancy grid (instant-ngp, Müller et
-al. 2022) that skips empty space after a short warm-up, the box shrunk to the occupied cells at
-step 300 (TensoRF), colour evaluated only where density is, and small batches while the field is
-still fog; ``sdf`` — the ``sdf`` field (a signed distance field, for surfaces and mesh export; VolSDF's
-density, or NeuS's unbiased opacity when trained with metric depth cues: :attr:`RadianceConfig.sdf_render`)
-with 48 stratified + 32 importance samples (the surface's density is a step ~β wide: the importance pass
-puts samples a few β apart there), β held soft for 40% of the steps then annealed to
-0.0003 by 80%, the eikonal regulariser at MonoSDF's 0.1, the MLPs at the grids' learning rate, no
-occupancy skipping or box shrinking (lego, 100 px, 2000 steps: 14.6 dB and a blob with the earlier β falling
-from step 0, the MLPs at 0.1× and eikonal 1.0; 20.1 dB and Chamfer 2.5% to the visual hull with these);
-``unbounded`` — ``fast`` for real captures whose walls and floor run past the scene box: scene
-contraction (mip-NeRF 360, :func:`contract`) and a learning rate ending at 3e-3 (on beer, 160 px,
-1000 steps, held-out sRGB PSNR: fast 21.0 dB; fast with lr ending at 3e-3 21.2; contraction with
-lr ending at 5e-4 20.85 after 600 steps (20.7 after 1000 with a 192³ grid); ``unbounded`` 23.1; the lr end was
-chosen on those held-out views).
+Presets (:data:`PRESETS`): ``paper`` — the paper's MLP with 64 coarse + 128 fine samples (hierarchical, two
+fields as in NeRF); ``fast`` — the ``planes`` field (TensoRF plane/line grids, Chen et al. 2022) with one pass
+of 64 stratified samples, an occupancy grid (instant-ngp, Müller et al. 2022) that skips empty space after a
+short warm-up, the box shrunk to the occupied cells at step 300 (TensoRF), colour evaluated only for samples of
+weight > 1e-4 (TensoRF's appearance mask), the grids' learning rate at TensoRF's 0.02 decaying to 0.1× of it
+(TensoRF's), and small batches while the field is still fog (lego, 100 px, 9000 steps: 30.66 dB with colour
+wherever density is and lr 0.01; 30.64 with the mask, 14% faster; 30.92 with the mask and lr 0.02 → 5e-4; 31.23
+with lr 0.02 → 2e-3 (→ 4e-3: 30.72); lr 0.03 30.14, 16/16 components 30.36, 2048 rays × 4500 steps 29.21, 512 ×
+18000 30.52, 128 samples 31.08 at 1.55× the time; a script run alone, 2026-12-18); ``sdf`` — the ``sdf`` field
+(a signed distance field, for surfaces and mesh export; VolSDF's density, or NeuS's unbiased opacity when
+trained with metric depth cues: :attr:`RadianceConfig.sdf_render`) with 48 stratified + 32 importance samples
+(the surface's density is a step ~β wide: the importance pass puts samples a few β apart there), β held soft for
+40% of the steps then annealed to 0.0003 by 80%, the eikonal regulariser at MonoSDF's 0.1, the MLPs at the
+grids' learning rate, no occupancy skipping or box shrinking (lego, 100 px, 2000 steps: 14.6 dB and a blob with
+the earlier β falling from step 0, the MLPs at 0.1× and eikonal 1.0; 20.1 dB and Chamfer 2.5% to the visual hull
+with these); ``unbounded`` — the planes field for real captures whose walls and floor run past the scene box,
+with ``fast``'s sampling but its earlier lr 0.01 and colour wherever density is (the shutter table on beer was
+measured with them; the new ``fast`` settings are not yet measured there): scene contraction (mip-NeRF 360,
+:func:`contract`) and a learning rate ending at 3e-3 (on beer, 160 px, 1000 steps, held-out sRGB PSNR: fast 21.0
+dB; fast with lr ending at 3e-3 21.2; contraction with lr ending at 5e-4 20.85 after 600 steps (20.7 after 1000
+with a 192³ grid); ``unbounded`` 23.1; the lr end was chosen on those held-out views).
 Measured accuracy against time: ``benchmarks/results/``.
 
 Rays: origins and unit directions ``(R, 3)``; ``t`` interval endpoints ``(R, N+1)`` (see
@@ -183,7 +187,7 @@ SAVED_BEFORE = {"beta_end": 0.0, "beta_from": 0.0, "beta_until": 0.8, "contract"
 """Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
 PRESETS = {
-    "fast": RadianceConfig(),
+    "fast": RadianceConfig(lr=2e-2, lr_final=2e-3, colour_threshold=1e-4),
     "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=48, fine_samples=32,
                           target_samples=0, mlp_lr_scale=1.0),
     "unbounded": RadianceConfig(contract=True, lr_final=3e-3),
