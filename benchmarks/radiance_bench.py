@@ -7,7 +7,7 @@
    seconds and steps/s. ``--models fast,mlp`` adds the paper MLP set up to train (256 rays × 64+64
    samples, a transparent start); the markdown then states, on each model's own curve, the seconds
    to reach the MLP's best PSNR.
-``--quick`` uses tiny budgets. Writes ``radiance_bench.json`` and ``radiance_bench.md``.
+``--target DB`` states, on each curve, the seconds to reach DB. ``--quick`` uses tiny budgets. Writes ``radiance_bench.json`` and ``radiance_bench.md``.
 """
 
 from __future__ import annotations
@@ -47,6 +47,8 @@ def main() -> None:
     ap.add_argument("--views", type=int, default=10, help="held-out views scored, the same for every model")
     ap.add_argument("--steps", default="500,1000,2000,4000,6000", help="cumulative step budgets")
     ap.add_argument("--models", default="fast", help="fast and/or mlp, comma-separated")
+    ap.add_argument("--target", type=float, default=None,
+                    help="PSNR dB: also state the seconds each curve needs to reach it (linear between points)")
     args = ap.parse_args()
     from rawfield.bench.data import LEGO, scene_views, seconds_to, train_curve
     from rawfield.radiance import get_preset
@@ -77,6 +79,11 @@ def main() -> None:
             lines.append(f"| {k} ({c[0]['views']} views) | "
                          + " | ".join(f"{p['psnr']:.2f} dB ({p['seconds']:.0f} s, {p['steps_per_s']:.1f} steps/s)"
                                       for p in c) + " |")
+        if args.target is not None:
+            for k, c in res["lego"].items():
+                t = seconds_to(c, args.target)
+                lines.append(f"\n{k} reaches {args.target:.2f} dB at "
+                             + (f"{t:.0f} s on its curve" if t is not None else "no point of its curve"))
         if "mlp" in res["lego"] and "fast" in res["lego"]:
             target = max(p["psnr"] for p in res["lego"]["mlp"])
             t_f, t_m = seconds_to(res["lego"]["fast"], target), seconds_to(res["lego"]["mlp"], target)
