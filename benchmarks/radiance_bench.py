@@ -7,7 +7,8 @@
    seconds and steps/s. ``--models fast,mlp`` adds the paper MLP set up to train (256 rays × 64+64
    samples, a transparent start); the markdown then states, on each model's own curve, the seconds
    to reach the MLP's best PSNR.
-``--target DB`` states, on each curve, the seconds to reach DB. ``--quick`` uses tiny budgets. Writes ``radiance_bench.json`` and ``radiance_bench.md``.
+``--target DB`` states, on each curve, the seconds to reach DB. ``--quick`` uses tiny budgets. Writes
+``radiance_bench.json`` and ``radiance_bench.md``.
 """
 
 from __future__ import annotations
