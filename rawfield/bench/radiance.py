@@ -35,7 +35,7 @@ def radiance_section(out: Path, quick: bool, scene: Path | None = None) -> Secti
                                          density_shift=-5.0),
     }
     if scene_preset(scene) == "unbounded":  # a real capture: the preset for it beside the bounded one
-        configs["unbounded (fast + scene contraction)"] = get_preset("unbounded").replace(**base)
+        configs["unbounded (planes + scene contraction)"] = get_preset("unbounded").replace(**base)
     if quick:
         configs.pop("fast + importance pass")
     curves, models = {}, {}
