@@ -68,7 +68,9 @@ def main() -> None:
         for name in args.models.split(","):
             curve = train_curve(models[name], cams, imgs, aabb, tcams[:n], timgs[:n], budgets,
                                 log=lambda p, name=name: print(name, p, flush=True))
-            curve[-1].pop("model")
+            cfg = curve[-1].pop("model").cfg  # as trained: `fast` sized to the frames (RadianceConfig.size_reference)
+            curve[0]["sampling"] = {"coarse_samples": cfg.coarse_samples, "fine_samples": cfg.fine_samples,
+                                    "grid_resolution": cfg.grid_resolution if cfg.field != "mlp" else None}
             curves[name] = curve
         res["lego"] = curves
     lines = [f"# radiance benchmark ({res['date']}, {res['threads']} threads, lego {args.size}px)", "",
@@ -80,6 +82,11 @@ def main() -> None:
             lines.append(f"| {k} ({c[0]['views']} views) | "
                          + " | ".join(f"{p['psnr']:.2f} dB ({p['seconds']:.0f} s, {p['steps_per_s']:.1f} steps/s)"
                                       for p in c) + " |")
+        lines.append("")
+        for k, c in res["lego"].items():
+            s = c[0]["sampling"]
+            grid = f", grid {s['grid_resolution']}³" if s["grid_resolution"] else ""
+            lines.append(f"{k} as trained: {s['coarse_samples']} + {s['fine_samples']} samples per ray{grid}")
         if args.target is not None:
             for k, c in res["lego"].items():
                 t = seconds_to(c, args.target)

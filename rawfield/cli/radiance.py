@@ -52,7 +52,8 @@ def train_cli(
                                           "or a folder of raw files (posed by structure from motion).")],
     run: RunOpt,
     preset: Annotated[str, typer.Option(
-        help="fast (CPU: factorised grid), unbounded (the same field with scene contraction: real captures whose "
+        help="fast (CPU: factorised grid; samples per ray and grid sized to the frames above 100 px), "
+             "unbounded (the same field with scene contraction: real captures whose "
              "walls and floor run past the scene box), paper (the RawNeRF MLP) or sdf (a surface: signed "
              "distance field, eikonal term, SfM points as depth cues; export it with rawfield export).")] = "fast",
     steps: Annotated[int | None, typer.Option(help="Training steps (default: the preset's).")] = None,

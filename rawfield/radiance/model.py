@@ -5,7 +5,8 @@ fields as in NeRF); ``fast`` — the ``planes`` field (TensoRF plane/line grids,
 of 64 stratified samples, an occupancy grid (instant-ngp, Müller et al. 2022) that skips empty space after a
 short warm-up, the box shrunk to the occupied cells at step 300 (TensoRF), colour evaluated only for samples of
 weight > 1e-4 (TensoRF's appearance mask), the grids' learning rate at TensoRF's 0.02 decaying to 0.1× of it
-(TensoRF's), and small batches while the field is still fog (lego, 100 px, 9000 steps: 30.66 dB with colour
+(TensoRF's), samples per ray and grid sized to frames larger than 100 px (:func:`sized_for`: 256 samples and
+192³ at 400 px), and small batches while the field is still fog (lego, 100 px, 9000 steps: 30.66 dB with colour
 wherever density is and lr 0.01; 30.64 with the mask, 14% faster; 30.92 with the mask and lr 0.02 → 5e-4; 31.23
 with lr 0.02 → 2e-3 (→ 4e-3: 30.72); lr 0.03 30.14, 16/16 components 30.36, 2048 rays × 4500 steps 29.21, 512 ×
 18000 30.52, 128 samples 31.08 at 1.55× the time; a script run alone, 2026-12-18); ``sdf`` — the ``sdf`` field
@@ -161,6 +162,14 @@ class RadianceConfig:
     opaque far shell (with world lengths, the transparent start's σ ≈ 0.007 is opaque over a far interval
     of hundreds of units: measured on beer, every ray's depth ended up > 1.7, the can never formed).
     No box shrinking; not for SDF fields."""
+    size_reference: int = 0
+    """Sampling and grid sized to the training images (``fast``: 100 px): for images whose longer side is
+    ``s`` px > this, :func:`sized_for` scales ``coarse_samples`` (and ``target_samples``) by ``s / ref`` (at
+    most 512) and ``grid_resolution`` by ``√(s / ref)`` (at most 300, TensoRF's); 0: as given (a run saves the
+    sized values, with 0 here). 64 samples across lego's box are ~5 px apart at 400 px, and thin parts go
+    see-through; lego 400 px, 5000 steps (a script run alone, 2026-12-18): 26.16 dB with 64 samples and the
+    96³ grid, 26.39 with 128, 26.98 with 256, 28.51 with 256 and 192³ (the sizing's choice), 28.25 with
+    256 and 96³ → 192³ coarse-to-fine (at 1.3× the time)."""
     precision: str = "fp32"
     """Autocast of the field queries: ``fp32`` (off), ``bf16``, ``fp16`` (with a gradient scaler), or
     ``auto`` (bf16 on a CUDA device that supports it, fp32 elsewhere: on CPU it does not pay).
@@ -187,7 +196,7 @@ SAVED_BEFORE = {"beta_end": 0.0, "beta_from": 0.0, "beta_until": 0.8, "contract"
 """Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
 PRESETS = {
-    "fast": RadianceConfig(lr=2e-2, lr_final=2e-3, colour_threshold=1e-4),
+    "fast": RadianceConfig(lr=2e-2, lr_final=2e-3, colour_threshold=1e-4, size_reference=100),
     "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=48, fine_samples=32,
                           target_samples=0, mlp_lr_scale=1.0),
     "unbounded": RadianceConfig(contract=True, lr_final=3e-3),
@@ -200,6 +209,20 @@ def get_preset(name: str) -> RadianceConfig:
     if name not in PRESETS:
         raise unknown_method("radiance preset", name, list(PRESETS))
     return dataclasses.replace(PRESETS[name])
+
+
+def sized_for(cfg: RadianceConfig, long_side: int) -> RadianceConfig:
+    """``cfg`` with its samples per ray and grid resolution sized to training images whose longer side is
+    ``long_side`` px (:attr:`RadianceConfig.size_reference`; returned with it set to 0: sized once);
+    unchanged when ``size_reference`` is 0."""
+    ref = cfg.size_reference
+    if ref <= 0:
+        return cfg
+    f = max(long_side / ref, 1.0)
+    samples = max(min(round(cfg.coarse_samples * f / 16) * 16, 512), cfg.coarse_samples)
+    res = max(min(round(cfg.grid_resolution * f**0.5 / 8) * 8, 300), cfg.grid_resolution)
+    return cfg.replace(coarse_samples=samples, grid_resolution=res, size_reference=0,
+                       target_samples=cfg.target_samples * samples // cfg.coarse_samples)
 
 
 FAR_RATIO = 1000.0

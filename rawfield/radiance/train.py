@@ -20,14 +20,15 @@ import torch
 from rawfield.errors import ConfigError, InvalidInputError, unknown_method
 from rawfield.radiance.cameras import Camera, bayer_mask, pixel_rays
 from rawfield.radiance.losses import LOSSES, observed_psnr
-from rawfield.radiance.model import RadianceConfig, RadianceModel, resolve_sdf_render
+from rawfield.radiance.model import RadianceConfig, RadianceModel, resolve_sdf_render, sized_for
 
 
 @dataclass
 class RayBatchSource:
     """All training rays: origins/dirs ``(R, 3)``, targets ``(R, 3)`` (measured channel only is
     meaningful), masks ``(R, 3)``, linear exposure ``gain (R,)``, exposure group ``(R,)`` and
-    ``noise_id (R,)``, the index of the ray's frame's noise model (:class:`Trainer` ``noise``)."""
+    ``noise_id (R,)``, the index of the ray's frame's noise model (:class:`Trainer` ``noise``), and
+    ``image_size``, the frames' longer side in px (0: unknown), for :func:`~rawfield.radiance.model.sized_for`."""
 
     origins: torch.Tensor
     dirs: torch.Tensor
@@ -36,6 +37,7 @@ class RayBatchSource:
     gain: torch.Tensor
     group: torch.Tensor
     noise_id: torch.Tensor | None = None
+    image_size: int = 0
 
     @classmethod
     def from_frames(cls, cameras: list[Camera], images: list[torch.Tensor],
@@ -63,7 +65,8 @@ class RayBatchSource:
             parts.append((o, d, tgt.float(), m, torch.full((n,), float(cam.gain), device=dev),
                           torch.full((n,), gains.index(cam.gain), dtype=torch.long, device=dev),
                           torch.full((n,), nid, dtype=torch.long, device=dev)))
-        return cls(*(torch.cat([p[i] for p in parts]) for i in range(7)))
+        return cls(*(torch.cat([p[i] for p in parts]) for i in range(7)),
+                   image_size=max(max(c.width, c.height) for c in cameras))
 
     def __len__(self) -> int:
         return self.origins.shape[0]
@@ -72,7 +75,7 @@ class RayBatchSource:
         """The rays on ``device`` (resident there for the whole training)."""
         nid = self.noise_id if self.noise_id is not None else torch.zeros_like(self.group)
         return RayBatchSource(*(t.to(device) for t in (self.origins, self.dirs, self.targets, self.masks, self.gain,
-                                                        self.group, nid)))
+                                                        self.group, nid)), image_size=self.image_size)
 
 
 def lr_at(step: int, cfg: RadianceConfig) -> float:
@@ -167,6 +170,7 @@ class Trainer:
         if cfg.loss == "nll" and noise is None:
             raise ConfigError("the nll loss needs the sensor noise model", hint="pass noise=NoiseModel(...)")
         cfg = resolve_sdf_render(cfg, cues is not None and cues.metric)  # NeuS where metric cues are given
+        cfg = sized_for(cfg, rays.image_size)  # samples and grid for the frames' size (fast: 100 px is its base)
         self.cfg, self.log_every = cfg, max(int(log_every), 1)
         self.device = resolve_device(device)
         self.rank, self.world = _world()

@@ -71,8 +71,10 @@ def demo(output: str | Path = "demo_output", *, frames: int = 16, steps: int = 1
     shutter = 1 / 100 * 100 / iso  # write_tabletop_burst's default: the scene at the reference brightness
     say(f"[bold]2/4[/] training on the 2x2-binned mosaics ({width // 2}x{height // 2}) for {seconds:g} s "
         "(poses: the simulator's true cameras, transforms.json)")
+    # the thumbnail sampling (64 samples, a 96³ grid; ``size_reference`` 0): sized to 640 px, each step would
+    # cost ~3× and the demo would leave its 5-minute budget
     summary = train(raws, run_dir, preset="fast", binning=2, steps=steps, seconds=seconds,
-                    log=lambda m: say(f"    {m}"))
+                    settings={"size_reference": 0}, log=lambda m: say(f"    {m}"))
     say(f"    {summary['steps']} steps, train PSNR {summary['psnr']:.2f} dB (linear raw, observed channels)")
     say("[bold]3/4[/] rendering a novel view, re-exposures and a refocus")
     mid = f"between:{frames // 2 - 1}"

@@ -141,7 +141,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
     raise the total). Without it, a run that already has a checkpoint is refused. ``seconds`` stops
     training after that wall-clock budget (checkpointed; ``--resume`` continues the schedule).
     Returns a summary (steps, seconds, last loss/PSNR, paths)."""
-    from rawfield.radiance.model import get_preset, resolve_sdf_render
+    from rawfield.radiance.model import get_preset, resolve_sdf_render, sized_for
     from rawfield.radiance.train import RayBatchSource, Trainer, init_distributed
 
     rank, world, dev = init_distributed(device)
@@ -194,6 +194,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
         cues = DepthCues.from_points(cams, poses.points)
         say(f"depth cues: {len(cues)} rays through the {len(poses.points)} scene points")
     cfg = resolve_sdf_render(cfg, cues is not None)  # the saved config names the renderer the run trains with
+    cfg = sized_for(cfg, max(cams[0].width, cams[0].height))  # the saved config holds the sampling it trains with
     aabb = torch.as_tensor(poses.bounds(), dtype=torch.float32)
     if rank == 0 and not resume:
         run.write_info({"input": str(Path(folder).resolve()), "layout": ds.layout, "binning": binning, "preset": preset,

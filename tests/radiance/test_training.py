@@ -107,3 +107,26 @@ def test_reexposure_is_linear():
     x = torch.rand(3, 4, 4)
     torch.testing.assert_close(reexpose(x, 1.0), 2 * x)
     torch.testing.assert_close(reexpose(reexpose(x, 1.5), -1.5), x)
+
+
+def test_fast_preset_sizes_samples_and_grid_to_the_frames():
+    """``fast`` keeps its thumbnail settings up to 100 px and scales samples ∝ size, grid ∝ √size above
+    (capped), once: the trainer sizes it from the rays, and a sized config is not sized again."""
+    from rawfield.radiance.model import sized_for
+
+    fast = get_preset("fast")
+    assert fast.size_reference == 100
+    small = sized_for(fast, 80)
+    assert (small.coarse_samples, small.grid_resolution, small.size_reference) == (64, 96, 0)
+    big = sized_for(fast, 400)
+    assert (big.coarse_samples, big.grid_resolution, big.target_samples) == (256, 192, 4 * fast.target_samples)
+    assert sized_for(big, 4000) == big  # sized once
+    huge = sized_for(fast, 4000)
+    assert (huge.coarse_samples, huge.grid_resolution) == (512, 300)
+    assert sized_for(get_preset("unbounded"), 400) == get_preset("unbounded")
+    cams, imgs = noisy_frames(2, 12)
+    cams = [dataclasses.replace(c, width=200, height=150) for c in cams]  # rays only need the size here
+    imgs = [torch.rand(1, 150, 200) for _ in cams]
+    tr = Trainer(fast.replace(occupancy=False), RayBatchSource.from_frames(cams, imgs), SCENE.aabb)
+    assert (tr.cfg.coarse_samples, tr.model.cfg.coarse_samples) == (128, 128)
+    assert tr.model.field.sigma_grid.resolution == 136
