@@ -17,7 +17,8 @@ trained with metric depth cues: :attr:`RadianceConfig.sdf_render`) with 48 strat
 grids' learning rate, no occupancy skipping or box shrinking (lego, 100 px, 2000 steps: 14.6 dB and a blob with
 the earlier β falling from step 0, the MLPs at 0.1× and eikonal 1.0; 20.1 dB and Chamfer 2.5% to the visual hull
 with these); ``unbounded`` — the planes field for real captures whose walls and floor run past the scene box,
-with ``fast``'s sampling but its earlier lr 0.01 and colour wherever density is (the shutter table on beer was
+with ``fast``'s thumbnail sampling (not sized to the frames) but its earlier lr 0.01 and colour wherever
+density is (the shutter table on beer was
 measured with them; the new ``fast`` settings are not yet measured there): scene contraction (mip-NeRF 360,
 :func:`contract`) and a learning rate ending at 3e-3 (on beer, 160 px, 1000 steps, held-out sRGB PSNR: fast 21.0
 dB; fast with lr ending at 3e-3 21.2; contraction with lr ending at 5e-4 20.85 after 600 steps (20.7 after 1000

@@ -194,7 +194,8 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "fast", step
         cues = DepthCues.from_points(cams, poses.points)
         say(f"depth cues: {len(cues)} rays through the {len(poses.points)} scene points")
     cfg = resolve_sdf_render(cfg, cues is not None)  # the saved config names the renderer the run trains with
-    cfg = sized_for(cfg, max(cams[0].width, cams[0].height))  # the saved config holds the sampling it trains with
+    # sized as the Trainer would (RayBatchSource.image_size): the saved config holds the sampling it trains with
+    cfg = sized_for(cfg, max(max(c.width, c.height) for c in cams))
     aabb = torch.as_tensor(poses.bounds(), dtype=torch.float32)
     if rank == 0 and not resume:
         run.write_info({"input": str(Path(folder).resolve()), "layout": ds.layout, "binning": binning, "preset": preset,
