@@ -63,7 +63,7 @@ class HashGrid(nn.Module):
         for lvl in range(self.levels):
             r = int(self.res[lvl])
             p = u * r
-            p0 = p.floor().long()
+            p0 = p.floor().long().clamp(max=r - 1)  # u = 1 (the box's far faces): the last cell, f = 1
             f = p - p0
             c = p0[:, None, :] + corners[None]  # (P, 8, 3)
             if (r + 1) ** 3 <= self.size:

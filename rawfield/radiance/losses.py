@@ -54,6 +54,22 @@ def observed_psnr(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) 
     return -10.0 * torch.log10(mse.clamp_min(1e-20))
 
 
+def distortion_loss(weights: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """mip-NeRF 360's distortion regulariser (Barron et al. 2022, eq. 15), mean over rays:
+    ``Σ_ij w_i w_j |m_i − m_j| + ⅓ Σ_i w_i² (s_{i+1} − s_i)`` with ``weights (R, N)`` and the interval
+    endpoints ``s (R, N+1)`` in normalised ray distance ([0, 1], non-decreasing), ``m`` the midpoints.
+    It is smallest when each ray's weight gathers in one short interval: it removes the fog and
+    floaters an unbounded scene grows. The pairwise sum in O(N) with cumulative sums (the midpoints
+    are sorted: ``Σ_ij = 2 Σ_i w_i (m_i W_<i − S_<i)``)."""
+    mid = 0.5 * (s[..., 1:] + s[..., :-1])
+    wm = weights * mid
+    w_before = torch.cumsum(weights, -1) - weights
+    wm_before = torch.cumsum(wm, -1) - wm
+    inter = 2.0 * (weights * (mid * w_before - wm_before)).sum(-1)
+    intra = (weights**2 * (s[..., 1:] - s[..., :-1])).sum(-1) / 3.0
+    return (inter + intra).mean()
+
+
 def _rawnerf(pred, target, mask, noise):
     return rawnerf_loss(pred, target, mask)
 

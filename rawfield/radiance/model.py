@@ -171,6 +171,13 @@ class RadianceConfig:
     see-through; lego 400 px, 5000 steps (a script run alone, 2026-12-18): 26.16 dB with 64 samples and the
     96³ grid, 26.39 with 128, 26.98 with 256, 28.51 with 256 and 192³ (the sizing's choice), 28.25 with
     256 and 96³ → 192³ coarse-to-fine (at 1.3× the time)."""
+    distortion_weight: float = 0.0
+    """Weight of mip-NeRF 360's distortion loss (:func:`rawfield.radiance.losses.distortion_loss`, Barron
+    et al. 2022: 0.01) on the final pass's weights in normalised ray distance: it gathers each ray's weight
+    and removes fog and floaters; 0: off (every preset). On beer (``unbounded``, 160 px, 40 views, 1000 steps,
+    seed 0, held-out protocol / plain sRGB PSNR; a script, 2026-12-18) it did not help: linear L2 13.21 / 19.66
+    dB at 0, 13.80 / 19.38 at 0.01, 13.28 / 19.71 at 0.001; RawNeRF's loss 15.54 / 20.47, 15.59 / 20.41,
+    15.11 / 20.38 — beer's limit is not fog (README, the shutter section)."""
     precision: str = "fp32"
     """Autocast of the field queries: ``fp32`` (off), ``bf16``, ``fp16`` (with a gradient scaler), or
     ``auto`` (bf16 on a CUDA device that supports it, fp32 elsewhere: on CPU it does not pay).
@@ -354,6 +361,16 @@ class RadianceModel(nn.Module):
                        u=jitter)
         return contracted_t(s, near, far)
 
+    def ray_s(self, t: torch.Tensor, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
+        """Endpoints ``t (R, N+1)`` → normalised ray distance in ``[0, 1]`` (what the distortion loss
+        measures): ``(t − near) / (far − near)``, or (``contract``) the inverse of :func:`contracted_t`."""
+        near, far = (v[..., None] for v in self.near_far(origins, dirs))
+        if not self.cfg.contract:
+            return ((t - near) / (far - near)).clamp(0.0, 1.0)
+        s_in = 0.5 * (t - near) / (far - near)
+        r = (1.0 / far - 1.0 / t.clamp_min(1e-9)) / ((1.0 - 1.0 / FAR_RATIO) / far)
+        return torch.where(t <= far, s_in, 0.5 * (1.0 + r)).clamp(0.0, 1.0)
+
     def _optical_t(self, t: torch.Tensor, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
         """The endpoints density is integrated over: ``t`` itself, or (``contract``) the arc length of
         the contracted ray at ``t`` (from 0 at ``t[..., 0]``)."""
@@ -457,9 +474,10 @@ class RadianceModel(nn.Module):
                     generator: torch.Generator | None = None,
                     jitter: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """Render rays ``(R, 3)`` → ``rgb (R, 3)`` linear HDR at the reference exposure, ``depth (R,)``,
-        ``acc (R,)``, ``weights``, ``coarse_rgb`` (two-pass configs) and ``samples`` (an int: field
-        density queries, for batch sizing). ``jitter (R, coarse_samples + 1)`` in [0, 1): the
-        stratified sampler's randoms, drawn by the caller (distributed training slices one global draw)."""
+        ``acc (R,)``, ``weights (R, N)`` and their interval endpoints ``t (R, N+1)``, ``coarse_rgb``
+        (two-pass configs) and ``samples`` (an int: field density queries, for batch sizing).
+        ``jitter (R, coarse_samples + 1)`` in [0, 1): the stratified sampler's randoms, drawn by the caller
+        (distributed training slices one global draw)."""
         cfg = self.cfg
         t = self.ray_t(origins, dirs, cfg.coarse_samples, randomized=randomized, generator=generator, jitter=jitter)
         coarse_field = self.coarse if self.coarse is not None else self.field
@@ -471,7 +489,7 @@ class RadianceModel(nn.Module):
             sigma_f, rgb_f, n_f = self._query(self.field, origins, dirs, t_all)
             fine = self._composite(sigma_f, rgb_f, t_all, origins, dirs)
             fine["coarse_rgb"] = out["rgb"]
-            fine["samples"] = n + n_f
+            fine["samples"], fine["t"] = n + n_f, t_all
             return fine
-        out["samples"] = n
+        out["samples"], out["t"] = n, t
         return out

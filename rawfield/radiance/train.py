@@ -19,7 +19,7 @@ import torch
 
 from rawfield.errors import ConfigError, InvalidInputError, unknown_method
 from rawfield.radiance.cameras import Camera, bayer_mask, pixel_rays
-from rawfield.radiance.losses import LOSSES, observed_psnr
+from rawfield.radiance.losses import LOSSES, distortion_loss, observed_psnr
 from rawfield.radiance.model import RadianceConfig, RadianceModel, resolve_sdf_render, sized_for
 
 
@@ -296,6 +296,9 @@ class Trainer:
         if "coarse_rgb" in out and cfg.coarse_loss:
             loss = loss + self._loss(out["coarse_rgb"] * scale, tgt, m, idx)
         loss = loss + self._geometry_terms((r.origins[idx], r.dirs[idx]))
+        if cfg.distortion_weight > 0:
+            s = model.ray_s(out["t"], r.origins[idx], r.dirs[idx])
+            loss = loss + cfg.distortion_weight * distortion_loss(out["weights"], s)
         for g in self.opt.param_groups:
             g["lr"] = lr_at(self.step, cfg) * g["lr_scale"]
         self.opt.zero_grad(set_to_none=True)

@@ -176,3 +176,47 @@ def test_distortion_round_trip():
     xd = x * (1 + k1 * r2 + k2 * r2 * r2) + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
     u = xd * cam.fx + cam.cx - 0.5
     np.testing.assert_allclose(u.numpy(), [0.0, 7.0], atol=1e-3)
+
+
+def test_hash_grid_takes_points_on_the_far_faces():
+    """u = 1 exactly (the box's far faces, e.g. an occupancy cell's jittered point rounding up) used to
+    index past a dense level's (r + 1)³ table (an IndexError on the contracted cube's faces when the table
+    is full: r = 15, 16³ = 2¹² entries); it must give the last corner's features, continuously."""
+    torch.manual_seed(0)
+    grid = HashGrid(levels=2, features=2, log2_size=12, base=15, finest=15)
+    with torch.no_grad():
+        grid.table.normal_()
+    edge = torch.tensor([[1.0, 1.0, 1.0], [1.0, -0.3, 0.2], [-1.0, -1.0, -1.0]])
+    near = edge - 1e-6 * torch.sign(edge)
+    out, out_near = grid(edge), grid(near)
+    assert out.shape == (3, 4) and torch.isfinite(out).all()
+    assert torch.allclose(out, out_near, atol=1e-3)
+
+
+def test_distortion_loss_equals_the_pairwise_sum_and_favours_one_interval():
+    from rawfield.radiance.losses import distortion_loss
+
+    g = torch.Generator().manual_seed(0)
+    s = torch.sort(torch.rand(5, 17, generator=g, dtype=torch.float64), -1).values
+    w = torch.rand(5, 16, generator=g, dtype=torch.float64)
+    w = w / w.sum(-1, keepdim=True) * 0.9
+    mid = 0.5 * (s[:, 1:] + s[:, :-1])
+    brute = (w[:, :, None] * w[:, None, :] * (mid[:, :, None] - mid[:, None, :]).abs()).sum((1, 2))
+    brute = brute + (w**2 * (s[:, 1:] - s[:, :-1])).sum(-1) / 3
+    assert torch.allclose(distortion_loss(w, s), brute.mean())
+    even = torch.linspace(0, 1, 17, dtype=torch.float64)[None]
+    spread = torch.full((1, 16), 1 / 16, dtype=torch.float64)
+    peak = torch.zeros(1, 16, dtype=torch.float64)
+    peak[0, 7] = 1.0
+    assert distortion_loss(peak, even) < distortion_loss(spread, even) / 4
+
+
+def test_ray_s_inverts_both_samplers():
+    for contract in (False, True):
+        cfg = get_preset("unbounded" if contract else "fast")
+        model = RadianceModel(cfg, torch.tensor([[-1.0] * 3, [1.0] * 3]))
+        o = torch.tensor([[0.0, 0.0, -3.0], [0.2, 0.1, -2.5]])
+        d = torch.nn.functional.normalize(torch.tensor([[0.0, 0.0, 1.0], [0.1, 0.0, 1.0]]), dim=-1)
+        t = model.ray_t(o, d, 32)
+        s = model.ray_s(t, o, d)
+        assert torch.allclose(s, torch.linspace(0, 1, 33).expand_as(s), atol=1e-4), contract
