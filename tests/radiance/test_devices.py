@@ -36,7 +36,7 @@ def _rays(n: int = 4, size: int = 12, cfa: str | None = "RGGB") -> RayBatchSourc
 def test_training_rendering_and_resume_create_every_tensor_on_the_models_device(tmp_path):
     rays = _rays()
     cam = orbit_cameras(1, size=8, cfa=None)[0]
-    cfg = get_preset("fast").replace(**CFG)
+    cfg = get_preset("fast").replace(**CFG, distortion_weight=0.01)  # the distortion loss's path too
     aabb = SCENE.aabb
     with torch.device("meta"):  # a tensor made without device= would land here and fail below
         tr = Trainer(cfg, rays, aabb, device=DEVICE)
