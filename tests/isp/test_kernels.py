@@ -127,3 +127,70 @@ def test_view_errors():
         get_preset("default").replace(view="Filmic")
     with pytest.raises(ConfigError, match="tone curve"):
         get_preset("default").replace(view=ACES, tonemap="agx")
+
+
+# -- ari2017 in numba ------------------------------------------------------------------------------
+def _detailed_scene(h: int, w: int, seed: int = 0):
+    """Linear RGB ``(3, H, W)`` in [0.05, 0.85]: smooth colour fields, fine stripes and an edge — every
+    ARI pass at work, and no clipping (where the iterations amplify rounding: see the note below)."""
+    import torch
+
+    g = torch.Generator().manual_seed(seed)
+    low = torch.nn.functional.interpolate(torch.rand(1, 3, h // 8, w // 8, generator=g, dtype=torch.float64),
+                                          size=(h, w), mode="bicubic", align_corners=False)[0]
+    yy, xx = torch.meshgrid(torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64),
+                            indexing="ij")
+    stripes = 0.5 + 0.5 * torch.sin(xx * 1.3 + yy * 0.4)
+    edge = (xx > w * 0.6).double()
+    img = 0.45 * low.clamp(0, 1) + 0.25 * stripes * torch.tensor([1.0, 0.7, 0.4], dtype=torch.float64)[:, None, None]
+    return (0.05 + img + 0.1 * edge).clamp(0.05, 0.85)
+
+
+@pytest.mark.parametrize("cfa", ["RGGB", "BGGR", "GRBG", "GBRG"])
+@pytest.mark.parametrize("shape,tile,margin", [((64, 97), 0, 64), ((101, 64), 0, 64), ((90, 130), 32, 16)])
+def test_numba_ari_matches_torch_ari(cfa, shape, tile, margin):
+    """The numba port equals the differentiable torch ``ari2017`` to 1e-5 of white (float64 in another
+    summation order: ~1e-12 after one guided filter; the iterations, each guided by the last, carry it
+    to ~1e-6 on the fine stripes here): every pass, odd sizes, every CFA phase, the same tiles."""
+    from rawfield.isp import mosaic
+    from rawfield.isp.demosaic_residual import ari2017
+
+    m = mosaic(_detailed_scene(*shape), cfa)
+    ref = ari2017(m, cfa, tile=tile, margin=margin).numpy()
+    ours = kernels.ari_planes(m[0].numpy(), cfa, tile=tile, margin=margin)
+    assert ours.shape == ref.shape == (3, *shape)
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-5)
+    assert np.median(np.abs(ours - ref)) < 1e-12
+    three = kernels.ari_planes(m[0].numpy(), cfa, iterations=3, tile=tile, margin=margin)
+    np.testing.assert_allclose(three, ari2017(m, cfa, iterations=3, tile=tile, margin=margin).numpy(), atol=1e-5)
+    assert np.abs(three - ours).max() > 1e-4  # the iteration count reaches the kernel
+    with pytest.raises(ValueError, match="iterations"):
+        kernels.ari_planes(m[0].numpy(), cfa, iterations=0)
+
+
+@pytest.mark.parametrize("cfa", ["RGGB", "GBRG"])
+@pytest.mark.parametrize("settings,tol", [({}, 1), ({"bits": 16}, 8), ({"encoding": "linear", "bits": 32}, 1e-5)])
+def test_fused_ari_equals_staged(tmp_path, cfa, settings, tol):
+    """``develop --demosaic ari2017`` takes the fused numba path and equals the staged torch pipeline
+    (an unclipped capture: on clipped highlights the guided filter extrapolates and the 11 iterations
+    amplify rounding — there the two differ on a few % of pixels by up to ~0.2 of white, neither
+    more right; measured on the reference chart)."""
+    from rawfield.sim.charts import write_synthetic_dng
+
+    raw = read_raw(write_synthetic_dng(tmp_path / "d.dng", _detailed_scene(72, 96).float(), cfa=cfa,
+                                       read_noise=1e-5, shot_noise=1e-5, ev=-1.0))
+    assert not bool(raw.saturated.any())
+    assert kernels.can_fuse(get_preset("default").replace(demosaic="ari2017", **settings))
+    staged = develop(raw, demosaic="ari2017", fast=False, **settings)
+    fused = develop(raw, demosaic="ari2017", **settings)
+    assert fused.dtype == staged.dtype and fused.shape == staged.shape
+    assert np.abs(fused.astype(np.float64) - staged.astype(np.float64)).max() <= tol
+
+
+@pytest.mark.parametrize("shape", [(2, 2), (3, 5), (7, 2), (5, 9), (8, 8), (9, 11), (33, 70)])
+def test_fused_ari_odd_and_tiny_sizes(shape, rng):
+    """Mosaics under 8 px a side go to torch (its repeated mirror borders); from 8 px, numba."""
+    raw = read_bayer_array(rng.integers(200, 3000, shape), cfa="GBRG", black=100, white=4095, wb=[1.2, 1, 1.3])
+    a = develop(raw, demosaic="ari2017", encoding="linear", bits=32, fast=False)
+    b = develop(raw, demosaic="ari2017", encoding="linear", bits=32)
+    np.testing.assert_allclose(a, b, atol=1e-5)

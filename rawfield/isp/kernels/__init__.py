@@ -1,7 +1,8 @@
 """Fused kernels of the default develop, picked from a registry by demosaic method.
 
 :data:`KERNELS` maps a demosaic name to its fused develop (``bilinear`` → :func:`.bilinear.fused_bilinear`,
-``menon2007`` → :func:`.menon.fused_menon`, numba, or its numpy twin :func:`.menon_np.fused_menon_np`);
+``menon2007`` → :func:`.menon.fused_menon`, numba, or its numpy twin :func:`.menon_np.fused_menon_np`;
+``ari2017`` → :func:`.ari.fused_ari`, numba);
 :func:`can_fuse` says when the fused path reproduces the staged, differentiable
 :class:`~rawfield.isp.Pipeline` (a registered demosaic, a tone curve in :data:`.tone.FAST_TONEMAPS`, no
 defect repair, no denoising) — within one code value, tests check it. :mod:`.resample` holds the burst
@@ -42,7 +43,13 @@ def _bilinear(*args: Any, jit: bool = True, **kw: Any):
     return fused_bilinear(*args, **kw)
 
 
-KERNELS = {"bilinear": _bilinear, "menon2007": _menon}
+def _ari(*args: Any, jit: bool = True, **kw: Any):
+    from rawfield.isp.kernels.ari import fused_ari  # numba only (numpy would be no faster than torch)
+
+    return fused_ari(*args, **kw)
+
+
+KERNELS = {"bilinear": _bilinear, "menon2007": _menon, "ari2017": _ari}
 """Demosaic method → fused develop ``f(counts, cfa, black2x2, white2x2, gains, matrix, ev, clip, *, tonemap_name,
 tonemap_white, encoding, bits, jit) -> (H, W, 3)``."""
 
@@ -53,7 +60,8 @@ def can_fuse(config) -> bool:
             and getattr(config, "denoise", "none") == "none")
 
 
-_NUMBA = {"fused_bilinear": "bilinear", "fused_menon": "menon", "menon_planes": "menon"}
+_NUMBA = {"fused_bilinear": "bilinear", "fused_menon": "menon", "menon_planes": "menon", "fused_ari": "ari",
+          "ari_planes": "ari"}
 
 
 def __getattr__(name: str):  # the numba kernels, imported on first use
@@ -64,5 +72,5 @@ def __getattr__(name: str):  # the numba kernels, imported on first use
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["FAST_TONEMAPS", "JIT_PIXELS", "KERNELS", "can_fuse", "fused_bilinear", "fused_menon", "menon_planes",
-           "tone_lut", "use_jit"]
+__all__ = ["FAST_TONEMAPS", "JIT_PIXELS", "KERNELS", "ari_planes", "can_fuse", "fused_ari", "fused_bilinear",
+           "fused_menon", "menon_planes", "tone_lut", "use_jit"]
