@@ -38,10 +38,10 @@ def demosaic_methods() -> dict:
         with torch.no_grad():
             return demosaic(torch.from_numpy(m)[None], "RGGB", method, **kw).permute(1, 2, 0).numpy()
 
-    def fused(m, kernel):
+    def fused(m, kernel, **kw):
         z = np.zeros((2, 2))
         return kernel(m * 16383, "RGGB", z, np.full((2, 2), 16383.0), np.ones(3), np.eye(3), 0.0, False,
-                      tonemap_name="none", encoding="linear", bits=32)
+                      tonemap_name="none", encoding="linear", bits=32, **kw)
 
     out = {f"rawfield {n}": (lambda m, n=n: ours(m, n)) for n in DEMOSAIC_METHODS if n != "gharbi2016"}
     # ARI's price: the paper's 11 green iterations above, 3 here
@@ -50,6 +50,8 @@ def demosaic_methods() -> dict:
         out["rawfield gharbi2016 (demosaicnet, CPU)"] = lambda m: ours(m, "gharbi2016")
     out["rawfield fused bilinear (numba)"] = lambda m: fused(m, _fast.fused_bilinear)
     out["rawfield fused menon2007 (numba)"] = lambda m: fused(m, _fast.fused_menon)
+    out["rawfield fused ari2017 (numba)"] = lambda m: fused(m, _fast.fused_ari)
+    out["rawfield fused ari2017, 3 iterations (numba)"] = lambda m: fused(m, _fast.fused_ari, iterations=3)
     try:
         import colour_demosaicing as cd
 
@@ -140,11 +142,13 @@ def demosaic_section(out: Path, quick: bool) -> Section:
                                  title="Demosaic: quality against time", xlabel="ms per megapixel (log)",
                                  ylabel="CPSNR (dB)"))
     fused = ms.get("rawfield fused menon2007 (numba)")
-    if fused and "rawfield ari2017" in ms:
-        sec.notes.append(f"ari2017 (torch, float64) costs {ms['rawfield ari2017'] / fused:.0f}× the fused Menon "
-                         f"kernel (target ≤ 10×: missed — 11 iterations × 2 filters × 2 directions of masked guided "
-                         f"filters; no fused kernel of it yet); 3 iterations cost "
-                         f"{ms['rawfield ari2017 (3 iterations)'] / fused:.0f}×")
+    if fused and "rawfield fused ari2017 (numba)" in ms:
+        ari, ari3 = ms["rawfield fused ari2017 (numba)"], ms["rawfield fused ari2017, 3 iterations (numba)"]
+        sec.notes.append(f"ari2017 in the fused path (numba, float64) costs {ari / fused:.0f}× the fused Menon kernel "
+                         f"(target ≤ 10×: {'hit' if ari <= 10 * fused else 'missed'}); 3 iterations "
+                         f"{ari3 / fused:.0f}×; the numba kernel is {ms['rawfield ari2017'] / ari:.1f}× faster than "
+                         f"the torch ari2017 (the differentiable one) — 11 green iterations × 2 filters × 2 "
+                         f"directions of masked guided filters, each ~9 running window sums and a per-window fit")
     sec.notes.append(f"{torch.get_num_threads()} CPU threads; gharbi2016 runs its float32 network on the CPU here")
     sec.data = {"cpsnr_db": cpsnr, "lighthouse_db": light_db, "ms_per_mp": ms, "images": len(images), "crop": crop}
     return sec

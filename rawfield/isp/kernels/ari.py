@@ -65,19 +65,19 @@ def _box_diag(zp, a, b, tmp, out):
         t = tmp[q, yy]
         t[:] = 0.0
         for i in range(-a, a + 1):
-            row = zp[q, yy - b + i + P]
             off = i + P - b
+            row = zp[q, yy - b + i + P, off : off + ww]
             for xx in range(ww):
-                t[xx] += row[xx + off]
+                t[xx] += row[xx]
     for qy in prange(n * h):
         q, y = qy // h, qy % h
         o = out[q, y]
         o[:] = 0.0
         for j in range(-b, b + 1):
-            row = tmp[q, y + j + b]
             off = b - j
+            row = tmp[q, y + j + b, off : off + w]
             for x in range(w):
-                o[x] += row[x + off]
+                o[x] += row[x]
 
 
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
@@ -90,10 +90,11 @@ def _conv(src, ph, pw, dy, dx, wt, out):
         o = out[q, y]
         o[:] = 0.0
         for t in range(wt.shape[0]):
-            row = src[q, y + ph - dy[t]]
-            k, x0 = wt[t], pw - dx[t]
+            x0 = pw - dx[t]
+            row = src[q, y + ph - dy[t], x0 : x0 + w]  # a view: plain indices below (they vectorise)
+            k = wt[t]
             for x in range(w):
-                o[x] += k * row[x0 + x]
+                o[x] += k * row[x]
 
 
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
@@ -103,9 +104,9 @@ def _mirror_pad(src, ph, pw, out):
         q, yy = qy // (h + 2 * ph), qy % (h + 2 * ph)
         y = abs(yy - ph)
         y = 2 * h - 2 - y if y >= h else y
-        row, o = src[q, y], out[q, yy]
+        row, o, inner = src[q, y], out[q, yy], out[q, yy, pw : pw + w]
         for x in range(w):
-            o[x + pw] = row[x]
+            inner[x] = row[x]
         for j in range(pw):
             o[pw - 1 - j] = row[j + 1]
             o[pw + w + j] = row[w - 2 - j]
@@ -222,64 +223,77 @@ class _Geometry:
 @njit(inline="always", error_model="numpy")
 def _add_row(col, I, p, M, di, dp, ml, c, y, sgn, mlri):
     """Add (``sgn`` = 1) or remove (−1) row ``y``'s moments to the column sums ``col`` (K, W)."""
+    ir, pr, mr = I[c, y], p[c, y], M[c, y]
+    c0, c1, c2, c3, c4, c5 = col[0], col[1], col[2], col[3], col[4], col[5]
     for x in range(col.shape[1]):
-        i, v, m = I[c, y, x], p[c, y, x], M[c, y, x] * sgn
-        col[0, x] += m
-        col[1, x] += i * m
-        col[2, x] += v * m
-        col[3, x] += i * i * m
-        col[4, x] += v * v * m
-        col[5, x] += i * v * m
+        i, v, m = ir[x], pr[x], mr[x] * sgn
+        c0[x] += m
+        c1[x] += i * m
+        c2[x] += v * m
+        c3[x] += i * i * m
+        c4[x] += v * v * m
+        c5[x] += i * v * m
     if mlri:
+        ar, br, qr = di[c, y], dp[c, y], ml[c, y]
+        c6, c7, c8 = col[6], col[7], col[8]
         for x in range(col.shape[1]):
-            a, b, q = di[c, y, x], dp[c, y, x], ml[c, y, x] * sgn
-            col[6, x] += a * b * q
-            col[7, x] += a * a * q
-            col[8, x] += q
+            a, b, q = ar[x], br[x], qr[x] * sgn
+            c6[x] += a * b * q
+            c7[x] += a * a * q
+            c8[x] += q
 
 
 @njit(inline="always", error_model="numpy")
 def _prefix(col, rx, ext):
     """``ext[k, j]`` = Σ of ``col[k, :j − rx]`` (clamped at both ends), so the zero-padded window sum
     over ``[x − rx, x + rx]`` is ``ext[k, x + 2rx + 1] − ext[k, x]``."""
-    k_, w = col.shape
-    run = np.zeros(k_)
+    k_, w = col.shape  # k_: a multiple of 3 — three independent running sums at a time
     for k in range(k_):
         for j in range(rx + 1):
             ext[k, j] = 0.0
-    for j in range(w):
-        for k in range(k_):
-            run[k] += col[k, j]
-            ext[k, j + rx + 1] = run[k]
-    for k in range(k_):
+    for k in range(0, k_, 3):
+        a, b, c = col[k], col[k + 1], col[k + 2]
+        ea, eb, ec = ext[k], ext[k + 1], ext[k + 2]
+        ra, rb, rc = 0.0, 0.0, 0.0
+        for j in range(w):
+            ra += a[j]
+            rb += b[j]
+            rc += c[j]
+            ea[j + rx + 1] = ra
+            eb[j + rx + 1] = rb
+            ec[j + rx + 1] = rc
         for j in range(w + rx + 1, w + 2 * rx + 1):
-            ext[k, j] = run[k]
+            ea[j] = ra
+            eb[j] = rb
+            ec[j] = rc
 
 
 @njit(inline="always", error_model="numpy")
 def _fit_row(ext, d, w, mlri, o0, o1, o2):
-    """One row of window fits from the prefix sums ``ext`` (see :func:`_prefix`)."""
-    e0, e1, e2, e3, e4, e5 = ext[0], ext[1], ext[2], ext[3], ext[4], ext[5]
+    """One row of window fits from the prefix sums ``ext`` (see :func:`_prefix`). (Views offset by
+    ``d`` keep every index a plain ``x``: the loops vectorise.)"""
+    n0, n1, n2, n3, n4, n5 = ext[0, :w], ext[1, :w], ext[2, :w], ext[3, :w], ext[4, :w], ext[5, :w]
+    h0, h1, h2, h3, h4, h5 = ext[0, d:], ext[1, d:], ext[2, d:], ext[3, d:], ext[4, d:], ext[5, d:]
     for x in range(w):
-        n = e0[x + d] - e0[x]
+        n = h0[x] - n0[x]
         n = n if n > 0.5 else 1.0
         inv = 1.0 / n
-        m_i, m_p = (e1[x + d] - e1[x]) * inv, (e2[x + d] - e2[x]) * inv
-        s_ii, s_ip = e3[x + d] - e3[x], e5[x + d] - e5[x]
+        m_i, m_p = (h1[x] - n1[x]) * inv, (h2[x] - n2[x]) * inv
+        s_ii, s_ip = h3[x] - n3[x], h5[x] - n5[x]
         o1[x] = (s_ip * inv - m_i * m_p) / (s_ii * inv - m_i * m_i + _EPS)  # the RI slope; MLRI's below
         o0[x] = n
     if mlri:
-        e6, e7, e8 = ext[6], ext[7], ext[8]
+        n6, n7, n8, h6, h7, h8 = ext[6, :w], ext[7, :w], ext[8, :w], ext[6, d:], ext[7, d:], ext[8, d:]
         for x in range(w):
-            o1[x] = (e6[x + d] - e6[x]) / ((e7[x + d] - e7[x]) + _EPS * max(e8[x + d] - e8[x], 1.0))
+            o1[x] = (h6[x] - n6[x]) / ((h7[x] - n7[x]) + _EPS * max(h8[x] - n8[x], 1.0))
     for x in range(w):
         n, a = o0[x], o1[x]
         inv = 1.0 / n
-        s_i = e1[x + d] - e1[x]
-        s_p = e2[x + d] - e2[x]
-        s_ii = e3[x + d] - e3[x]
-        s_pp = e4[x + d] - e4[x]
-        s_ip = e5[x + d] - e5[x]
+        s_i = h1[x] - n1[x]
+        s_p = h2[x] - n2[x]
+        s_ii = h3[x] - n3[x]
+        s_pp = h4[x] - n4[x]
+        s_ip = h5[x] - n5[x]
         b = s_p * inv - a * (s_i * inv)
         # mean squared residual of the window's own fit (uncentred, as the torch _guided)
         dif = (s_ii * a * a + b * b * n + s_pp + 2 * a * b * s_i - 2 * b * s_p - 2 * a * s_ip) * inv
@@ -337,10 +351,10 @@ def _tentative_hv(B, I, ry, rx, bands, out):
         for y in range(y0, y1):
             _prefix(col, rx, ext)
             o, g = out[c, y], I[c, y]
-            e0, e1, e2 = ext[0], ext[1], ext[2]
+            n0, n1, n2, h0, h1, h2 = ext[0, :w], ext[1, :w], ext[2, :w], ext[0, d:], ext[1, d:], ext[2, d:]
             for x in range(w):
-                inv = 1.0 / ((e0[x + d] - e0[x]) + 1e-4)
-                o[x] = (e1[x + d] - e1[x]) * inv * g[x] + (e2[x + d] - e2[x]) * inv
+                inv = 1.0 / ((h0[x] - n0[x]) + 1e-4)
+                o[x] = (h1[x] - n1[x]) * inv * g[x] + (h2[x] - n2[x]) * inv
             if y + 1 < y1:
                 if y + ry + 1 < h:
                     _add_b(col, B, c, y + ry + 1, 1.0)
@@ -376,6 +390,35 @@ def _guided(I, p, M, geo: _Geometry, along: int, across: int, mlri: bool, Ml) ->
     return out
 
 
+@njit(inline="always", error_model="numpy")
+def _update_px(ob, te, oo, ff, pp, mm, pn, obm, tem, oom, ppm, mmm, obp, tep, oop, ppp, mmp, s0, s1, x, xm, xp):
+    t, tm, tq = te[x], tem[xm], tep[xp]
+    r0 = (ob[x] - t) * oo[x]
+    rm = (obm[xm] - tm) * oom[xm]
+    rp = (obp[xp] - tq) * oop[xp]
+    pn[x] = ob[x] + (t + (0.5 * rm + r0 + 0.5 * rp)) * ff[x]
+    s0[x] += abs((pp[x] - t) * mm[x])
+    s1[x] += abs((ppm[xm] - tm) * mmm[xm] - (ppp[xp] - tq) * mmp[xp])
+
+
+@njit(inline="always", error_model="numpy")
+def _update_row(ob, te, oo, ff, pp, mm, pn, obm, tem, oom, ppm, mmm, obp, tep, oop, ppp, mmp, s0, s1):
+    """One row of :func:`_update` for one channel: the neighbours are (row above/below for the
+    diagonal pass, the same row otherwise) at x − 1 and x + 1, mirrored at the ends."""
+    w = ob.shape[0]
+    for x in range(1, w - 1):
+        t, tm, tq = te[x], tem[x - 1], tep[x + 1]
+        r0 = (ob[x] - t) * oo[x]
+        rm = (obm[x - 1] - tm) * oom[x - 1]
+        rp = (obp[x + 1] - tq) * oop[x + 1]
+        pn[x] = ob[x] + (t + (0.5 * rm + r0 + 0.5 * rp)) * ff[x]
+        s0[x] += abs((pp[x] - t) * mm[x])
+        s1[x] += abs((ppm[x - 1] - tm) * mmm[x - 1] - (ppp[x + 1] - tq) * mmp[x + 1])
+    _update_px(ob, te, oo, ff, pp, mm, pn, obm, tem, oom, ppm, mmm, obp, tep, oop, ppp, mmp, s0, s1, 0, 1, 1)
+    _update_px(ob, te, oo, ff, pp, mm, pn, obm, tem, oom, ppm, mmm, obp, tep, oop, ppp, mmp, s0, s1,
+               w - 1, w - 2, w - 2)
+
+
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
 def _update(obs, tent, o, f, p, M, diagonal, p_new, sums):
     """One iteration's new estimate and criterion inputs, in one sweep (mirror borders):
@@ -390,30 +433,9 @@ def _update(obs, tent, o, f, p, M, diagonal, p_new, sums):
         s0[:] = 0.0
         s1[:] = 0.0
         for c in range(c_):
-            # flattened views: neighbour (ym, x - 1) is index x - 1 + (ym - y) * w of the row-major plane
-            ob, te, oo, ff, pp, mm, pn = (obs[c].ravel(), tent[c].ravel(), o[c].ravel(), f[c].ravel(),
-                                          p[c].ravel(), M[c].ravel(), p_new[c].ravel())
-            base, dm, dp = y * w, (ym - y) * w - 1, (yp - y) * w + 1
-            for x in range(1, w - 1):
-                i = base + x
-                t, tm, tq = te[i], te[i + dm], te[i + dp]
-                r0 = (ob[i] - t) * oo[i]
-                rm = (ob[i + dm] - tm) * oo[i + dm]
-                rp = (ob[i + dp] - tq) * oo[i + dp]
-                pn[i] = ob[i] + (t + (0.5 * rm + r0 + 0.5 * rp)) * ff[i]
-                s0[x] += abs((pp[i] - t) * mm[i])
-                s1[x] += abs((pp[i + dm] - tm) * mm[i + dm] - (pp[i + dp] - tq) * mm[i + dp])
-            for x in (0, w - 1):  # mirror columns
-                xm = 1 if x == 0 else x - 1
-                xp = w - 2 if x == w - 1 else x + 1
-                i, im, ip = base + x, ym * w + xm, yp * w + xp
-                t, tm, tq = te[i], te[im], te[ip]
-                r0 = (ob[i] - t) * oo[i]
-                rm = (ob[im] - tm) * oo[im]
-                rp = (ob[ip] - tq) * oo[ip]
-                pn[i] = ob[i] + (t + (0.5 * rm + r0 + 0.5 * rp)) * ff[i]
-                s0[x] += abs((pp[i] - t) * mm[i])
-                s1[x] += abs((pp[im] - tm) * mm[im] - (pp[ip] - tq) * mm[ip])
+            _update_row(obs[c, y], tent[c, y], o[c, y], f[c, y], p[c, y], M[c, y], p_new[c, y],
+                        obs[c, ym], tent[c, ym], o[c, ym], p[c, ym], M[c, ym],
+                        obs[c, yp], tent[c, yp], o[c, yp], p[c, yp], M[c, yp], s0, s1)
 
 
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
@@ -421,14 +443,13 @@ def _keep_best(sm, norm, region, p_new, best, w_best):
     """Criterion ``w = c² · grad`` (Gaussian-smoothed, normalised); where it is lower, keep ``p_new``."""
     c_, h, w = p_new.shape
     for y in prange(h):
+        rr, nr, s0, s1, wb = region[0, y], norm[0, y], sm[0, y], sm[1, y], w_best[y]
         for x in range(w):
-            r = region[0, y, x]
-            nm = norm[0, y, x]
-            c = sm[0, y, x] / nm * r
-            g = sm[1, y, x] / nm * r
+            c = s0[x] / nr[x] * rr[x]
+            g = s1[x] / nr[x] * rr[x]
             v = c * c * g
-            if v < w_best[y, x]:
-                w_best[y, x] = v
+            if v < wb[x]:
+                wb[x] = v
                 for k in range(c_):
                     best[k, y, x] = p_new[k, y, x]
 
