@@ -110,3 +110,27 @@ def test_burst_merge_of_a_black_noiseless_burst_stays_finite(warp):
 
     merged = merge_burst(torch.zeros(4, 64, 64), shot=torch.zeros(4), read=torch.zeros(4), cfa="RGGB", warp=warp)[0]
     assert bool(torch.isfinite(merged).all()) and float(merged.abs().max()) == 0.0
+
+
+@pytest.mark.parametrize("case", ["zeros", "saturated", "below_black", "hdr", "clipped_texture"])
+def test_numba_ari_hard_mosaics(case):
+    """The fused ARI kernel (:mod:`rawfield.isp.kernels.ari`, mosaics ≥ 8 px) on all-black, saturated,
+    below-black and 1e-8…1e4 HDR mosaics and on texture against clipped highlights: finite values,
+    flat mosaics stay flat, and it agrees with the torch ``ari2017`` (to 1e-4 of the peak: measured 8e-6 on the
+    clipped texture, where the iterations amplify rounding; ≤ 3e-9 elsewhere)."""
+    import numpy as np
+
+    from rawfield.isp.demosaic_residual import ari2017
+    from rawfield.isp.kernels import ari_planes
+
+    g = np.random.default_rng(0)
+    m = {"zeros": np.zeros((16, 20)), "saturated": np.ones((16, 20)), "below_black": np.full((16, 20), -0.2),
+         "hdr": np.logspace(-8, 4, 16 * 20).reshape(16, 20),
+         "clipped_texture": np.minimum(g.uniform(0, 1.6, (24, 30)), 1.0)}[case]
+    out = ari_planes(m, "GRBG")
+    assert np.isfinite(out).all()
+    if case in ("zeros", "saturated", "below_black"):
+        np.testing.assert_allclose(out, m[0, 0], atol=1e-9)
+    ref = ari2017(torch.from_numpy(m)[None], "GRBG").numpy()
+    scale = np.abs(m).max()
+    assert np.median(np.abs(out - ref)) <= 1e-9 * scale and np.abs(out - ref).max() <= 1e-4 * scale

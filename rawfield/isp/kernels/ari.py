@@ -17,8 +17,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from rawfield.isp.kernels.menon import _normalise, _planes_display, _planes_linear
-from rawfield.isp.kernels.tone import tone_lut
+from rawfield.isp.kernels.menon import fused_develop
 
 _EPS = 1e-10  # guided-filter regularisation on the 0..255 scale (Monno et al.)
 
@@ -618,22 +617,6 @@ def fused_ari(counts: np.ndarray, cfa: str, black2x2: np.ndarray, white2x2: np.n
               iterations: int = 11) -> np.ndarray:
     """The default develop with ARI: levels/WB/clip → numba ARI → matrix × 2^EV → LUT (the signature of
     :func:`rawfield.isp.kernels.menon.fused_menon`; ``iterations``: the green pass's, as ``ari2017``)."""
-    from rawfield.isp.cfa import channel_index_np
-
-    cidx = channel_index_np(cfa)
-    gain_map = np.asarray(gains, np.float64)[cidx]
-    scale = (gain_map / np.maximum(white2x2 - black2x2, 1e-6)).astype(np.float32)
-    raw = np.ascontiguousarray(counts)
-    norm = np.empty(raw.shape, np.float32)
-    _normalise(raw, cidx, np.asarray(black2x2, np.float32), scale, np.float32(1.0 if clip_highlights else np.inf), norm)
-    r, g, b = ari_planes(norm, cfa, iterations).astype(np.float32)
-    del norm
-    m = (np.asarray(matrix, np.float64) * 2.0**ev).astype(np.float32)
-    if bits == 32:
-        out = np.empty((*raw.shape, 3), np.float32)
-        _planes_linear(r, g, b, m, out)
-        return out
-    lut, lut_max = tone_lut(tonemap_name, encoding, bits, tonemap_white)
-    out = np.empty((*raw.shape, 3), lut.dtype)
-    _planes_display(r, g, b, m, lut, np.float32((lut.shape[0] - 1) / lut_max), out)
-    return out
+    return fused_develop(lambda m, c: ari_planes(m, c, iterations).astype(np.float32), counts, cfa, black2x2,
+                         white2x2, gains, matrix, ev, clip_highlights, tonemap_name=tonemap_name,
+                         tonemap_white=tonemap_white, encoding=encoding, bits=bits)

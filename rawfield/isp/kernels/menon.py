@@ -225,6 +225,16 @@ def fused_menon(counts: np.ndarray, cfa: str, black2x2: np.ndarray, white2x2: np
                 tonemap_white: float | None = None,
                 encoding: str = "srgb", bits: int = 8) -> np.ndarray:
     """The default develop with Menon 2007: levels/WB/clip → numba Menon → matrix × 2^EV → LUT."""
+    return fused_develop(menon_planes, counts, cfa, black2x2, white2x2, gains, matrix, ev, clip_highlights,
+                         tonemap_name=tonemap_name, tonemap_white=tonemap_white, encoding=encoding, bits=bits)
+
+
+def fused_develop(planes, counts: np.ndarray, cfa: str, black2x2: np.ndarray, white2x2: np.ndarray,
+                  gains: np.ndarray, matrix: np.ndarray, ev: float, clip_highlights: bool, *,
+                  tonemap_name: str = "none", tonemap_white: float | None = None, encoding: str = "srgb",
+                  bits: int = 8) -> np.ndarray:
+    """Levels/WB/clip of the uint16 ``counts`` ``(H, W)`` → ``planes(mosaic float32, cfa) -> (R, G, B)``
+    (a demosaic) → matrix × 2^EV → tone LUT; ``(H, W, 3)`` uint8 / uint16, or float32 for ``bits`` 32."""
     from rawfield.isp.cfa import channel_index_np
 
     cidx = channel_index_np(cfa)
@@ -233,7 +243,7 @@ def fused_menon(counts: np.ndarray, cfa: str, black2x2: np.ndarray, white2x2: np
     raw = np.ascontiguousarray(counts)
     norm = np.empty(raw.shape, np.float32)
     _normalise(raw, cidx, np.asarray(black2x2, np.float32), scale, np.float32(1.0 if clip_highlights else np.inf), norm)
-    r, g, b = menon_planes(norm, cfa)
+    r, g, b = planes(norm, cfa)
     del norm
     m = (np.asarray(matrix, np.float64) * 2.0**ev).astype(np.float32)
     if bits == 32:
