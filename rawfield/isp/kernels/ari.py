@@ -3,11 +3,13 @@ develop around it: levels/WB/clip → numba ARI → matrix × 2^EV → tone LUT.
 
 The same passes, windows, borders, constants and float64 arithmetic as the torch
 :func:`rawfield.isp.demosaic_residual.ari2017` (the differentiable oracle in the tests; read its
-module doc for the method): the difference is only summation order, so values agree to ~1e-12 except
-where the per-pixel iteration choice is a near tie that rounding flips (as between the torch tiles).
-Faster because each guided filter is a few fused stencil sweeps over float64 planes — window sums by
-running sums, no autograd graph, no per-op allocation — and it computes the moments of each window
-once per iteration instead of per op.
+module doc for the method); only the summation order differs: ~1e-12 after one guided filter, which
+the iterations (each guided by the last estimate) carry to ~1e-6 of white on fine detail and ~1e-5 on
+texture against clipped highlights, and a near-tied per-pixel iteration choice can flip (as between
+the torch tiles). 5× faster than the torch one: each horizontal/vertical guided filter is two streamed
+sweeps (running column sums of the window moments and a prefix sum along the row, then the fit; the
+same for the weighted averaging), the new estimate, residual interpolation and criterion one more,
+all with no per-op allocation (``rawfield bench demosaic`` prices it).
 """
 
 from __future__ import annotations
@@ -23,34 +25,6 @@ _EPS = 1e-10  # guided-filter regularisation on the 0..255 scale (Monno et al.)
 
 
 # -- stencils on stacks of planes (P, H, W), float64 ------------------------------------------------
-@njit(parallel=True, nogil=True, cache=True, error_model="numpy")
-def _box_hv(src, ry, rx, tmp, out):
-    """Zero-padded ``(2ry+1) × (2rx+1)`` window sums: vertical then horizontal running sums."""
-    n, h, w = src.shape
-    for q in prange(n):
-        acc = np.zeros(w)
-        for y in range(min(ry, h - 1) + 1):
-            acc += src[q, y]
-        for y in range(h):
-            tmp[q, y] = acc
-            if y + ry + 1 < h:
-                acc += src[q, y + ry + 1]
-            if y - ry >= 0:
-                acc -= src[q, y - ry]
-    for qy in prange(n * h):
-        q, y = qy // h, qy % h
-        row, o = tmp[q, y], out[q, y]
-        a = 0.0
-        for x in range(min(rx, w - 1) + 1):
-            a += row[x]
-        for x in range(w):
-            o[x] = a
-            if x + rx + 1 < w:
-                a += row[x + rx + 1]
-            if x - rx >= 0:
-                a -= row[x - rx]
-
-
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
 def _box_diag(zp, a, b, tmp, out):
     """Zero-padded sums over the rotated rectangle ``{(i+j, i-j): |i| ≤ a, |j| ≤ b}`` (as the torch
@@ -205,17 +179,15 @@ class _Geometry:
             self.lap = _taps([[1, 0, -2, 0, 1]])
 
     def box(self, x: np.ndarray, along: int, across: int) -> np.ndarray:
-        """Window sums of a stack ``(..., H, W)``."""
-        shape = x.shape
+        """Window sums of a stack ``(..., H, W)`` over the diagonal pass's rotated rectangles (the
+        horizontal passes stream theirs inside :func:`_coefficients_hv`)."""
+        assert self.diagonal
+        shape, a, b = x.shape, along, across
         x = x.reshape(-1, *shape[-2:])
         out = np.empty_like(x)
-        if self.diagonal:
-            a, b = along, across
-            zp = np.zeros((x.shape[0], shape[-2] + 2 * (a + b), shape[-1] + 2 * (a + b)))
-            zp[:, a + b : a + b + shape[-2], a + b : a + b + shape[-1]] = x
-            _box_diag(zp, a, b, np.empty((x.shape[0], shape[-2] + 2 * b, shape[-1] + 2 * b)), out)
-        else:
-            _box_hv(x, across, along, np.empty_like(x), out)
+        zp = np.zeros((x.shape[0], shape[-2] + 2 * (a + b), shape[-1] + 2 * (a + b)))
+        zp[:, a + b : a + b + shape[-2], a + b : a + b + shape[-1]] = x
+        _box_diag(zp, a, b, np.empty((x.shape[0], shape[-2] + 2 * b, shape[-1] + 2 * b)), out)
         return out.reshape(shape)
 
 
