@@ -181,7 +181,6 @@ class _Geometry:
     def box(self, x: np.ndarray, along: int, across: int) -> np.ndarray:
         """Window sums of a stack ``(..., H, W)`` over the diagonal pass's rotated rectangles (the
         horizontal passes stream theirs inside :func:`_coefficients_hv`)."""
-        assert self.diagonal
         shape, a, b = x.shape, along, across
         x = x.reshape(-1, *shape[-2:])
         out = np.empty_like(x)
