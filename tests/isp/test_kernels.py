@@ -132,7 +132,7 @@ def test_view_errors():
 # -- ari2017 in numba ------------------------------------------------------------------------------
 def _detailed_scene(h: int, w: int, seed: int = 0):
     """Linear RGB ``(3, H, W)`` in [0.05, 0.85]: smooth colour fields, fine stripes and an edge — every
-    ARI pass at work, and no clipping (where the iterations amplify rounding: see the note below)."""
+    ARI pass at work, and no clipping (where the iterations amplify rounding: see test_fused_ari_equals_staged)."""
     import torch
 
     g = torch.Generator().manual_seed(seed)

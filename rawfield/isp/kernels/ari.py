@@ -471,7 +471,7 @@ def _flip(*xs):
     return [np.ascontiguousarray(x[..., ::-1]) for x in xs]
 
 
-_HV = (_taps([[0.5, 0, 0.5]]),)
+_HALF_HV = _taps([[0.5, 0, 0.5]])  # the linear interpolation of the initial estimate
 
 
 def _green(x, rm, gm, bm, iterations):
@@ -485,7 +485,7 @@ def _green(x, rm, gm, bm, iterations):
         f = np.stack([r, b, g_r, g_b])
         M = np.stack([r_row, b_row, r_row, b_row])
         obs = xx * o
-        p0 = obs + conv(xx[None], _HV[0]) * f
+        p0 = obs + conv(xx[None], _HALF_HV) * f
         geo = _Geometry(False, ri=(2, 1), mlri=(4, 0))
         for best, w in _pass(obs, o, f, M, p0, lambda p: np.ascontiguousarray(p[[2, 3, 0, 1]]), geo, iterations,
                              np.ones((1, *xx.shape))):
@@ -517,7 +517,7 @@ def _rb_at_green(red, blue, rm, bm, green, iterations):
         rb = r + b
         o, f = np.stack([rb, rb]), np.stack([1 - rb, 1 - rb])
         obs = np.stack([rr, bb]) * o
-        p0 = obs + conv(obs, _HV[0]) * f
+        p0 = obs + conv(obs, _HALF_HV) * f
         geo = _Geometry(False, ri=(2, 2), mlri=(2, 0))
         ones = np.ones_like(o)
         guide = np.stack([g, g])
