@@ -5,8 +5,8 @@
    background): each model trained to the same cumulative step budgets ``--steps`` (the learning
    rate decays over the last one), PSNR (sRGB, 8-bit) on the same held-out views after each, with
    seconds and steps/s. ``--models fast,mlp`` adds the paper MLP set up to train (256 rays × 64+64
-   samples, a transparent start); the markdown then states, on each model's own curve, the seconds
-   to reach the MLP's best PSNR.
+   samples, a transparent start), trained to its own budgets ``--mlp-steps`` (default: ``--steps``);
+   the markdown then states, on each model's own curve, the seconds to reach the MLP's best PSNR.
 ``--target DB`` states, on each curve, the seconds to reach DB. ``--quick`` uses tiny budgets. Writes
 ``radiance_bench.json`` and ``radiance_bench.md``.
 """
@@ -47,6 +47,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
     ap.add_argument("--views", type=int, default=10, help="held-out views scored, the same for every model")
     ap.add_argument("--steps", default="500,1000,2000,4000,6000", help="cumulative step budgets")
+    ap.add_argument("--mlp-steps", default=None, help="the MLP's own cumulative step budgets (default: --steps)")
     ap.add_argument("--models", default="fast", help="fast and/or mlp, comma-separated")
     ap.add_argument("--target", type=float, default=None,
                     help="PSNR dB: also state the seconds each curve needs to reach it (linear between points)")
@@ -57,7 +58,8 @@ def main() -> None:
     res: dict = {"date": time.strftime("%Y-%m-%d %H:%M"), "threads": torch.get_num_threads(), "size": args.size}
     res["throughput"] = {n: throughput(n, 8192 if args.quick else 65536) for n in ("planes", "hash", "mlp")}
     budgets = [20, 40] if args.quick else [int(v) for v in args.steps.split(",")]
-    res["budgets_steps"] = budgets
+    own = {"mlp": [int(v) for v in args.mlp_steps.split(",")]} if args.mlp_steps and not args.quick else {}
+    res["budgets_steps"] = {name: own.get(name, budgets) for name in args.models.split(",")}
     models = {"fast": get_preset("fast").replace(loss="l2", background=1.0),
               "mlp": get_preset("paper").replace(loss="l2", background=1.0, batch_rays=256, coarse_samples=64,
                                                  fine_samples=64, density_shift=-5.0)}
@@ -66,7 +68,7 @@ def main() -> None:
         n = 2 if args.quick else args.views
         curves = {}
         for name in args.models.split(","):
-            curve = train_curve(models[name], cams, imgs, aabb, tcams[:n], timgs[:n], budgets,
+            curve = train_curve(models[name], cams, imgs, aabb, tcams[:n], timgs[:n], res["budgets_steps"][name],
                                 log=lambda p, name=name: print(name, p, flush=True))
             cfg = curve[-1].pop("model").cfg  # as trained: `fast` sized to the frames (RadianceConfig.size_reference)
             curve[0]["sampling"] = {"coarse_samples": cfg.coarse_samples, "fine_samples": cfg.fine_samples,
@@ -77,11 +79,15 @@ def main() -> None:
              "| field | fwd+bwd points/s |", "|---|---|"]
     lines += [f"| {k} | {v['points_per_s']:.0f} |" for k, v in res["throughput"].items()]
     if "lego" in res:
-        lines += ["", "| model | " + " | ".join(f"{b} steps" for b in budgets) + " |", "|---|" + "---|" * len(budgets)]
+        cols = max(len(c) for c in res["lego"].values())
+        same = len({tuple(b) for b in res["budgets_steps"].values()}) == 1
+        head = [f"{b} steps" for b in budgets] if same else [f"point {i + 1}" for i in range(cols)]
+        lines += ["", "| model | " + " | ".join(head) + " |", "|---|" + "---|" * cols]
         for k, c in res["lego"].items():
             lines.append(f"| {k} ({c[0]['views']} views) | "
-                         + " | ".join(f"{p['psnr']:.2f} dB ({p['seconds']:.0f} s, {p['steps_per_s']:.1f} steps/s)"
-                                      for p in c) + " |")
+                         + " | ".join((f"{p['steps']} steps: " if not same else "")
+                                      + f"{p['psnr']:.2f} dB ({p['seconds']:.0f} s, {p['steps_per_s']:.1f} steps/s)"
+                                      for p in c) + " |" * (1 + cols - len(c)))
         lines.append("")
         for k, c in res["lego"].items():
             s = c[0]["sampling"]

@@ -18,7 +18,7 @@ import numpy as np
 from rawfield.errors import ConfigError, unknown_method
 from rawfield.isp.colorimetry import CAT_METHODS, WORKING_SPACES
 
-DEMOSAIC_METHODS = ("bilinear", "malvar2004", "menon2007", "ari2017", "gharbi2016")
+DEMOSAIC_METHODS = ("bilinear", "malvar2004", "menon2007", "mlri2016", "ari2017", "gharbi2016")
 """Names of :data:`rawfield.isp.demosaic.DEMOSAIC_METHODS`."""
 TONEMAPS = ("none", "reinhard2002", "hable", "aces_narkowicz2015", "agx", "shoulder")
 """Names of :data:`rawfield.isp.tonemap.TONEMAPS`; settings also take ``auto`` (:func:`effective_tonemap`)."""
@@ -35,7 +35,7 @@ class PipelineConfig:
     """Settings of a develop; the names are the CLI's option names."""
 
     demosaic: str = "menon2007"
-    """Demosaic method (``bilinear``, ``malvar2004``, ``menon2007``, ``ari2017``, ``gharbi2016`` with the
+    """Demosaic method (``bilinear``, ``malvar2004``, ``menon2007``, ``mlri2016``, ``ari2017``, ``gharbi2016`` with the
     ``learned`` extra)."""
     denoise: str = "none"
     """Raw denoising before the demosaic: ``none`` or ``bm3d`` (the ``denoise`` extra; BM3D on the

@@ -7,6 +7,8 @@ Methods (registry :data:`DEMOSAIC_METHODS`):
   Bayer-patterned color images" (ICASSP), gradient-corrected 5x5 filters.
 - ``menon2007``: Menon, Andriani & Calvagno 2007, "Demosaicing with directional filtering and a
   posteriori decision" (IEEE TIP 16(1)), DDFAPD with the refining step (``refining=True``).
+- ``mlri2016``: Kiku et al. 2014/2016 minimised-Laplacian residual interpolation
+  (:mod:`rawfield.isp.demosaic_residual`).
 - ``ari2017``: Monno et al. 2017 adaptive residual interpolation (:mod:`rawfield.isp.demosaic_residual`).
 - ``gharbi2016``: Gharbi et al. 2016's trained network through ``demosaicnet``, the ``learned`` extra
   (:mod:`rawfield.isp.demosaic_learned`).
@@ -159,6 +161,15 @@ def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 
     return fn(mosaic, cfa, iterations=iterations, peak=peak, tile=tile, margin=margin)
 
 
+def mlri2016(mosaic: torch.Tensor, cfa: str, weighted: bool = True, sigma: float = 1.0, peak: float = 1.0,
+             tile: int = 512, margin: int = 64) -> torch.Tensor:
+    """Minimised-Laplacian residual interpolation, Kiku et al. 2014/2016:
+    :func:`rawfield.isp.demosaic_residual.mlri2016`."""
+    from rawfield.isp.demosaic_residual import mlri2016 as fn
+
+    return fn(mosaic, cfa, weighted=weighted, sigma=sigma, peak=peak, tile=tile, margin=margin)
+
+
 def gharbi2016(mosaic: torch.Tensor, cfa: str, tile: int = 512, device: str | torch.device | None = None
                ) -> torch.Tensor:
     """Gharbi et al. 2016's network (the ``learned`` extra): :func:`rawfield.isp.demosaic_learned.gharbi2016`."""
@@ -171,6 +182,7 @@ DEMOSAIC_METHODS: dict[str, Callable[..., torch.Tensor]] = {
     "bilinear": bilinear,
     "malvar2004": malvar2004,
     "menon2007": menon2007,
+    "mlri2016": mlri2016,
     "ari2017": ari2017,
     "gharbi2016": gharbi2016,
 }

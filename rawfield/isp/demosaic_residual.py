@@ -1,4 +1,5 @@
-"""Residual-interpolation demosaicing: ``ari2017`` (adaptive residual interpolation), pure torch.
+"""Residual-interpolation demosaicing: ``ari2017`` (adaptive residual interpolation) and ``mlri2016``
+(minimised-Laplacian residual interpolation), pure torch.
 
 - Kiku, Monno, Tanaka & Okutomi 2016, "Beyond color difference: residual interpolation for color
   image demosaicking" (IEEE TIP 25(3)): each missing colour is a guided-filter upsampling of the
@@ -13,7 +14,17 @@
   (horizontal and vertical, 11 iterations), then R at B / B at R along the diagonals with green as
   the guide (2 iterations), then R and B at green sites horizontally and vertically (2 iterations).
 
-Differences from the authors' MATLAB code, chosen on purpose: window sums are zero-padded (counts
+``mlri2016`` is Kiku et al.'s MLRI (ICIP 2014; weighted as in TIP 2016, the one-pass method ARI iterates):
+green from horizontal and vertical MLRI tentative estimates (7×7 windows, slope from 1D Laplacians,
+eps = 0, the 1e-5·255² variance floor), residuals interpolated linearly, the two colour differences
+merged with GBTF's directional weights (Pekkucuksen & Altunbasak 2010: inverse squared gradient sums,
+one-sided 9-tap Gaussians, σ = 1); then R and B by MLRI guided by green (11×11, 2D Laplacian) plus
+the bilinearly interpolated residual. The formulas, windows and constants are those of the IPOL
+reference implementation (Jin, Guo, Facciolo & Morel 2021, "A mathematical analysis and
+implementation of residual interpolation demosaicking algorithms", IPOL 11), except that nothing is
+clipped to [0, 255] along the way and the small filters mirror the border (they replicate it).
+
+Differences of ``ari2017`` from the authors' MATLAB code, chosen on purpose: window sums are zero-padded (counts
 normalise them) and the small filters mirror the border (keeps the CFA phase); the diagonal windows
 are centred rotated rectangles on the R/B lattice; the R/B criterion sums the R and B terms
 symmetrically; the output is not clipped (the module convention). Internally the data are scaled by
@@ -234,6 +245,134 @@ def _ari(x: torch.Tensor, cfa: str, iterations: int) -> torch.Tensor:
     return torch.cat([red + rb[:, :1] * gm, green, blue + rb[:, 1:] * gm], 1)
 
 
+def _tiled(fn: Callable[[torch.Tensor], torch.Tensor], x: torch.Tensor, tile: int, margin: int) -> torch.Tensor:
+    """``fn`` over ``(N, 1, H, W)`` → ``(N, 3, H, W)`` in ``tile``-px tiles each computed with ``margin``
+    px of context (both rounded to even: the CFA phase stays), or whole when small or ``tile <= 0``."""
+    h, w = x.shape[-2:]
+    t, mg = tile + tile % 2, margin + margin % 2
+    if t <= 0 or (h <= t + 2 * mg and w <= t + 2 * mg):
+        return fn(x)
+    out = x.new_empty(x.shape[0], 3, h, w)
+    for y0 in range(0, h, t):
+        for x0 in range(0, w, t):
+            y1, x1 = min(y0 + t, h), min(x0 + t, w)
+            a, b, c, d = max(y0 - mg, 0), min(y1 + mg, h), max(x0 - mg, 0), min(x1 + mg, w)
+            out[..., y0:y1, x0:x1] = fn(x[..., a:b, c:d])[..., y0 - a : y1 - a, x0 - c : x1 - c]
+    return out
+
+
+# -- mlri2016 -------------------------------------------------------------------------------------
+_TH = 1e-5 * 255.0 * 255.0  # the floor on the Laplacian energy (0..255 scale), as the IPOL code
+
+
+def _corr(x: torch.Tensor, rows) -> torch.Tensor:
+    """Correlation (the kernel not flipped: ``[1, 0, 0]`` reads the left neighbour), mirror borders."""
+    return _conv(x, torch.flip(_k(rows), (0, 1)))
+
+
+def _mlri_filter(I: torch.Tensor, p: torch.Tensor, M: torch.Tensor, box: Box, lap, weighted: bool) -> torch.Tensor:
+    """Minimised-Laplacian guided filter of ``p`` by ``I`` over the samples ``M`` (Kiku et al. 2014):
+    slope from the Laplacians of the masked guide and of the input, intercept from the masked means;
+    the window coefficients averaged plainly or (``weighted``, TIP 2016) with weights 1 / the window's
+    mean squared fit residual. All ``(N, C, H, W)``; returns ``a·I + b``."""
+    n = box(M)
+    n = torch.where(n > 0.5, n, torch.ones_like(n))
+    s_i, s_p = box(I * M), box(p * M)
+    d_i, d_p = _corr(I * M, lap), _corr(p, lap)
+    a = (box(d_i * d_p * M) / n) / (box(d_i * d_i * M) / n).clamp_min(_TH)
+    b = (s_p - a * s_i) / n
+    if weighted:
+        dif = (box(I * I * M) * a * a + b * b * n + box(p * p * M) + 2 * a * b * s_i - 2 * b * s_p
+               - 2 * a * box(I * p * M)) / n
+        wt = 1.0 / dif.clamp_min(1e-3)
+        w_sum = box(wt).clamp_min(1e-3)
+        return box(a * wt) / w_sum * I + box(b * wt) / w_sum
+    n_all = box(torch.ones_like(a))
+    return box(a) / n_all * I + box(b) / n_all
+
+
+def _one_sided(sigma: float) -> list[float]:
+    """Taps 0..4 of a 9-tap Gaussian (σ in px), renormalised: GBTF's directional smoothing."""
+    g = [math.exp(-(i * i) / (2 * sigma * sigma)) for i in range(5)]
+    return [v / sum(g) for v in g]
+
+
+def _mlri_green(x: torch.Tensor, rm: torch.Tensor, gm: torch.Tensor, bm: torch.Tensor, weighted: bool,
+                sigma: float) -> torch.Tensor:
+    """Green at R and B sites: horizontal and vertical MLRI colour differences merged by GBTF's weights."""
+    lap, half = [[-1, 0, 2, 0, -1]], [[0.5, 0, 0.5]]
+    box = box_hv(3, 3)
+    ks = _one_sided(sigma)
+    g5 = _gauss5()
+    parts = []  # per direction: (difference, its smoothed value from each side, the side weights)
+    for vertical in (False, True):
+        xx, r, g, b = _transpose(x, rm, gm, bm) if vertical else (x, rm, gm, bm)
+        r_row, b_row = r.amax(-1, keepdim=True).expand_as(r), b.amax(-1, keepdim=True).expand_as(b)
+        g_r, g_b = g * r_row, g * b_row
+        R, G, B = xx * r, xx * g, xx * b
+        raw = _corr(xx, half)
+        guide_g, guide_r, guide_b = G + raw * (r + b), R + raw * g_r, B + raw * g_b
+
+        def est(guide, obs, sites, target):
+            t = _mlri_filter(guide, obs, sites, box, lap, weighted)
+            return (t + _corr((obs - t) * sites, half)) * target
+
+        dif = (G + est(guide_r, G * g_r, g_r, r) + est(guide_b, G * g_b, g_b, b) - R - B
+               - est(guide_g, R, r, g_r) - est(guide_g, B, b, g_b))
+        grad = _corr(_corr(dif, [[1, 0, -1]]).abs(), [[1] * 3] * 3 if not weighted else g5)
+        side = [1.0 / (_corr(grad, k) ** 2 + 1e-32) for k in ([[1, 0, 0]], [[0, 0, 1]])]
+        smooth = [_corr(dif, k) for k in ([ks[::-1] + [0.0] * 4], [[0.0] * 4 + ks])]
+        if vertical:
+            dif, *rest = _transpose(dif, *side, *smooth)
+            side, smooth = rest[:2], rest[2:]
+        parts.append((side, smooth))
+    num = sum(w * d for side, smooth in parts for w, d in zip(side, smooth, strict=True))
+    den = sum(w for side, _ in parts for w in side)
+    return x * gm + (x + num / den) * (1 - gm)
+
+
+def _mlri(x: torch.Tensor, cfa: str, weighted: bool, sigma: float) -> torch.Tensor:
+    """MLRI of ``(N, 1, H, W)`` scaled float64 mosaics → ``(N, 3, H, W)`` (same scale)."""
+    h, w = x.shape[-2:]
+    m = cfa_masks(cfa, h, w, x.device, x.dtype)[:, None]
+    rm, gm, bm = m[0:1], m[1:2], m[2:3]
+    green = _mlri_green(x, rm, gm, bm, weighted, sigma)
+    lap = [[0, 0, -1, 0, 0], [0, 0, 0, 0, 0], [-1, 0, 4, 0, -1], [0, 0, 0, 0, 0], [0, 0, -1, 0, 0]]
+    bil = [[0.25, 0.5, 0.25], [0.5, 1.0, 0.5], [0.25, 0.5, 0.25]]
+    out = []
+    for cm in (rm, bm):
+        t = _mlri_filter(green, x * cm, cm, box_hv(5, 5), lap, weighted)
+        out.append(x * cm + (t + _corr((x - t) * cm, bil)) * (1 - cm))
+    return torch.cat([out[0], green, out[1]], 1)
+
+
+def mlri2016(mosaic: torch.Tensor, cfa: str, weighted: bool = True, sigma: float = 1.0, peak: float = 1.0,
+             tile: int = 512, margin: int = 64) -> torch.Tensor:
+    """Minimised-Laplacian residual interpolation (Kiku et al. 2014/2016; see the module doc).
+
+    Args:
+        mosaic: Bayer mosaic ``(..., 1, H, W)``, float, nominal range [0, ``peak``].
+        cfa: any Bayer order.
+        weighted: TIP 2016's weighted coefficient averaging and 5×5 Gaussian gradient sums (the
+            IPOL code's ``WMLRI``); ``False``: the ICIP 2014 MLRI (plain averages, 3×3 sums).
+        sigma: the directional smoothing's Gaussian σ in px (the IPOL demo's 1).
+        peak: the input's nominal white (sets the scale of the authors' constants).
+        tile, margin: as :func:`ari2017` (no per-pixel choice here, so tiles equal an untiled run to
+            rounding).
+    Returns:
+        ``(..., 3, H, W)`` in the mosaic's dtype, not clipped; measured samples are kept exactly.
+    """
+    check_image(mosaic, "demosaic", channels=1)
+    check_cfa(cfa)
+    if not sigma > 0:
+        raise ValueError(f"mlri2016: sigma must be > 0 px, got {sigma}")
+    lead, (h, w) = mosaic.shape[:-3], mosaic.shape[-2:]
+    scale = 255.0 / peak
+    x = mosaic.to(_DTYPE).reshape(-1, 1, h, w) * scale
+    out = _tiled(lambda t: _mlri(t, cfa, weighted, sigma), x, tile, margin)
+    return (out / scale).reshape(*lead, 3, h, w).to(mosaic.dtype)
+
+
 def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 1.0, tile: int = 512,
             margin: int = 64) -> torch.Tensor:
     """Adaptive residual interpolation (Monno et al. 2017; see the module doc).
@@ -261,14 +400,5 @@ def ari2017(mosaic: torch.Tensor, cfa: str, iterations: int = 11, peak: float = 
     lead, (h, w) = mosaic.shape[:-3], mosaic.shape[-2:]
     scale = 255.0 / peak
     x = mosaic.to(_DTYPE).reshape(-1, 1, h, w) * scale
-    t, mg = tile + tile % 2, margin + margin % 2
-    if t <= 0 or (h <= t + 2 * mg and w <= t + 2 * mg):
-        out = _ari(x, cfa, iterations)
-    else:
-        out = x.new_empty(x.shape[0], 3, h, w)
-        for y0 in range(0, h, t):
-            for x0 in range(0, w, t):
-                y1, x1 = min(y0 + t, h), min(x0 + t, w)
-                a, b, c, d = max(y0 - mg, 0), min(y1 + mg, h), max(x0 - mg, 0), min(x1 + mg, w)
-                out[..., y0:y1, x0:x1] = _ari(x[..., a:b, c:d], cfa, iterations)[..., y0 - a : y1 - a, x0 - c : x1 - c]
+    out = _tiled(lambda t: _ari(t, cfa, iterations), x, tile, margin)
     return (out / scale).reshape(*lead, 3, h, w).to(mosaic.dtype)

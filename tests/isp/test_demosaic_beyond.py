@@ -1,10 +1,12 @@
-"""Beyond the classics: adaptive residual interpolation (ari2017), the learned gharbi2016 (the
+"""Beyond the classics: residual interpolation (mlri2016, ari2017), the learned gharbi2016 (the
 ``learned`` extra) and BM3D raw denoising (the ``denoise`` extra)."""
 
 from __future__ import annotations
 
+import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +33,59 @@ def _kodak_crops(shared, names=("kodim01", "kodim05", "kodim08", "kodim13"), siz
         y, x = (h - size) // 2, (w - size) // 2
         out.append(torch.from_numpy(np.ascontiguousarray(img[y : y + size, x : x + size])).permute(2, 0, 1))
     return out
+
+
+CHART_SIZE, GRID = 192, (48, 6)  # the analytic chart; the IPOL reference is sampled at [48:-48:6]
+
+
+def chart() -> np.ndarray:
+    """A smooth, colourful analytic chart ``(CHART_SIZE, CHART_SIZE, 3)`` float64 in [0.19, 0.82]
+    (no clipping anywhere in the IPOL reference): colours partly independent of green."""
+    y, x = np.mgrid[0:CHART_SIZE, 0:CHART_SIZE].astype(np.float64)
+    tau = 2 * np.pi
+    g = 128 + 40 * np.sin(tau * x / 17 + 0.3) * np.cos(tau * y / 29) + 20 * np.sin(tau * (x + y) / 11)
+    r = 0.6 * g + 51 + 15 * np.sin(tau * x / 13 + 1.0) + 10 * np.cos(tau * y / 19)
+    b = 0.5 * g + 64 + 12 * np.cos(tau * (x - y) / 15) + 8 * np.sin(tau * y / 9 + 2.0)
+    return np.stack([r, g, b], -1) / 255.0
+
+
+# -- mlri2016 ---------------------------------------------------------------------------------------
+@pytest.mark.parametrize("weighted,name", [(False, "MLRI"), (True, "WMLRI")])
+def test_mlri_equals_the_ipol_reference(weighted, name):
+    """The IPOL reference code (Jin et al. 2021; ``data/make_ipol_mlri.py`` regenerates its outputs)
+    on the analytic chart, away from the borders (they replicate, we mirror): equal to rounding
+    (measured 1.3e-12 / 4.9e-10 of 255)."""
+    ref = json.loads((Path(__file__).parent / "data" / "ipol_mlri.json").read_text())
+    img = torch.from_numpy(chart()).permute(2, 0, 1)
+    with torch.no_grad():
+        out = demosaic(mosaic(img, "RGGB"), "RGGB", "mlri2016", weighted=weighted).permute(1, 2, 0).numpy()
+    a, s = GRID
+    np.testing.assert_allclose(out[a:-a:s, a:-a:s], np.asarray(ref[name]), atol=1e-9, rtol=0)
+
+
+def test_mlri_tiles_equal_an_untiled_run_and_peak_scales():
+    img = torch.from_numpy(chart()).permute(2, 0, 1)
+    m = mosaic(img, "GRBG")
+    whole = demosaic(m, "GRBG", "mlri2016", tile=0)
+    torch.testing.assert_close(demosaic(m, "GRBG", "mlri2016", tile=48, margin=48), whole, atol=1e-10, rtol=0)
+    torch.testing.assert_close(demosaic(m * 1000, "GRBG", "mlri2016", peak=1000.0) / 1000, whole, atol=1e-9,
+                               rtol=1e-6)
+    assert not torch.equal(demosaic(m, "GRBG", "mlri2016", weighted=False), whole)
+    with pytest.raises(ValueError, match="sigma"):
+        demosaic(m, "GRBG", "mlri2016", sigma=0.0)
+
+
+def test_mlri_between_malvar_and_ari_on_fine_colour_detail(shared):
+    """Kodak crops with fine detail (the fences): MLRI above the linear Malvar 2004 and below ARI, which
+    iterates it (Monno et al. 2017). Menon 2007 scores above MLRI on these crops (35.03 against 34.64
+    dB): Kodak's colours follow green closely, where colour differences do well."""
+    scores = {k: [] for k in ("malvar2004", "mlri2016", "ari2017")}
+    for t in _kodak_crops(shared):
+        mos = mosaic(t, "RGGB")
+        for k, v in scores.items():
+            v.append(cpsnr(demosaic(mos, "RGGB", k), t))
+    means = {k: float(np.mean(v)) for k, v in scores.items()}
+    assert means["malvar2004"] + 1.0 < means["mlri2016"] < means["ari2017"], means
 
 
 # -- ari2017 ---------------------------------------------------------------------------------------
