@@ -19,7 +19,8 @@ def develop_cli(
     config: Annotated[Path | None, typer.Option(help="TOML file of settings (over the preset).")] = None,
     fmt: Annotated[str, typer.Option("--format", help="exr (linear float), tiff (16-bit), png, jpg.")] = "png",
     demosaic: Annotated[str | None, typer.Option(
-        help="bilinear, malvar2004, menon2007, ari2017 (sharper, ~6 s/MP), gharbi2016 (the learned extra).")] = None,
+        help="bilinear, malvar2004, menon2007, mlri2016 (~1.5 s/MP), ari2017 (sharper, ~6 s/MP), gharbi2016 "
+             "(the learned extra).")] = None,
     denoise: Annotated[str | None, typer.Option(
         help="none, or bm3d (the denoise extra): BM3D on the raw planes, noise from --profile, else the DNG "
              "NoiseProfile, else estimated from the frame.")] = None,

@@ -55,9 +55,10 @@ def kodak_cpsnr(shared, method: str) -> float:
 
 
 @pytest.mark.parametrize("method,floor", [("bilinear", 30.0), ("malvar2004", 35.5), ("menon2007", 39.0),
-                                          ("ari2017", 39.5), ("gharbi2016", 41.5)])
+                                          ("mlri2016", 39.2), ("ari2017", 39.5), ("gharbi2016", 41.5)])
 def test_kodak24_cpsnr(shared, method, floor):
-    """The issue's targets for ari2017 (measured 40.02 dB) and gharbi2016 (42.22 dB) included."""
+    """The issue's targets for ari2017 (measured 40.02 dB) and gharbi2016 (42.22 dB) included; mlri2016
+    measured 39.38 dB (the IPOL reference's WMLRI: 39.43)."""
     if method == "gharbi2016":
         pytest.importorskip("demosaicnet", reason="the learned extra (demosaicnet) is not installed")
     score = kodak_cpsnr(shared, method)
