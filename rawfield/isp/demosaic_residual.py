@@ -304,7 +304,7 @@ def _mlri_green(x: torch.Tensor, rm: torch.Tensor, gm: torch.Tensor, bm: torch.T
     box = box_hv(3, 3)
     ks = _one_sided(sigma)
     g5 = _gauss5()
-    parts = []  # per direction: (difference, its smoothed value from each side, the side weights)
+    parts = []  # per direction: (the weights of its two sides, the difference smoothed from each side)
     for vertical in (False, True):
         xx, r, g, b = _transpose(x, rm, gm, bm) if vertical else (x, rm, gm, bm)
         r_row, b_row = r.amax(-1, keepdim=True).expand_as(r), b.amax(-1, keepdim=True).expand_as(b)
@@ -323,8 +323,7 @@ def _mlri_green(x: torch.Tensor, rm: torch.Tensor, gm: torch.Tensor, bm: torch.T
         side = [1.0 / (_corr(grad, k) ** 2 + 1e-32) for k in ([[1, 0, 0]], [[0, 0, 1]])]
         smooth = [_corr(dif, k) for k in ([ks[::-1] + [0.0] * 4], [[0.0] * 4 + ks])]
         if vertical:
-            dif, *rest = _transpose(dif, *side, *smooth)
-            side, smooth = rest[:2], rest[2:]
+            side, smooth = _transpose(*side), _transpose(*smooth)
         parts.append((side, smooth))
     num = sum(w * d for side, smooth in parts for w, d in zip(side, smooth, strict=True))
     den = sum(w for side, _ in parts for w in side)
