@@ -9,8 +9,12 @@
 # device (lego 100 px, 10 held-out views; the fast field to 9000 steps, the MLP to 30000 — 8.5 passes over
 # the training rays; both fields on the same device, so their seconds compare); results in
 # benchmarks/results/radiance_mlp_<device>/ (with --device cpu: the quick budgets, a dry run).
-set -euo pipefail
+# On a lent machine (bare, offline): stage .device/ here first (bash benchmarks/gpu_prepare.sh) and carry it.
+# Without .venv the image's python3 runs this checkout (PYTHONPATH) with the carried wheels and data; all it
+# writes is also copied to the device tool's $OUT on exit, so the logs come back even after a failure.
+set -uo pipefail
 cd "$(dirname "$0")/.."
+DEVICE_OUT=${OUT:-}
 DEVICE=cuda
 MODE=check
 while [[ $# -gt 0 ]]; do
@@ -20,25 +24,44 @@ while [[ $# -gt 0 ]]; do
     *) echo "unknown option $1 (use --device DEV, --mlp-curve)" >&2; exit 2 ;;
   esac
 done
-PY=${PY:-.venv/bin/python}
+if [[ -z "${PY:-}" ]]; then
+  if [[ -x .venv/bin/python ]]; then PY="$PWD/.venv/bin/python"; else PY=python3; fi
+fi
+if [[ "$PY" == python3 ]]; then  # the image's interpreter: this checkout, not an installed copy
+  if compgen -G ".device/whl/*.whl" > /dev/null; then
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site \
+      .device/whl/*.whl || exit 1
+    export PYTHONPATH="/tmp/site:$PWD${PYTHONPATH:+:$PYTHONPATH}"
+  else
+    export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
+  fi
+fi
+if [[ -z "${RAWFIELD_SHARED_DATA:-}" && -d .device/data ]]; then export RAWFIELD_SHARED_DATA="$PWD/.device/data"; fi
 KIND=${DEVICE%%:*}
 mkdir -p benchmarks/results
 if [[ "$MODE" == "mlp-curve" ]]; then
-  OUT=benchmarks/results/radiance_mlp_${KIND}
-  mkdir -p "$OUT"
+  RES=benchmarks/results/radiance_mlp_${KIND}
+  mkdir -p "$RES"
+  if [[ -n "$DEVICE_OUT" ]]; then trap 'cp "$RES"/* "$DEVICE_OUT"/ 2>/dev/null' EXIT; fi
   BUDGETS=(--steps 250,500,1000,2000,4000,9000 --mlp-steps 2500,5000,10000,20000,30000)
   [[ "$KIND" == "cpu" ]] && BUDGETS=(--quick)
-  (cd benchmarks && ../$PY radiance_bench.py --device "$DEVICE" --models fast,mlp "${BUDGETS[@]}" --out "../$OUT") \
-    2>&1 | tee "$OUT/run.log"
-  exit 0
+  (cd benchmarks && PYTHONUNBUFFERED=1 "$PY" radiance_bench.py --device "$DEVICE" --models fast,mlp "${BUDGETS[@]}" \
+    --out "../$RES") 2>&1 | tee "$RES/run.log"
+  exit "${PIPESTATUS[0]}"
 fi
+if [[ -n "$DEVICE_OUT" ]]; then trap 'cp benchmarks/results/gpu_check_"${KIND}"* "$DEVICE_OUT"/ 2>/dev/null' EXIT; fi
 STEPS=3000; [[ "$KIND" == "cpu" ]] && STEPS=60
 LOG=benchmarks/results/gpu_check_${KIND}.log
 {
   echo "# gpu_check $(date -u +%F' '%T) device=$DEVICE"
-  $PY -c "import torch; print('torch', torch.__version__, 'cuda', torch.cuda.is_available(), torch.cuda.device_count())"
-  RAWFIELD_TEST_DEVICE=$DEVICE $PY -m pytest -q -p no:cacheprovider tests/radiance tests/stability/test_radiance_stability.py \
+  "$PY" -c "import torch; print('torch', torch.__version__, 'cuda', torch.cuda.is_available(), torch.cuda.device_count())"
+  RAWFIELD_TEST_DEVICE=$DEVICE "$PY" -m pytest -q -p no:cacheprovider tests/radiance tests/stability/test_radiance_stability.py \
     tests/isp/test_merge.py::test_merges_create_every_tensor_on_the_frames_device
-  (cd benchmarks && ../$PY gpu_check.py --device "$DEVICE" --steps $STEPS)
-  (cd benchmarks && ../$PY gpu_check.py --device "$DEVICE" --steps $STEPS --precision auto)  # bf16 where it pays
+  tests=$?
+  (cd benchmarks && "$PY" gpu_check.py --device "$DEVICE" --steps $STEPS) &&
+    (cd benchmarks && "$PY" gpu_check.py --device "$DEVICE" --steps $STEPS --precision auto)  # bf16 where it pays
+  runs=$?
+  echo "# tests exit $tests, trainings exit $runs"
+  [[ $tests -eq 0 && $runs -eq 0 ]]
 } 2>&1 | tee "$LOG"
+exit "${PIPESTATUS[0]}"
