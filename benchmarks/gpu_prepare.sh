@@ -5,7 +5,8 @@
 # the checkout does not travel. Run here, once, before the device call:
 #   bash benchmarks/gpu_prepare.sh
 # It fills .device/ (git-ignored, never committed; 51 MB, under the 64 MiB that travels with a call):
-#   .device/whl/          the OpenImageIO wheel (the version here) for the image's Python 3.12, manylinux x86-64
+#   .device/whl/          the OpenImageIO wheel (the version here) for the image's Python 3.12, manylinux x86-64,
+#                         and plyfile's (the mesh-export test reads its PLY back with it)
 #   .device/data/multiview/lego/   a copy of ../shared/data/multiview/lego (the check's scene)
 # then name it in the call: carry [".device"], command "bash benchmarks/gpu_check.sh" (or --mlp-curve).
 # gpu_check.sh installs the wheels to /tmp/site, points RAWFIELD_SHARED_DATA at .device/data and
@@ -21,6 +22,10 @@ rm -f .device/whl/*.whl
 $PY -m pip download -q --no-deps --only-binary=:all: --python-version "$PYVER" --implementation cp \
   --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 \
   -d .device/whl "OpenImageIO==$OIIO"
+PLY=$($PY -c "import importlib.metadata as m; print(m.version('plyfile'))" 2>/dev/null || true)
+if [[ -n "$PLY" ]]; then  # the mesh-export test reads its PLY back with it (pure Python)
+  $PY -m pip download -q --no-deps --only-binary=:all: -d .device/whl "plyfile==$PLY"
+fi
 if [[ -d "$DATA/multiview/lego" ]]; then
   rm -rf .device/data/multiview/lego
   cp -r "$DATA/multiview/lego" .device/data/multiview/lego
