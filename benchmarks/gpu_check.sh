@@ -25,11 +25,12 @@ while [[ $# -gt 0 ]]; do
   esac
 done
 if [[ -z "${PY:-}" ]]; then
-  if [[ -x .venv/bin/python ]]; then PY="$PWD/.venv/bin/python"; else PY=python3; fi
+  if [[ -x .venv/bin/python ]]; then PY=.venv/bin/python; else PY=python3; fi
 fi
-if [[ "$PY" == python3 ]]; then  # the image's interpreter: this checkout, not an installed copy
+[[ "$PY" == */* && "$PY" != /* ]] && PY="$PWD/$PY"  # the steps below run from benchmarks/
+if [[ "$PY" != "$PWD/.venv/bin/python" ]]; then  # another interpreter (the image's): this checkout, not an install
   if compgen -G ".device/whl/*.whl" > /dev/null; then
-    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site \
+    "$PY" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site \
       .device/whl/*.whl || exit 1
     export PYTHONPATH="/tmp/site:$PWD${PYTHONPATH:+:$PYTHONPATH}"
   else

@@ -4,7 +4,7 @@
 # device notes, KINDS.md), but not OpenImageIO (rawfield reads images through it), and ../shared beside
 # the checkout does not travel. Run here, once, before the device call:
 #   bash benchmarks/gpu_prepare.sh
-# It fills .device/ (git-ignored, never committed; 51 MB, under the 64 MiB that travels with a call):
+# It fills .device/ (git-ignored, never committed; ~50 MB, under the 64 MiB that travels with a call):
 #   .device/whl/          the OpenImageIO wheel (the version here) for the image's Python 3.12, manylinux x86-64,
 #                         and plyfile's (the mesh-export test reads its PLY back with it)
 #   .device/data/multiview/lego/   a copy of ../shared/data/multiview/lego (the check's scene)
