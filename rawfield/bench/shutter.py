@@ -32,6 +32,12 @@ camera makes dark captures and scored as the paper's code scores them.
    (L2 on the 8-bit images), RawNeRF (its weighted L2), and the noise-aware NLL with noise
    **estimated from the training frames** (:func:`rawfield.calibration.noise.fit_frames`), never
    taken from the simulator. Mean ± std over seeds (noise and training seed).
+7. **Depth cues**, the same for every trained row, where the scene has sparse structure (a COLMAP or
+   LLFF capture's SfM points; lego and the built-in tabletop have none): the points seen from the
+   training cameras supervise the rendered depth (:class:`rawfield.radiance.cues.DepthCues`, the
+   inverse-depth form; DS-NeRF, Deng et al. 2022). Without them, on beer a contracted field puts
+   its weight far behind the can (median depth 9–113 scene units where the can is ~0.4 away) and
+   renders blur; ``depth_cues=False`` (``--no-depth-cues``) trains without.
 """
 
 from __future__ import annotations
@@ -175,9 +181,10 @@ def _merged(sensor: DarkSensor, mosaic2x: torch.Tensor, n: int, g: torch.Generat
     return _develop(m)
 
 
-def _scene(scene: Path | None, size: int, n_train: int, n_test: int) -> dict:
-    """Cameras at the training size, clean raw at 2× (training) and 1× (held out); ``scene`` None:
-    the built-in tabletop."""
+def _scene(scene: Path | None, size: int, n_train: int, n_test: int, depth_cues: bool = True) -> dict:
+    """Cameras at the training size, clean raw at 2× (training) and 1× (held out), and ``cues`` (the
+    scene's sparse points seen from the training cameras, or None: module doc, step 7); ``scene``
+    None: the built-in tabletop."""
     from rawfield.isp.cfa import mosaic
 
     cams2, imgs2, tcams2, timgs2, aabb, name, bg = scene_views(2 * size, n_train, n_test, scene,
@@ -196,11 +203,28 @@ def _scene(scene: Path | None, size: int, n_train: int, n_test: int) -> dict:
 
     clean2 = [space.srgb_to_raw(crop(x)) for x in imgs2]
     test2 = [space.srgb_to_raw(crop(x)) for x in timgs2]
+    cams = [cam1(c) for c in cams2]
     return {"name": name, "preset": scene_preset(scene), "space": space, "aabb": aabb, "bg": bg,
-            "cams": [cam1(c) for c in cams2], "tcams": [cam1(c) for c in tcams2],
+            "cues": _depth_cues(scene, cams) if depth_cues else None,
+            "cams": cams, "tcams": [cam1(c) for c in tcams2],
             "train_mosaics2": [mosaic(x, "RGGB") for x in clean2],
             "test_mosaics2": [mosaic(x, "RGGB") for x in test2],
             "test_clean": [torch.nn.functional.avg_pool2d(x[None], 2)[0] for x in test2], "size": (w4 // 2, h4 // 2)}
+
+
+def _depth_cues(scene: Path | None, cams: list):
+    """The sparse points of a posed scene folder, normalised as :func:`~rawfield.bench.data.scene_views`
+    normalises its cameras, as metric depth cues from the training cameras ``cams``; None for lego,
+    the built-in tabletop or a layout without points."""
+    if scene is None or Path(scene).resolve() == LEGO.resolve():
+        return None
+    from rawfield.capture.datasets import load_dataset
+    from rawfield.radiance.cues import DepthCues
+
+    poses = load_dataset(scene).poses.normalised()
+    if poses.points is None or len(poses.points) < 8:
+        return None
+    return DepthCues.from_points(cams, poses.points)
 
 
 def _calibrate(sc: dict, crop: int, target_db: float) -> DarkSensor:
@@ -285,7 +309,7 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
     seconds = {}
     for method, (cfg, cams, ims, noise) in runs.items():
         t0 = time.perf_counter()
-        tr = Trainer(cfg, RayBatchSource.from_frames(cams, ims), sc["aabb"], noise=noise)
+        tr = Trainer(cfg, RayBatchSource.from_frames(cams, ims), sc["aabb"], noise=noise, cues=sc["cues"])
         tr.train(progress=False)
         scores = []
         for cam, s in zip(sc["tcams"], scorers, strict=True):
@@ -306,10 +330,11 @@ def _fmt(vals: list[float]) -> str:
 
 
 def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: int, seeds: int,
-              shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None, train: bool = True) -> dict:
+              shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None, train: bool = True,
+              depth_cues: bool = True) -> dict:
     """The experiment on one scene: ``{"name", "sensor", "columns", "rows": {method: [[psnr per seed]
-    per column]}, "ssim", "seconds", "noise"}``."""
-    sc = _scene(scene, size, *views)
+    per column]}, "ssim", "seconds", "noise", "depth_cues"}``."""
+    sc = _scene(scene, size, *views, depth_cues=depth_cues)
     crop = max(2, min(sc["size"]) // 32)
     sensor = _calibrate(sc, crop, target_db)
     rows = {m: [] for m in METHODS}
@@ -335,7 +360,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
             "test_views": len(sc["tcams"]), "crop": crop, "columns": [lbl for lbl, _ in shutters],
             "sensor": {"electrons_at_white": sensor.electrons, "read_e": sensor.read_e, **truth},
             "rows": rows, "ssim": ssims, "seconds_per_cell": float(np.mean(secs)), "steps": steps, "seeds": seeds,
-            "noise_estimates": noise}
+            "noise_estimates": noise, "depth_cues": 0 if sc["cues"] is None else len(sc["cues"])}
 
 
 def _targets(res: dict) -> list[str]:
@@ -365,10 +390,11 @@ def _targets(res: dict) -> list[str]:
 def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: int | None = None,
                     steps: int | None = None, views: tuple[int, int] | None = None, seeds: int | None = None,
                     target_db: float = 23.33, log=None, train: bool = True,
-                    columns: list[str] | None = None) -> Section:
+                    columns: list[str] | None = None, depth_cues: bool = True) -> Section:
     """The experiment of the module doc: on ``scene`` (else beer, with lego as the synthetic
     control; the built-in tabletop without shared data). Quick mode: the built-in tabletop (unless
-    ``scene``) at 64 px, 3 columns, 1 seed. ``columns``: shutter labels to run (default all)."""
+    ``scene``) at 64 px, 3 columns, 1 seed. ``columns``: shutter labels to run (default all);
+    ``depth_cues``: the module doc's step 7."""
     size = size or (64 if quick else 160)
     steps = steps or (300 if quick else 1000)
     seeds = seeds or (1 if quick else 3)
@@ -387,7 +413,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         scenes = [(None, shutters)]
     t_all = time.perf_counter()
     results = [run_scene(s, size=size, views=(n_train, n_test), steps=steps, seeds=seeds, shutters=cols,
-                         target_db=target_db, log=log, train=train) for s, cols in scenes]
+                         target_db=target_db, log=log, train=train, depth_cues=depth_cues) for s, cols in scenes]
     main = results[0]
     sec = Section("shutter", f"RawNeRF shutter-speed experiment on {main['name']}"
                   + (f" (control: {', '.join(r['name'] for r in results[1:])})" if len(results) > 1 else ""))
@@ -418,6 +444,10 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         "dark captures: exact Poisson + read noise + black offset + 14-bit quantisation, clipped only at 0 and "
         "white counts; each frame's exposure is its camera gain (the render is brightened, not the data)",
         "the NLL's noise is estimated from the training frames (calibration.noise.fit_frames), not the simulator's",
+        *[f"{r['name']}: every trained row supervised by the same {r['depth_cues']} depth cues (the scene's SfM "
+          "points seen from the training cameras; inverse-depth error, DS-NeRF)" if r["depth_cues"] else
+          f"{r['name']}: no depth cues (" + ("--no-depth-cues" if not depth_cues else "no sparse points") + ")"
+          for r in results],
         "BM3D-VST: one held-out frame denoised (bm3d package, σ = 1 after the generalised Anscombe transform of "
         "the noise estimated from the training frames, exact unbiased inverse)",
         f"{sum(len(r['columns']) * r['seeds'] * 3 for r in results) if train else 0} trainings in "

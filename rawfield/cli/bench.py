@@ -30,12 +30,15 @@ def bench_cli(
                                                 "(default: all seven; lego's control keeps ∞, 1/7, 1/240).")] = None,
     skip_training: Annotated[bool, typer.Option(help="shutter: score only the rows that need no training (noisy "
                                                 "input, BM3D-VST, burst merge), on the same captures.")] = False,
+    depth_cues: Annotated[bool, typer.Option(help="shutter: supervise every trained row's depth with the scene's "
+                                             "SfM points, where it has them.")] = True,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
     from rawfield.errors import InvalidInputError
 
-    shutter: dict = {"size": size, "steps": steps, "seeds": seeds, "train": False if skip_training else None}
+    shutter: dict = {"size": size, "steps": steps, "seeds": seeds, "train": False if skip_training else None,
+                     "depth_cues": None if depth_cues else False}
     if views is not None:
         parts = views.split(",")
         if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):

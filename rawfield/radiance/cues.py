@@ -8,8 +8,12 @@ be fetched here, so the built-in cue is the capture's own sparse structure (SfM 
 the training cameras, :meth:`DepthCues.from_points`), which is metric: on an SDF field its points
 supervise the distance itself, ``|sdf(o + d·depth)|`` (Geo-NeuS, Fu et al. 2022, "Geometry-consistent
 neural implicit surfaces learning": unbiased at any β, where a soft surface's rendered depth is not), on
-other fields the rendered depth by a plain squared error; :meth:`DepthCues.from_depth_maps` takes a
-user's monocular depth maps, which get the invariant loss.
+other fields the rendered depth by a squared error in inverse depth relative to the cue,
+``(cue / d − 1)²`` (sparse SfM depth as supervision: DS-NeRF, Deng et al. 2022, "Depth-supervised NeRF:
+fewer views and faster training for free"; in inverse depth because a contracted field's depth runs to
+1000× the scene box, where a squared error in distance starts at ~1e5 and swamps the colour loss: on beer it
+made the held-out views worse, 8.60 against 15.54 dB, where this form raised them to 16.65 — README);
+:meth:`DepthCues.from_depth_maps` takes a user's monocular depth maps, which get the invariant loss.
 
 A cue set is just rays and depths — origins and unit directions ``(C, 3)``, depth ``(C,)`` (distance
 along the ray, world units), weight ``(C,)`` — handed to :class:`~rawfield.radiance.train.Trainer`
@@ -57,11 +61,13 @@ class DepthCues:
         return DepthCues(*(t.to(device) for t in (self.origins, self.dirs, self.depth, self.weight)), self.metric)
 
     def loss(self, pred: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-        """The cue loss of rendered depths ``pred`` for the cue rays ``idx``: weighted squared error
-        (metric cues) or :func:`ssi_depth_loss`."""
+        """The cue loss of rendered depths ``pred (B,)`` (> 0: a render's depth is at least its near
+        bound) for the cue rays ``idx``: metric cues, the weighted mean of ``(cue / pred − 1)²`` (the
+        inverse-depth error relative to the cue: scale-free, at most 1 where the render's weight lies
+        far beyond the cue); relative cues, :func:`ssi_depth_loss`."""
         cue, w = self.depth[idx], self.weight[idx]
         if self.metric:
-            return (w * (pred - cue) ** 2).sum() / w.sum().clamp_min(1e-12)
+            return (w * (cue / pred.clamp_min(1e-6) - 1.0) ** 2).sum() / w.sum().clamp_min(1e-12)
         return ssi_depth_loss(pred, cue, w)
 
     @classmethod

@@ -143,9 +143,11 @@ class RadianceConfig:
     depth_weight: float = 0.1
     """Weight of the rendered-depth cue loss when the trainer is given cues (:class:`rawfield.radiance.cues.DepthCues`):
     relative cues (a monocular network's) through MonoSDF's scale-and-shift-invariant depth term (MonoSDF's 0.1),
-    metric cues on a density field through the same term. Metric cues on an SDF field use ``point_weight``
-    instead: the points lie on the surface, while a soft surface's rendered depth lies ~β before its zero level
-    (the depth term made the spheres mesh worse than no cues once β starts soft: Chamfer 1.69 against 1.35%r)."""
+    metric cues (SfM points) on a density field through the squared inverse-depth error relative to the cue
+    (:meth:`rawfield.radiance.cues.DepthCues.loss`; the shutter table's depth cues). Metric cues on an SDF field
+    use ``point_weight`` instead: the points lie on the surface, while a soft surface's rendered depth lies ~β
+    before its zero level (the depth term made the spheres mesh worse than no cues once β starts soft: Chamfer
+    1.69 against 1.35%r)."""
     point_weight: float = 1.0
     """Weight of the metric-cue term on an SDF field, Geo-NeuS's mean ``|sdf|`` at the cue points (SfM points
     or true depth): spheres scan, NeuS rendering, 2000 steps, seed 0: level median 0.60% at 0.1 against 0.29%

@@ -1,0 +1,93 @@
+"""Metric depth cues on a density field (rawfield.radiance.cues): the inverse-depth loss, that training
+with it moves the rendered depth to the cues, and the shutter table's cues from a scene's SfM points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from rawfield.radiance import RayBatchSource, Trainer, get_preset
+from rawfield.radiance.cameras import Camera
+from rawfield.radiance.cues import DepthCues
+
+
+def _cues(depth, weight=None) -> DepthCues:
+    n = len(depth)
+    dirs = torch.tensor([[0.0, 0.0, 1.0]]).repeat(n, 1)
+    return DepthCues(torch.zeros(n, 3), dirs, torch.tensor(depth, dtype=torch.float32),
+                     torch.ones(n) if weight is None else torch.tensor(weight, dtype=torch.float32), metric=True)
+
+
+def test_metric_cue_loss_is_the_weighted_relative_inverse_depth_error_and_stays_bounded_far_away():
+    """``(cue / d − 1)²``, weighted: 0 at the cue, 0.25 at twice its depth, 1 at 1/2 of it, and below 1 for a
+    render whose weight lies 1000× beyond (where the squared distance error would be ~4e6)."""
+    c = _cues([2.0, 2.0], [1.0, 3.0])
+    idx = torch.arange(2)
+    assert float(c.loss(torch.tensor([2.0, 2.0]), idx)) == pytest.approx(0.0, abs=1e-12)
+    assert float(c.loss(torch.tensor([4.0, 4.0]), idx)) == pytest.approx(0.25)
+    assert float(c.loss(torch.tensor([1.0, 4.0]), idx)) == pytest.approx((1.0 * 1.0 + 3.0 * 0.25) / 4.0)
+    far = float(c.loss(torch.tensor([2000.0, 2000.0]), idx))
+    assert 0.99 < far < 1.0
+    pred = torch.tensor([3.0, 3.0], requires_grad=True)
+    c.loss(pred, idx).backward()
+    assert bool((pred.grad > 0).all())  # a render beyond its cue is pulled nearer
+
+
+def _uniform_views(n: int = 4, size: int = 12):
+    """Cameras on the −z side looking at the origin, seeing a uniform grey (no depth in the images)."""
+    cams = []
+    for i in range(n):
+        x = 0.2 * (i - (n - 1) / 2)
+        c2w = np.concatenate([np.eye(3), [[x], [0.0], [-2.0]]], 1)
+        cams.append(Camera(size, size, size, size, size / 2, size / 2, c2w))
+    return cams, [torch.full((3, size, size), 0.5) for _ in cams]
+
+
+def test_cues_move_a_contracted_fields_rendered_depth_to_them():
+    """Uniform grey views (over black) fix no depth; cue rays through the scene centre at depth 2 bring the
+    unbounded preset's rendered depth there (measured: within 0.3%), where the same training without cues
+    leaves it ~5% off."""
+    cams, imgs = _uniform_views()
+    origins = torch.tensor(np.stack([c.c2w[:, 3] for c in cams]), dtype=torch.float32)
+    dirs = torch.nn.functional.normalize(-origins, dim=-1)
+    cues = DepthCues(origins, dirs, origins.norm(dim=-1), torch.ones(len(cams)), metric=True)
+    aabb = torch.tensor([[-1.0] * 3, [1.0] * 3])
+    cfg = get_preset("unbounded").replace(steps=150, batch_rays=128, coarse_samples=32, grid_resolution=16,
+                                          depth_weight=1.0, depth_batch=32, seed=0, background=0.0)
+    errs = []
+    for given in (None, cues):
+        tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb, cues=given, device="cpu")
+        tr.train(progress=False)
+        with torch.no_grad():
+            depth = tr.model.render_rays(cues.origins, cues.dirs, randomized=False)["depth"]
+        errs.append(float((cues.depth / depth - 1).abs().mean()))
+    assert errs[1] < 0.01 and errs[1] < 0.25 * errs[0], errs
+
+
+def test_shutter_scene_cues_are_its_normalised_points_seen_from_the_training_cameras(tmp_path):
+    """A COLMAP scene with points: the bench's cues end on the points normalised as its cameras are; the
+    built-in tabletop has none."""
+    from rawfield.bench.shutter import _depth_cues
+    from rawfield.capture.datasets import load_dataset
+    from rawfield.capture.poses import Poses, to_colmap
+    from rawfield.imageio import write_image
+
+    root = tmp_path / "scene"
+    (root / "images").mkdir(parents=True)
+    names = [f"{i:03d}" for i in range(3)]
+    for n in names:
+        write_image(root / "images" / f"{n}.png", np.full((32, 48, 3), 128, np.uint8))
+    c2w = np.stack([np.concatenate([np.eye(3), [[0.2 * i], [0.0], [0.0]]], 1) for i in range(3)])
+    g = np.random.default_rng(0)
+    pts = np.concatenate([g.uniform(-0.5, 0.5, (40, 2)), g.uniform(3.0, 4.0, (40, 1))], 1)
+    to_colmap(Poses(names, c2w, np.tile([48, 32], (3, 1)), np.tile([40.0, 40.0, 24.0, 16.0], (3, 1)),
+                    np.zeros((3, 4)), pts), root / "sparse" / "0", [f"{n}.png" for n in names])
+    poses = load_dataset(root).poses.normalised()
+    cams = [Camera.from_dict(poses.camera(i)) for i in range(len(poses))]
+    cues = _depth_cues(root, cams)
+    assert cues is not None and len(cues) > 40
+    ends = (cues.origins + cues.dirs * cues.depth[:, None]).double().numpy()
+    gap = np.linalg.norm(ends[:, None] - poses.points[None], axis=-1).min(1)
+    assert gap.max() < 1e-5
+    assert _depth_cues(None, cams) is None
