@@ -144,19 +144,20 @@ def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None,
 
 
 def train_curve(cfg, cams, imgs, aabb, test_cams, test_imgs, budgets: list[float], *, unit: str = "steps",
-                log: Callable[[dict], None] | None = None, device: str | None = None) -> list[dict]:
+                log: Callable[[dict], None] | None = None, device: str | None = None, cues=None) -> list[dict]:
     """Train one field (``cfg``) to cumulative ``budgets`` — step counts (``unit="steps"``: the
     schedule is set to decay over the last one, so every row of a table gets the same steps) or
     wall-clock seconds (``unit="seconds"``); after each, the held-out 8-bit sRGB PSNR
     (:func:`rawfield.metrics.srgb8_psnr`) over ``test_cams``, steps, seconds, steps/s and render
     time per view. The last point also holds the trained ``model``. ``device``: the Trainer's (auto:
-    CUDA when present); on CUDA the seconds are taken after a synchronise."""
+    CUDA when present); on CUDA the seconds are taken after a synchronise. ``cues``: depth cues for the
+    Trainer (:class:`~rawfield.radiance.cues.DepthCues`)."""
     from rawfield.metrics import srgb8_psnr
     from rawfield.radiance import RayBatchSource, Trainer, render_view
 
     if unit == "steps":
         cfg = cfg.replace(steps=int(budgets[-1]))
-    tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb, device=device)
+    tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb, device=device, cues=cues)
 
     def sync() -> None:
         if tr.device.type == "cuda":

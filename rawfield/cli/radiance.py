@@ -72,6 +72,10 @@ def train_cli(
                                                     "poses_bounds.npy) instead of estimating.")] = None,
     max_size: MaxSize = 1000,
     device: Device = "auto",
+    depth_cues: Annotated[bool | None, typer.Option(help="Supervise the field's depth with the scene's SfM points "
+                                                    "where the poses have them (default: on; --resume keeps the "
+                                                    "run's choice). Without, a real capture can train to haze.")]
+    = None,
     nproc: Annotated[int, typer.Option(help="Processes (ranks): > 1 relaunches under torchrun (one per GPU, or "
                                             "gloo on CPU), as torchrun --nproc_per_node=N -m rawfield train.")] = 1,
 ) -> None:
@@ -93,7 +97,7 @@ def train_cli(
     rank0 = os.environ.get("RANK", "0") == "0"
     summary = train(folder, run, preset=preset, steps=steps, resume=resume, binning=binning, poses_from=poses_from,
                     max_size=max_size, settings=settings, device=device, progress=rank0, layout=layout,
-                    profile=profile,
+                    profile=profile, depth_cues=depth_cues,
                     log=(lambda m: console.print(f"  {m}")) if rank0 else None)
     if not rank0:
         return

@@ -152,8 +152,10 @@ class RadianceConfig:
     """Weight of the metric-cue term on an SDF field, Geo-NeuS's mean ``|sdf|`` at the cue points (SfM points
     or true depth): spheres scan, NeuS rendering, 2000 steps, seed 0: level median 0.60% at 0.1 against 0.29%
     at 1.0 (plain 1.03%)."""
-    depth_batch: int = 256
-    """Cue rays per step."""
+    depth_batch: int = 64
+    """Cue rays (or cue points, on an SDF field) per step. Rendered-depth cues cost a render of each: on beer
+    (160 px, 1000 steps, ``unbounded``) 64 cue rays a step gave 22.78 dB held-out in 75 s, 256 gave 22.66 in 93 s,
+    none 22.20 in 68 s (``benchmarks/train_cues.py``). The ``sdf`` preset keeps 256 points (an SDF query each)."""
     contract: bool = False
     """Unbounded scenes (real captures with walls, sky, a floor running off): the scene box is the inner
     region, and positions beyond it are contracted into the cube ``[-2, 2]³`` where the field and the
@@ -208,7 +210,7 @@ SAVED_BEFORE = {"beta_end": 0.0, "beta_from": 0.0, "beta_until": 0.8, "contract"
 PRESETS = {
     "fast": RadianceConfig(lr=2e-2, lr_final=2e-3, colour_threshold=1e-4, size_reference=100),
     "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=48, fine_samples=32,
-                          target_samples=0, mlp_lr_scale=1.0),
+                          target_samples=0, mlp_lr_scale=1.0, depth_batch=256),
     "unbounded": RadianceConfig(contract=True, lr_final=3e-3),
     "paper": RadianceConfig(field="mlp", coarse_samples=64, fine_samples=128, separate_coarse=True, occupancy=False,
                             lr=5e-4, lr_final=5e-5, warmup=100, batch_rays=1024, target_samples=0),

@@ -140,7 +140,8 @@ def auto_preset(ds) -> tuple[str, str]:
 def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", steps: int | None = None,
           resume: bool = False, binning: int = 1, poses_from: str | Path | None = None, max_size: int = 1000,
           settings: dict | None = None, seconds: float | None = None, progress: bool = True, log=None,
-          device: str | None = None, layout: str | None = None, profile: str | Path | None = None) -> dict:
+          device: str | None = None, layout: str | None = None, profile: str | Path | None = None,
+          depth_cues: bool | None = None) -> dict:
     """Poses (if needed), rays, and training of a radiance field on the scene in ``folder`` (any
     layout of :mod:`rawfield.capture.datasets`; its training split; ``layout`` forces one).
 
@@ -158,6 +159,13 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
     ``resume`` continues from ``run/checkpoints/last.pt`` with the stored config (``steps`` may
     raise the total). Without it, a run that already has a checkpoint is refused. ``seconds`` stops
     training after that wall-clock budget (checkpointed; ``--resume`` continues the schedule).
+
+    ``depth_cues`` (default: on; a resumed run keeps its own choice): where the poses carry ≥ 8 scene
+    points (structure from motion, a COLMAP or LLFF scene), the points seen from the training cameras
+    supervise the field's depth (:meth:`~rawfield.radiance.cues.DepthCues.from_points`; an SDF field by
+    ``point_weight``, a density field's rendered depth by ``depth_weight``). Without them a contracted
+    field can explain a real capture's views with a backdrop far behind the scene and render haze at
+    new views (beer: README, the shutter table). ``run.json`` records the cue count.
     Returns a summary (steps, seconds, last loss/PSNR, paths)."""
     from rawfield.errors import unknown_method
     from rawfield.radiance.model import PRESETS, get_preset, resolve_sdf_render, sized_for
@@ -180,6 +188,8 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
             cfg = cfg.replace(steps=steps)
         binning = info["binning"]
         folder = info["input"] if folder is None else folder
+        if depth_cues is None:
+            depth_cues = bool(info.get("depth_cues", cfg.field == "sdf"))
     elif preset != "auto" and preset not in PRESETS:  # refused before any pose work
         raise unknown_method("radiance preset", preset, ["auto", *PRESETS])
     say("poses")
@@ -214,11 +224,12 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
         noise, noise_ids = models, [by_name[n] for n in burst.names if n in poses.names]
         say(f"noise for the nll loss: {noise_record['source']} ({len(models)} model(s))")
     cues = None
-    if cfg.field == "sdf" and cfg.point_weight > 0 and poses.points is not None and len(poses.points) >= 8:
-        from rawfield.radiance.cues import DepthCues  # the capture's sparse structure as MonoSDF's depth cue
+    weight = cfg.point_weight if cfg.field == "sdf" else cfg.depth_weight
+    if depth_cues is not False and weight > 0 and poses.points is not None and len(poses.points) >= 8:
+        from rawfield.radiance.cues import DepthCues  # the capture's sparse structure as depth cues
 
         cues = DepthCues.from_points(cams, poses.points)
-        say(f"depth cues: {len(cues)} rays through the {len(poses.points)} scene points")
+        say(f"depth cues: {len(cues)} rays through the {len(poses.points)} scene points (--no-depth-cues: none)")
     cfg = resolve_sdf_render(cfg, cues is not None)  # the saved config names the renderer the run trains with
     # sized as the Trainer would (RayBatchSource.image_size): the saved config holds the sampling it trains with
     cfg = sized_for(cfg, max(max(c.width, c.height) for c in cams))
@@ -233,7 +244,8 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
                         "focal_length_mm": burst.frames[0].metadata.focal_length, "colour": _colour(burst),
                         "train_size": [cams[0].width, cams[0].height], "near": poses.near,
                         "far": poses.far, "pose_stats": poses.stats,
-                        "noise": noise_record, "created": time.strftime("%Y-%m-%d %H:%M:%S")})
+                        "noise": noise_record, "depth_cues": 0 if cues is None else len(cues),
+                        "created": time.strftime("%Y-%m-%d %H:%M:%S")})
     elif rank == 0:
         info["config"] = asdict(cfg)
         run.write_info(info)

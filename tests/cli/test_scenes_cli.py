@@ -86,3 +86,51 @@ def test_train_auto_preset_follows_the_frames(tmp_path, channels, preset):
     res = runner.invoke(app, ["train", str(tmp_path / "scene"), "-o", str(tmp_path / "run3"), "--preset", "fastest"])
     assert res.exit_code == 1 and "fastest" in res.output and "auto" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "run3" / "poses").exists()  # refused before any pose work
+
+
+def test_train_gives_a_density_field_the_scenes_points_as_depth_cues(tmp_path, monkeypatch):
+    """A COLMAP scene with sparse points: ``rawfield train`` (preset auto: unbounded, a density field) hands
+    the trainer cue rays from the training cameras that end on the run's (normalised) points, and run.json
+    records their count; ``--no-depth-cues`` hands none and records 0, and ``--resume`` keeps that. (That
+    such cues move a density field's depth to them: tests/radiance/test_depth_cues.py.)"""
+    from rawfield.capture.poses import Poses, to_colmap
+    from rawfield.radiance.train import Trainer
+
+    root = tmp_path / "scene"
+    (root / "images").mkdir(parents=True)
+    names = [f"{i:03d}" for i in range(4)]
+    for n in names:
+        write_image(root / "images" / f"{n}.png", np.full((32, 48, 3), 128, np.uint8))
+    c2w = np.stack([np.concatenate([np.eye(3), [[0.2 * i], [0.0], [0.0]]], 1) for i in range(4)])
+    g = np.random.default_rng(0)
+    pts = np.concatenate([g.uniform(-0.8, 1.4, (200, 1)), g.uniform(-0.6, 0.6, (200, 1)),
+                          g.uniform(2.5, 3.5, (200, 1))], 1)
+    to_colmap(Poses(names, c2w, np.tile([48, 32], (4, 1)), np.tile([40.0, 40.0, 24.0, 16.0], (4, 1)),
+                    np.zeros((4, 4)), pts), root / "sparse" / "0", [f"{n}.png" for n in names])
+    given = []
+    init = Trainer.__init__
+
+    def spy(self, *args, cues=None, **kw):
+        given.append(cues)
+        init(self, *args, cues=cues, **kw)
+
+    monkeypatch.setattr(Trainer, "__init__", spy)
+    for run, flag in (("cues", []), ("none", ["--no-depth-cues"])):
+        res = runner.invoke(app, ["train", str(root), "-o", str(tmp_path / run), "--steps", "3", "--device", "cpu",
+                                  *flag])
+        assert res.exit_code == 0, res.output
+        info = json.loads((tmp_path / run / "run.json").read_text())
+        assert info["preset"] == "unbounded" and info["config"]["depth_weight"] > 0
+        assert ("depth cues:" in res.output) == (not flag)
+        cues = given[-1]
+        if flag:
+            assert cues is None and info["depth_cues"] == 0
+            continue
+        assert cues is not None and cues.metric and info["depth_cues"] == len(cues) > 100
+        run_points = Poses.load(tmp_path / run / "poses" / "poses.json").points
+        ends = (cues.origins + cues.dirs * cues.depth[:, None]).double().numpy()
+        assert np.linalg.norm(ends[:, None] - run_points[None], axis=-1).min(1).max() < 1e-4
+    res = runner.invoke(app, ["train", str(root), "-o", str(tmp_path / "none"), "--resume", "--steps", "5",
+                              "--device", "cpu"])
+    assert res.exit_code == 0, res.output
+    assert given[-1] is None  # a resumed run keeps its own choice
