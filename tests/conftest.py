@@ -52,3 +52,25 @@ def synthetic_dng(tmp_path, chart):
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+@pytest.fixture
+def colmap_points_scene(tmp_path):
+    """A factory of COLMAP scenes with sparse points: ``make(frames, points (M, 3))`` writes ``frames`` uniform
+    grey 48×32 PNGs from cameras 0.2 apart along x (looking down +z) and their model with the points through
+    pycolmap; returns the scene folder."""
+    from rawfield.capture.poses import Poses, to_colmap
+    from rawfield.imageio import write_image
+
+    def make(frames: int, points: np.ndarray) -> Path:
+        root = tmp_path / "scene"
+        (root / "images").mkdir(parents=True)
+        names = [f"{i:03d}" for i in range(frames)]
+        for n in names:
+            write_image(root / "images" / f"{n}.png", np.full((32, 48, 3), 128, np.uint8))
+        c2w = np.stack([np.concatenate([np.eye(3), [[0.2 * i], [0.0], [0.0]]], 1) for i in range(frames)])
+        to_colmap(Poses(names, c2w, np.tile([48, 32], (frames, 1)), np.tile([40.0, 40.0, 24.0, 16.0], (frames, 1)),
+                        np.zeros((frames, 4)), points), root / "sparse" / "0", [f"{n}.png" for n in names])
+        return root
+
+    return make

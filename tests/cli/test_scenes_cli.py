@@ -88,25 +88,18 @@ def test_train_auto_preset_follows_the_frames(tmp_path, channels, preset):
     assert not (tmp_path / "run3" / "poses").exists()  # refused before any pose work
 
 
-def test_train_gives_a_density_field_the_scenes_points_as_depth_cues(tmp_path, monkeypatch):
+def test_train_gives_a_density_field_the_scenes_points_as_depth_cues(tmp_path, monkeypatch, colmap_points_scene):
     """A COLMAP scene with sparse points: ``rawfield train`` (preset auto: unbounded, a density field) hands
     the trainer cue rays from the training cameras that end on the run's (normalised) points, and run.json
     records their count; ``--no-depth-cues`` hands none and records 0, and ``--resume`` keeps that. (That
     such cues move a density field's depth to them: tests/radiance/test_depth_cues.py.)"""
-    from rawfield.capture.poses import Poses, to_colmap
+    from rawfield.capture.poses import Poses
     from rawfield.radiance.train import Trainer
 
-    root = tmp_path / "scene"
-    (root / "images").mkdir(parents=True)
-    names = [f"{i:03d}" for i in range(4)]
-    for n in names:
-        write_image(root / "images" / f"{n}.png", np.full((32, 48, 3), 128, np.uint8))
-    c2w = np.stack([np.concatenate([np.eye(3), [[0.2 * i], [0.0], [0.0]]], 1) for i in range(4)])
     g = np.random.default_rng(0)
     pts = np.concatenate([g.uniform(-0.8, 1.4, (200, 1)), g.uniform(-0.6, 0.6, (200, 1)),
                           g.uniform(2.5, 3.5, (200, 1))], 1)
-    to_colmap(Poses(names, c2w, np.tile([48, 32], (4, 1)), np.tile([40.0, 40.0, 24.0, 16.0], (4, 1)),
-                    np.zeros((4, 4)), pts), root / "sparse" / "0", [f"{n}.png" for n in names])
+    root = colmap_points_scene(4, pts)
     given = []
     init = Trainer.__init__
 

@@ -65,24 +65,14 @@ def test_cues_move_a_contracted_fields_rendered_depth_to_them():
     assert errs[1] < 0.01 and errs[1] < 0.25 * errs[0], errs
 
 
-def test_shutter_scene_cues_are_its_normalised_points_seen_from_the_training_cameras(tmp_path):
+def test_shutter_scene_cues_are_its_normalised_points_seen_from_the_training_cameras(colmap_points_scene):
     """A COLMAP scene with points: the bench's cues end on the points normalised as its cameras are; the
     built-in tabletop has none."""
     from rawfield.bench.shutter import _depth_cues
     from rawfield.capture.datasets import load_dataset
-    from rawfield.capture.poses import Poses, to_colmap
-    from rawfield.imageio import write_image
 
-    root = tmp_path / "scene"
-    (root / "images").mkdir(parents=True)
-    names = [f"{i:03d}" for i in range(3)]
-    for n in names:
-        write_image(root / "images" / f"{n}.png", np.full((32, 48, 3), 128, np.uint8))
-    c2w = np.stack([np.concatenate([np.eye(3), [[0.2 * i], [0.0], [0.0]]], 1) for i in range(3)])
     g = np.random.default_rng(0)
-    pts = np.concatenate([g.uniform(-0.5, 0.5, (40, 2)), g.uniform(3.0, 4.0, (40, 1))], 1)
-    to_colmap(Poses(names, c2w, np.tile([48, 32], (3, 1)), np.tile([40.0, 40.0, 24.0, 16.0], (3, 1)),
-                    np.zeros((3, 4)), pts), root / "sparse" / "0", [f"{n}.png" for n in names])
+    root = colmap_points_scene(3, np.concatenate([g.uniform(-0.5, 0.5, (40, 2)), g.uniform(3.0, 4.0, (40, 1))], 1))
     poses = load_dataset(root).poses.normalised()
     cams = [Camera.from_dict(poses.camera(i)) for i in range(len(poses))]
     cues = _depth_cues(root, cams)
