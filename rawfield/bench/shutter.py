@@ -37,7 +37,10 @@ camera makes dark captures and scored as the paper's code scores them.
    training cameras supervise the rendered depth (:class:`rawfield.radiance.cues.DepthCues`, the
    inverse-depth form; DS-NeRF, Deng et al. 2022). Without them, on beer a contracted field puts
    its weight far behind the can (median depth 9–113 scene units where the can is ~0.4 away) and
-   renders blur; ``depth_cues=False`` (``--no-depth-cues``) trains without.
+   renders blur; ``depth_cues=False`` (``--no-depth-cues``) trains without. 256 cue rays a step
+   (``depth_batch``), as the committed table was measured (``rawfield train``'s default is 64: at 1/240,
+   3 seeds, 64 gave RawNeRF 11.26 ± 0.09, NLL 13.39 ± 1.44, LDR 13.89 ± 0.30 dB against the table's
+   12.61 ± 2.18, 13.54 ± 1.95, 12.70 ± 0.77 — README).
 """
 
 from __future__ import annotations
@@ -302,7 +305,7 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
         out.update({m: float("nan") for m in TRAINED})
         return {"scores": out, "seconds": {}, "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
     raw_bg = tuple(space.srgb_to_raw(torch.full((3,), float(sc["bg"]))).tolist())
-    base = get_preset(sc["preset"]).replace(steps=steps, seed=seed, background=raw_bg)
+    base = get_preset(sc["preset"]).replace(steps=steps, seed=seed, background=raw_bg, depth_batch=256)
     runs = {"LDR NeRF": (base.replace(loss="l2", background=min(sc["bg"] * ldr_gain, 1.0)), sc["cams"], ldr, None),
             "RawNeRF": (base.replace(loss="rawnerf"), bayer, mosaics, None),
             "ours (noise-aware NLL)": (base.replace(loss="nll"), bayer, mosaics, est)}
