@@ -32,8 +32,8 @@ camera makes dark captures and scored as the paper's code scores them.
    (L2 on the 8-bit images), RawNeRF (its weighted L2), and the noise-aware NLL with noise
    **estimated from the training frames** (:func:`rawfield.calibration.noise.fit_frames`), never
    taken from the simulator. Mean ± std over seeds (noise and training seed).
-7. **Depth cues**, the same for every trained row, where the scene has sparse structure (a COLMAP or
-   LLFF capture's SfM points; lego and the built-in tabletop have none): the points seen from the
+7. **Depth cues**, the same for every trained row, where the scene has sparse structure (a COLMAP
+   capture's SfM points; an LLFF poses_bounds.npy, lego and the built-in tabletop have none): the points seen from the
    training cameras supervise the rendered depth (:class:`rawfield.radiance.cues.DepthCues`, the
    inverse-depth form; DS-NeRF, Deng et al. 2022). Without them, on beer a contracted field puts
    its weight far behind the can (median depth 9–113 scene units where the can is ~0.4 away) and

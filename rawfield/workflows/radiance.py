@@ -161,11 +161,12 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
     training after that wall-clock budget (checkpointed; ``--resume`` continues the schedule).
 
     ``depth_cues`` (default: on; a resumed run keeps its own choice): where the poses carry ≥ 8 scene
-    points (structure from motion, a COLMAP or LLFF scene), the points seen from the training cameras
-    supervise the field's depth (:meth:`~rawfield.radiance.cues.DepthCues.from_points`; an SDF field by
-    ``point_weight``, a density field's rendered depth by ``depth_weight``). Without them a contracted
-    field can explain a real capture's views with a backdrop far behind the scene and render haze at
-    new views (beer: README, the shutter table). ``run.json`` records the cue count.
+    points (a COLMAP scene, or a raw folder posed by structure from motion; LLFF's poses_bounds.npy has
+    none), the points seen from the training cameras supervise the field's depth
+    (:meth:`~rawfield.radiance.cues.DepthCues.from_points`; an SDF field by ``point_weight``, a density
+    field's rendered depth by ``depth_weight``). Without them a contracted field can explain a real
+    capture's views with a backdrop far behind the scene and render haze at new views (beer: README,
+    the shutter table). ``run.json`` records the cue count.
     Returns a summary (steps, seconds, last loss/PSNR, paths)."""
     from rawfield.errors import unknown_method
     from rawfield.radiance.model import PRESETS, get_preset, resolve_sdf_render, sized_for
