@@ -35,7 +35,8 @@ camera makes dark captures and scored as the paper's code scores them.
 7. **Depth cues**, the same for every trained row, where the scene has sparse structure (a COLMAP
    capture's SfM points; an LLFF poses_bounds.npy, lego and the built-in tabletop have none): the points seen from the
    training cameras supervise the rendered depth (:class:`rawfield.radiance.cues.DepthCues`, the
-   inverse-depth form; DS-NeRF, Deng et al. 2022). Without them, on beer a contracted field puts
+   termination-distribution form with the inverse-depth error, ``RadianceConfig.depth_loss``; DS-NeRF, Deng
+   et al. 2022). Without them, on beer a contracted field puts
    its weight far behind the can (median depth 9–113 scene units where the can is ~0.4 away) and
    renders blur; ``depth_cues=False`` (``--no-depth-cues``) trains without. 256 cue rays a step
    (``depth_batch``), as the committed table was measured (``rawfield train``'s default is 64: at 1/240,
@@ -336,7 +337,9 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
               shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None, train: bool = True,
               depth_cues: bool = True) -> dict:
     """The experiment on one scene: ``{"name", "sensor", "columns", "rows": {method: [[psnr per seed]
-    per column]}, "ssim", "seconds", "noise", "depth_cues"}``."""
+    per column]}, "ssim", "seconds", "noise", "depth_cues", "depth_loss"}``."""
+    from rawfield.radiance import get_preset
+
     sc = _scene(scene, size, *views, depth_cues=depth_cues)
     crop = max(2, min(sc["size"]) // 32)
     sensor = _calibrate(sc, crop, target_db)
@@ -363,7 +366,8 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
             "test_views": len(sc["tcams"]), "crop": crop, "columns": [lbl for lbl, _ in shutters],
             "sensor": {"electrons_at_white": sensor.electrons, "read_e": sensor.read_e, **truth},
             "rows": rows, "ssim": ssims, "seconds_per_cell": float(np.mean(secs)), "steps": steps, "seeds": seeds,
-            "noise_estimates": noise, "depth_cues": 0 if sc["cues"] is None else len(sc["cues"])}
+            "noise_estimates": noise, "depth_cues": 0 if sc["cues"] is None else len(sc["cues"]),
+            "depth_loss": get_preset(sc["preset"]).depth_loss}
 
 
 def _targets(res: dict) -> list[str]:
@@ -448,7 +452,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         "white counts; each frame's exposure is its camera gain (the render is brightened, not the data)",
         "the NLL's noise is estimated from the training frames (calibration.noise.fit_frames), not the simulator's",
         *[f"{r['name']}: every trained row supervised by the same {r['depth_cues']} depth cues (the scene's SfM "
-          "points seen from the training cameras; inverse-depth error, DS-NeRF)" if r["depth_cues"] else
+          f"points seen from the training cameras, DS-NeRF; depth_loss {r.get('depth_loss', 'inverse')})"
+          if r["depth_cues"] else
           f"{r['name']}: no depth cues (" + ("--no-depth-cues" if not depth_cues else "no sparse points") + ")"
           for r in results],
         "BM3D-VST: one held-out frame denoised (bm3d package, σ = 1 after the generalised Anscombe transform of "

@@ -8,11 +8,14 @@ be fetched here, so the built-in cue is the capture's own sparse structure (SfM 
 the training cameras, :meth:`DepthCues.from_points`), which is metric: on an SDF field its points
 supervise the distance itself, ``|sdf(o + d·depth)|`` (Geo-NeuS, Fu et al. 2022, "Geometry-consistent
 neural implicit surfaces learning": unbiased at any β, where a soft surface's rendered depth is not), on
-other fields the rendered depth by a squared error in inverse depth relative to the cue,
-``(cue / d − 1)²`` (sparse SfM depth as supervision: DS-NeRF, Deng et al. 2022, "Depth-supervised NeRF:
-fewer views and faster training for free"; in inverse depth because a contracted field's depth runs to
-1000× the scene box, where a squared error in distance starts at ~1e5 and swamps the colour loss: on beer it
-made the held-out views worse, 8.60 against 15.54 dB, where this form raised them to 16.65 — README);
+other fields the rendered depth by a squared error in inverse depth relative to the cue, ``(cue / d − 1)²``
+(sparse SfM depth as supervision: DS-NeRF, Deng et al. 2022, "Depth-supervised NeRF: fewer views and faster
+training for free"; in inverse depth because a contracted field's depth runs to 1000× the scene box, where a
+squared error in distance starts at ~1e5 and swamps the colour loss: on beer it made the held-out views worse,
+8.60 against 15.54 dB, where this form raised them to 16.65 — README), and (``RadianceConfig.depth_loss``
+``termination``, the default) the ray-termination distribution, as DS-NeRF supervises it: the expected squared
+distance of each ray's termination from its cue in normalised ray distance (:meth:`DepthCues.termination_loss`),
+which still pulls a weight that lies far behind the cue, where the inverse form's gradient has vanished;
 :meth:`DepthCues.from_depth_maps` takes a user's monocular depth maps, which get the invariant loss.
 
 A cue set is just rays and depths — origins and unit directions ``(C, 3)``, depth ``(C,)`` (distance
@@ -69,6 +72,24 @@ class DepthCues:
         if self.metric:
             return (w * (cue / pred.clamp_min(1e-6) - 1.0) ** 2).sum() / w.sum().clamp_min(1e-12)
         return ssi_depth_loss(pred, cue, w)
+
+    def termination_loss(self, weights: torch.Tensor, s: torch.Tensor, s_cue: torch.Tensor,
+                         idx: torch.Tensor) -> torch.Tensor:
+        """Metric cues on the ray-termination distribution (DS-NeRF's idea: supervise where each ray ends,
+        not only its mean) for the cue rays ``idx``: ``weights (B, N)`` of the intervals with endpoints
+        ``s (B, N+1)`` in normalised ray distance ([0, 1]: mip-NeRF 360's s-space, so the contracted far
+        region is bounded), the cue at ``s_cue (B,)``. Per ray, the expected squared distance of the
+        termination from the cue, each interval's weight spread uniformly over it, the mass left over
+        ending at the far end (``s = 1``, the background):
+        ``Σ_i w_i ((m_i − s_cue)² + Δ_i² / 12) + (1 − Σ_i w_i)(1 − s_cue)²``, in [0, 1], 0 only for all the
+        weight at the cue; the weighted mean over the rays. Every weight gets a gradient of its own
+        squared distance, however far it lies (the inverse-depth form's vanishes there)."""
+        w = self.weight[idx]
+        mid, width = 0.5 * (s[..., 1:] + s[..., :-1]), s[..., 1:] - s[..., :-1]
+        sc = s_cue[:, None]
+        per = (weights * ((mid - sc) ** 2 + width**2 / 12)).sum(-1)
+        per = per + (1.0 - weights.sum(-1)).clamp_min(0.0) * (1.0 - s_cue) ** 2
+        return (w * per).sum() / w.sum().clamp_min(1e-12)
 
     @classmethod
     def from_depth_maps(cls, cameras: list[Camera], depths: list[torch.Tensor], *, stride: int = 4,

@@ -143,11 +143,19 @@ class RadianceConfig:
     depth_weight: float = 0.1
     """Weight of the rendered-depth cue loss when the trainer is given cues (:class:`rawfield.radiance.cues.DepthCues`):
     relative cues (a monocular network's) through MonoSDF's scale-and-shift-invariant depth term (MonoSDF's 0.1),
-    metric cues (SfM points) on a density field through the squared inverse-depth error relative to the cue
-    (:meth:`rawfield.radiance.cues.DepthCues.loss`; the shutter table's depth cues). Metric cues on an SDF field
+    metric cues (SfM points) on a density field through ``depth_loss``. Metric cues on an SDF field
     use ``point_weight`` instead: the points lie on the surface, while a soft surface's rendered depth lies ~β
     before its zero level (the depth term made the spheres mesh worse than no cues once β starts soft: Chamfer
     1.69 against 1.35%r)."""
+    depth_loss: str = "termination"
+    """How metric cues (SfM points) act on a density field: ``inverse`` — the squared inverse-depth error of the
+    rendered (expected) depth, ``(cue / d − 1)²``, whose gradient vanishes as ``cue / d²`` once the weight lies
+    far behind the cue, and which a near floater plus a far backdrop can satisfy on average; ``termination``
+    (default) — that error plus the expected squared distance of the ray's termination from the cue in
+    normalised ray distance (:meth:`rawfield.radiance.cues.DepthCues.termination_loss`: every sample's weight
+    is pulled toward the cue, however far it lies). At 1/240 on beer the raw losses' fields under ``inverse``
+    put their weight far behind the can (median rendered depth 100–380 scene units, the can ~0.4 away);
+    with ``termination`` 0.4–1.2 (README, the shutter section). Runs saved before this setting: ``inverse``."""
     point_weight: float = 1.0
     """Weight of the metric-cue term on an SDF field, Geo-NeuS's mean ``|sdf|`` at the cue points (SfM points
     or true depth): spheres scan, NeuS rendering, 2000 steps, seed 0: level median 0.60% at 0.1 against 0.29%
@@ -204,7 +212,7 @@ class RadianceConfig:
 
 
 SAVED_BEFORE = {"beta_end": 0.0, "beta_from": 0.0, "beta_until": 0.8, "contract": False, "sdf_render": "volsdf",
-                "point_weight": 0.1}
+                "point_weight": 0.1, "depth_loss": "inverse"}
 """Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
 PRESETS = {

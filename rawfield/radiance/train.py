@@ -167,6 +167,8 @@ class Trainer:
                  device: str | torch.device | None = None, log_every: int = 10, cues=None) -> None:
         if cfg.loss not in LOSSES:
             raise unknown_method("loss", cfg.loss, list(LOSSES))
+        if cfg.depth_loss not in ("termination", "inverse"):
+            raise unknown_method("depth-cue loss", cfg.depth_loss, ["termination", "inverse"])
         if cfg.loss == "nll" and noise is None:
             raise ConfigError("the nll loss needs the sensor noise model", hint="pass noise=NoiseModel(...)")
         cfg = resolve_sdf_render(cfg, cues is not None and cues.metric)  # NeuS where metric cues are given
@@ -246,8 +248,13 @@ class Trainer:
                 w = c.weight[ci]
                 total = total + cfg.point_weight * (w * model.field.sdf(p).abs()).sum() / w.sum().clamp_min(1e-12)
             else:
-                out = model.render_rays(c.origins[ci], c.dirs[ci], randomized=True, generator=self.gen)
-                total = total + cfg.depth_weight * c.loss(out["depth"].float(), ci)
+                o, d = c.origins[ci], c.dirs[ci]
+                out = model.render_rays(o, d, randomized=True, generator=self.gen)
+                term = c.loss(out["depth"].float(), ci)
+                if c.metric and cfg.depth_loss == "termination":  # and where each ray ends (RadianceConfig.depth_loss)
+                    s_cue = model.ray_s(c.depth[ci, None], o, d)[:, 0]
+                    term = term + c.termination_loss(out["weights"].float(), model.ray_s(out["t"], o, d), s_cue, ci)
+                total = total + cfg.depth_weight * term
         return total
 
     def _all_reduce_grads(self, samples: int) -> int:

@@ -1,5 +1,6 @@
-"""Metric depth cues on a density field (rawfield.radiance.cues): the inverse-depth loss, that training
-with it moves the rendered depth to the cues, and the shutter table's cues from a scene's SfM points."""
+"""Metric depth cues on a density field (rawfield.radiance.cues): the termination loss and the inverse-depth
+loss, that training with either moves the rendered depth to the cues, and the shutter table's cues from a
+scene's SfM points."""
 
 from __future__ import annotations
 
@@ -34,6 +35,44 @@ def test_metric_cue_loss_is_the_weighted_relative_inverse_depth_error_and_stays_
     assert bool((pred.grad > 0).all())  # a render beyond its cue is pulled nearer
 
 
+def test_termination_loss_is_the_expected_squared_distance_of_where_the_ray_ends():
+    """Oracle: the mean of (x − s_cue)² over terminations x drawn from the piecewise-uniform distribution the
+    weights give (the mass left over ending at s = 1), by Monte Carlo; weighted over rays."""
+    g = torch.Generator().manual_seed(0)
+    s = torch.tensor([[0.0, 0.1, 0.3, 0.35, 0.6, 0.9, 1.0]] * 2)
+    weights = torch.tensor([[0.05, 0.4, 0.1, 0.2, 0.05, 0.0], [0.0, 0.0, 0.1, 0.1, 0.6, 0.1]])
+    s_cue = torch.tensor([0.32, 0.7])
+    c = _cues([1.0, 1.0], [1.0, 3.0])
+    got = float(c.termination_loss(weights, s, s_cue, torch.arange(2)))
+    n = 400_000
+    per = []
+    for r in range(2):
+        p = torch.cat([weights[r], (1 - weights[r].sum()).reshape(1)])
+        k = torch.multinomial(p, n, replacement=True, generator=g)
+        lo = torch.cat([s[r, :-1], torch.ones(1)])[k]
+        hi = torch.cat([s[r, 1:], torch.ones(1)])[k]
+        x = lo + (hi - lo) * torch.rand(n, generator=g)
+        per.append(float(((x - s_cue[r]) ** 2).mean()))
+    assert got == pytest.approx((per[0] + 3 * per[1]) / 4, rel=5e-3)
+    one = torch.tensor([[0.0, 1.0, 0.0]])  # all the weight in the cue's interval: only its width remains
+    assert float(c.termination_loss(one, torch.tensor([[0.0, 0.4, 0.6, 1.0]]), torch.tensor([0.5]),
+                                    torch.arange(1))) == pytest.approx(0.2**2 / 12)
+
+
+def test_termination_loss_pulls_a_far_weight_where_the_inverse_depth_error_no_longer_does():
+    """The failure it replaces: a ray whose weight lies 1000× beyond its cue. The inverse-depth error's
+    gradient in the rendered depth is ~cue / d² (< 1e-5 here); under the termination loss, moving weight from
+    the far interval to the cue's lowers the loss by its squared distance (> 0.5 per unit of weight)."""
+    c = _cues([0.4])
+    d = torch.tensor([400.0], requires_grad=True)
+    c.loss(d, torch.arange(1)).backward()
+    assert 0 < float(d.grad) < 1e-5
+    s = torch.linspace(0, 1, 9)[None]
+    w = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.9]], requires_grad=True)
+    c.termination_loss(w, s, torch.tensor([0.2]), torch.arange(1)).backward()
+    assert float(w.grad[0, -1] - w.grad[0, 1]) > 0.5
+
+
 def _uniform_views(n: int = 4, size: int = 12):
     """Cameras on the −z side looking at the origin, seeing a uniform grey (no depth in the images)."""
     cams = []
@@ -44,17 +83,19 @@ def _uniform_views(n: int = 4, size: int = 12):
     return cams, [torch.full((3, size, size), 0.5) for _ in cams]
 
 
-def test_cues_move_a_contracted_fields_rendered_depth_to_them():
+@pytest.mark.parametrize("form", ["termination", "inverse"])
+def test_cues_move_a_contracted_fields_rendered_depth_to_them(form):
     """Uniform grey views (over black) fix no depth; cue rays through the scene centre at depth 2 bring the
-    unbounded preset's rendered depth there (measured: within 0.3%), where the same training without cues
-    leaves it ~5% off."""
+    unbounded preset's rendered depth there (measured: within 0.3% inverse, 0.7% termination), where without cues
+    leaves it ~5% off; either cue loss (``depth_loss``)."""
     cams, imgs = _uniform_views()
     origins = torch.tensor(np.stack([c.c2w[:, 3] for c in cams]), dtype=torch.float32)
     dirs = torch.nn.functional.normalize(-origins, dim=-1)
     cues = DepthCues(origins, dirs, origins.norm(dim=-1), torch.ones(len(cams)), metric=True)
     aabb = torch.tensor([[-1.0] * 3, [1.0] * 3])
     cfg = get_preset("unbounded").replace(steps=150, batch_rays=128, coarse_samples=32, grid_resolution=16,
-                                          depth_weight=1.0, depth_batch=32, seed=0, background=0.0)
+                                          depth_weight=1.0, depth_batch=32, seed=0, background=0.0,
+                                          depth_loss=form)
     errs = []
     for given in (None, cues):
         tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb, cues=given, device="cpu")
