@@ -151,3 +151,21 @@ def test_sdf_training_with_cues_under_neus_creates_every_tensor_on_the_models_de
     assert tr.model.cfg.sdf_render == "neus"
     assert all(torch.isfinite(torch.tensor([h["loss"], h["psnr"]])).all() for h in hist)
     assert out["rgb"].device.type == "cpu" and out["rgb"].shape == (3, 8, 8)
+
+
+@pytest.mark.parametrize("preset", ["unbounded", "fast"])
+def test_density_training_with_metric_cues_creates_every_tensor_on_the_models_device(preset):
+    """A density field given metric cues (the rendered-depth and termination terms, ``depth_loss``
+    ``termination``), with no tensor made off the model's device."""
+    from rawfield.radiance.cues import DepthCues
+
+    rays = _rays(cfa=None)
+    dirs = torch.nn.functional.normalize(torch.randn(16, 3, generator=torch.Generator().manual_seed(0)), dim=-1)
+    cues = DepthCues(-3.0 * dirs, dirs, torch.full((16,), 2.5), torch.ones(16), metric=True)
+    cfg = get_preset(preset).replace(**{**CFG, "steps": 4}, depth_batch=16)
+    assert cfg.depth_loss == "termination"
+    aabb = SCENE.aabb  # made before the guard, as the scene's own tensor
+    with torch.device("meta"):  # a tensor made without device= would land here and fail
+        tr = Trainer(cfg, rays, aabb, device=DEVICE, cues=cues)
+        hist = tr.train(4, progress=False)
+    assert all(torch.isfinite(torch.tensor([h["loss"], h["psnr"]])).all() for h in hist)
