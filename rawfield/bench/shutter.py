@@ -39,9 +39,9 @@ camera makes dark captures and scored as the paper's code scores them.
    et al. 2022). Without them, on beer a contracted field puts
    its weight far behind the can (median depth 9–113 scene units where the can is ~0.4 away) and
    renders blur; ``depth_cues=False`` (``--no-depth-cues``) trains without. 256 cue rays a step
-   (``depth_batch``), as the committed table was measured (``rawfield train``'s default is 64: at 1/240,
-   3 seeds, 64 gave RawNeRF 11.26 ± 0.09, NLL 13.39 ± 1.44, LDR 13.89 ± 0.30 dB against the table's
-   12.61 ± 2.18, 13.54 ± 1.95, 12.70 ± 0.77 — README).
+   (``depth_batch``), as every committed table was measured (``rawfield train``'s default is 64). The
+   committed tables: ``shutter_cues`` (∞, 1/60, 1/240) with ``depth_loss="inverse"``, the form then;
+   ``shutter_termination`` (1/240) and ``shutter_termination_inf`` (∞) with ``termination`` (README).
 """
 
 from __future__ import annotations

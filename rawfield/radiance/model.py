@@ -162,8 +162,9 @@ class RadianceConfig:
     at 1.0 (plain 1.03%)."""
     depth_batch: int = 64
     """Cue rays (or cue points, on an SDF field) per step. Rendered-depth cues cost a render of each: on beer
-    (160 px, 1000 steps, ``unbounded``) 64 cue rays a step gave 22.78 dB held-out in 75 s, 256 gave 22.66 in 93 s,
-    none 22.20 in 68 s (``benchmarks/train_cues.py``). The ``sdf`` preset keeps 256 points (an SDF query each)."""
+    (160 px, 1000 steps, ``unbounded``, ``depth_loss="inverse"``) 64 cue rays a step gave 22.78 dB held-out in 75 s,
+    256 gave 22.66 in 93 s, none 22.20 in 68 s (``benchmarks/train_cues.py``; 64 with ``termination``: 23.06 in 78 s).
+    The ``sdf`` preset keeps 256 points (an SDF query each)."""
     contract: bool = False
     """Unbounded scenes (real captures with walls, sky, a floor running off): the scene box is the inner
     region, and positions beyond it are contracted into the cube ``[-2, 2]³`` where the field and the

@@ -86,7 +86,7 @@ def _uniform_views(n: int = 4, size: int = 12):
 @pytest.mark.parametrize("form", ["termination", "inverse"])
 def test_cues_move_a_contracted_fields_rendered_depth_to_them(form):
     """Uniform grey views (over black) fix no depth; cue rays through the scene centre at depth 2 bring the
-    unbounded preset's rendered depth there (measured: within 0.3% with the inverse-depth loss, 0.7% with the
+    unbounded preset's rendered depth there (measured: within 0.3% with the inverse-depth loss, 0.6% with the
     termination loss), where training without cues leaves it ~5% off."""
     cams, imgs = _uniform_views()
     origins = torch.tensor(np.stack([c.c2w[:, 3] for c in cams]), dtype=torch.float32)
