@@ -31,7 +31,8 @@ camera makes dark captures and scored as the paper's code scores them.
    scene contraction, on a real capture; ``fast`` on lego): LDR NeRF
    (L2 on the 8-bit images), RawNeRF (its weighted L2), and the noise-aware NLL with noise
    **estimated from the training frames** (:func:`rawfield.calibration.noise.fit_frames`), never
-   taken from the simulator. Mean ± std over seeds (noise and training seed).
+   taken from the simulator, weighed against the regularisers as an L2 on the frames is
+   (``RadianceConfig.nll_scale``). Mean ± std over seeds (noise and training seed).
 7. **Depth cues**, the same for every trained row, where the scene has sparse structure (a COLMAP
    capture's SfM points; an LLFF poses_bounds.npy, lego and the built-in tabletop have none): the points seen from the
    training cameras supervise the rendered depth (:class:`rawfield.radiance.cues.DepthCues`, the

@@ -30,7 +30,8 @@ def noise_nll_loss(pred: torch.Tensor, target: torch.Tensor, noise, mask: torch.
     """Negative log-likelihood of the noisy raw target under the sensor noise model, per channel
     ``var = a·x + b`` at the render, our addition to RawNeRF; the render is clipped at 1 as in
     :func:`rawnerf_loss`. ``noise``: a :class:`rawfield.isp.noise.NoiseModel` (all rays), or
-    ``(a, b)`` tensors broadcastable to ``pred`` (e.g. ``(R, 3)``: each ray's frame's model)."""
+    ``(a, b)`` tensors broadcastable to ``pred`` (e.g. ``(R, 3)``: each ray's frame's model). Its gradient
+    scales as 1/σ²: the trainer multiplies it by :func:`nll_reference_variance` (``RadianceConfig.nll_scale``)."""
     clipped = pred.clamp(max=1.0)
     if isinstance(noise, tuple):
         a, b = (t.to(pred.dtype) for t in noise)
@@ -40,6 +41,19 @@ def noise_nll_loss(pred: torch.Tensor, target: torch.Tensor, noise, mask: torch.
     var = (a * clipped.clamp_min(0.0) + b).clamp_min(1e-10)
     nll = 0.5 * ((clipped - target) ** 2 / var + torch.log(var))
     return _masked_mean(nll, mask)
+
+
+def nll_reference_variance(targets: torch.Tensor, masks: torch.Tensor, gains: torch.Tensor, shot: torch.Tensor,
+                           read: torch.Tensor, noise_id: torch.Tensor, max_rays: int = 1 << 20) -> float:
+    """Median noise variance of the measured training samples in rendered units (the gain-1 scale the
+    field renders in): ``median((a·max(y, 0) + b) / g²)`` over ``targets (R, 3)`` where ``masks (R, 3)``,
+    with each ray's gain ``gains (R,)`` and its noise model's row ``noise_id (R,)`` of ``shot``, ``read``
+    ``(K, 3)``; at most ``max_rays`` rays, evenly strided. :func:`noise_nll_loss` × this is an L2 on the
+    frames brightened by their gains, with the likelihood's relative weights (``RadianceConfig.nll_scale``)."""
+    step = max(1, targets.shape[0] // max_rays)
+    y, m, g, k = targets[::step], masks[::step] > 0, gains[::step, None], noise_id[::step]
+    var = (shot[k] * y.clamp_min(0.0) + read[k]) / g.square()
+    return float(var[m].float().median()) if bool(m.any()) else 1.0
 
 
 def ldr_l2_loss(pred_ldr: torch.Tensor, target_ldr: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:

@@ -97,6 +97,12 @@ class RadianceConfig:
     grad_clip: float = 1.0
     loss: str = "rawnerf"
     """``rawnerf`` (weighted L2), ``nll`` (our noise-aware likelihood) or ``l2``."""
+    nll_scale: bool = True
+    """``nll``: multiply the likelihood by the training frames' median noise variance in rendered units
+    (:func:`rawfield.radiance.losses.nll_reference_variance`), so its data term weighs against the regularisers
+    (depth cues, distortion) as an L2 on the frames does, at any noise level: the bare NLL's gradient scales as
+    1/σ², and on noise-free frames (σ² at the quantisation floor, ~1e-5) it is ~1e5× an L2's and the cues
+    lose their effect. The likelihood's relative weights are unchanged. Runs saved before: ``False``."""
     learn_exposure: bool = True
     """Learned per-exposure, per-channel gains (fixed at 1 for the reference exposure)."""
     seed: int = 0
@@ -213,7 +219,8 @@ class RadianceConfig:
 
 
 SAVED_BEFORE = {"beta_end": 0.0, "beta_from": 0.0, "beta_until": 0.8, "contract": False, "sdf_render": "volsdf",
-                "point_weight": 0.1, "depth_loss": "inverse"}
+                "point_weight": 0.1, "depth_loss": "inverse",
+                "nll_scale": False}
 """Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
 PRESETS = {

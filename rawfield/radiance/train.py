@@ -19,7 +19,7 @@ import torch
 
 from rawfield.errors import ConfigError, InvalidInputError, unknown_method
 from rawfield.radiance.cameras import Camera, bayer_mask, pixel_rays
-from rawfield.radiance.losses import LOSSES, distortion_loss, observed_psnr
+from rawfield.radiance.losses import LOSSES, distortion_loss, nll_reference_variance, observed_psnr
 from rawfield.radiance.model import RadianceConfig, RadianceModel, resolve_sdf_render, sized_for
 
 
@@ -186,6 +186,10 @@ class Trainer:
                                         f"{len(models)} given", hint="give one NoiseModel per noise_id")
             self.noise = tuple(torch.tensor([getattr(m, k) for m in models], dtype=torch.float32, device=self.device)
                                for k in ("shot", "read"))
+        self.data_scale = 1.0  # the NLL's weight against the regularisers (RadianceConfig.nll_scale)
+        if cfg.loss == "nll" and cfg.nll_scale:
+            r, (a, b) = self.rays, self.noise
+            self.data_scale = nll_reference_variance(r.targets, r.masks, r.gain, a, b, r.noise_id)
         torch.manual_seed(cfg.seed)
         n_groups = int(rays.group.max()) + 1
         with self.device:  # build on the device: no tensor of the model is ever made elsewhere
@@ -217,7 +221,7 @@ class Trainer:
 
     def _loss(self, pred, target, mask, idx):
         noise = None if self.noise is None else tuple(t[self.rays.noise_id[idx]] for t in self.noise)
-        return LOSSES[self.cfg.loss](pred, target, mask, noise)
+        return self.data_scale * LOSSES[self.cfg.loss](pred, target, mask, noise)
 
     def _geometry_terms(self, rays: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
         """Surface fields: the eikonal regulariser on uniform points of the box, and the depth-cue

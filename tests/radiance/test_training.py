@@ -130,3 +130,41 @@ def test_fast_preset_sizes_samples_and_grid_to_the_frames():
     tr = Trainer(fast.replace(occupancy=False), RayBatchSource.from_frames(cams, imgs), SCENE.aabb)
     assert (tr.cfg.coarse_samples, tr.model.cfg.coarse_samples) == (128, 128)
     assert tr.model.field.sigma_grid.resolution == 136
+
+
+def test_nll_reference_variance_is_the_median_noise_variance_in_rendered_units():
+    """An explicit loop over the measured samples as the oracle: two frames at gains 1 and 1/4 with
+    their own noise models, Bayer masks, negative (black-subtracted) values counted at 0."""
+    from rawfield.radiance.losses import nll_reference_variance
+
+    g = torch.Generator().manual_seed(3)
+    y = torch.rand((40, 3), generator=g) - 0.1
+    mask = (torch.rand((40, 3), generator=g) > 0.6).float()
+    gain = torch.tensor([1.0] * 20 + [0.25] * 20)
+    nid = torch.tensor([0] * 20 + [1] * 20)
+    shot, read = torch.tensor([[1e-3, 2e-3, 3e-3], [4e-3, 1e-3, 2e-3]]), torch.tensor([[1e-5] * 3, [4e-5] * 3])
+    ref = [float((shot[nid[i], c] * max(float(y[i, c]), 0.0) + read[nid[i], c]) / gain[i] ** 2)
+           for i in range(40) for c in range(3) if mask[i, c] > 0]
+    got = nll_reference_variance(y, mask, gain, shot, read, nid)
+    assert got == pytest.approx(float(torch.tensor(ref).median()), rel=1e-6)
+
+
+@pytest.mark.parametrize("read", [1e-6, 1e-2])
+def test_scaled_nll_weighs_like_an_l2_at_any_noise_level(read):
+    """``nll_scale``: with read noise only, the NLL × its reference variance has exactly the gradient of
+    ½·L2 in the render, at σ² = 1e-6 (noise-free frames: the quantisation floor) as at 1e-2; unscaled it is
+    1/σ² of it, which at 1e-6 drowned the depth cues on beer (NLL 14.91 dB at ∞ where LDR NeRF has 17.64)."""
+    cams, imgs = noisy_frames(2, 8)
+    rays = RayBatchSource.from_frames(cams, imgs)
+    noise = NoiseModel(shot=[0.0] * 3, read=[read] * 3)
+    cfg = get_preset("fast").replace(**{**CFG, "steps": 1}, loss="nll")
+    idx = torch.arange(0, len(rays), 3)
+    tgt, m = rays.targets[idx], rays.masks[idx]
+    pred = (tgt + 0.05 * torch.randn(tgt.shape, generator=torch.Generator().manual_seed(0))).requires_grad_()
+    l2 = 0.5 * (((pred - tgt) ** 2) * m).sum() / m.sum()
+    want = torch.autograd.grad(l2, pred)[0]
+    for scaled, factor in ((True, 1.0), (False, 1.0 / read)):
+        tr = Trainer(cfg.replace(nll_scale=scaled), rays, SCENE.aabb, noise=noise)
+        assert tr.data_scale == pytest.approx(read if scaled else 1.0, rel=1e-6)
+        got = torch.autograd.grad(tr._loss(pred, tgt, m, idx), pred)[0]
+        torch.testing.assert_close(got, want * factor, rtol=1e-4, atol=1e-9 * factor)
