@@ -42,7 +42,8 @@ camera makes dark captures and scored as the paper's code scores them.
    renders blur; ``depth_cues=False`` (``--no-depth-cues``) trains without. 256 cue rays a step
    (``depth_batch``), as every committed table was measured (``rawfield train``'s default is 64). The
    committed tables: ``shutter_cues`` (∞, 1/60, 1/240) with ``depth_loss="inverse"``, the form then;
-   ``shutter_termination`` (1/240) and ``shutter_termination_inf`` (∞) with ``termination`` (README).
+   ``shutter_termination`` (1/240) and ``shutter_termination_inf`` (∞) with ``termination``, the NLL unscaled;
+   ``shutter_full`` (∞, 1/7, 1/60, 1/240), the current code's (README).
 """
 
 from __future__ import annotations
