@@ -101,7 +101,7 @@ class RadianceConfig:
     """``nll``: multiply the likelihood by the training frames' median noise variance in rendered units
     (:func:`rawfield.radiance.losses.nll_reference_variance`), so its data term weighs against the regularisers
     (depth cues, distortion) as an L2 on the frames does, at any noise level: the bare NLL's gradient scales as
-    1/σ², and on noise-free frames (σ² at the quantisation floor, ~1e-5) it is ~1e5× an L2's and the cues
+    1/σ², and on noise-free frames (σ² at the quantisation floor, ~4e-6 on beer) it is ~1e5× an L2's and the cues
     lose their effect. The likelihood's relative weights are unchanged. Runs saved before: ``False``."""
     learn_exposure: bool = True
     """Learned per-exposure, per-channel gains (fixed at 1 for the reference exposure)."""
