@@ -169,3 +169,19 @@ def test_density_training_with_metric_cues_creates_every_tensor_on_the_models_de
         tr = Trainer(cfg, rays, aabb, device=DEVICE, cues=cues)
         hist = tr.train(4, progress=False)
     assert all(torch.isfinite(torch.tensor([h["loss"], h["psnr"]])).all() for h in hist)
+
+
+def test_nll_training_creates_every_tensor_on_the_models_device():
+    """The noise-aware loss's path: per-frame noise tables, their per-ray gather and the reference
+    variance that scales the NLL (``RadianceConfig.nll_scale``), computed on the rays' device."""
+    from rawfield.isp.noise import NoiseModel
+
+    rays = _rays()
+    noise = NoiseModel(shot=[1e-3] * 3, read=[1e-5] * 3)
+    cfg = get_preset("fast").replace(**CFG, loss="nll")
+    aabb = SCENE.aabb
+    with torch.device("meta"):  # a tensor made without device= would land here and fail
+        tr = Trainer(cfg, rays, aabb, noise=noise, device=DEVICE)
+        hist = tr.train(10, progress=False)
+    assert 0 < tr.data_scale < 1e-2  # the median of 1e-3·y + 1e-5 over the frames (y ≤ 1)
+    assert all(torch.isfinite(torch.tensor([h["loss"], h["psnr"]])).all() for h in hist)
