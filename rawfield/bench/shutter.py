@@ -265,10 +265,11 @@ def _bm3d_frame(capture: torch.Tensor, est) -> torch.Tensor:
 
 
 def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps: int, crop: int,
-          train: bool = True) -> dict:
+          train: bool = True, depth_weight: float | None = None) -> dict:
     """One column and seed: every method trained and scored (``train`` False: only the rows that
     need no training, with the same captures); returns ``{method: (psnr, ssim)}``, seconds per
-    method and the NLL's estimated noise."""
+    method and the NLL's estimated noise. ``depth_weight``: the cues' weight for every trained row
+    (None: the preset's)."""
     from rawfield.calibration.noise import fit_frames
     from rawfield.capture.burst import bin2x2
     from rawfield.isp.encode import decode
@@ -309,6 +310,8 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
         return {"scores": out, "seconds": {}, "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
     raw_bg = tuple(space.srgb_to_raw(torch.full((3,), float(sc["bg"]))).tolist())
     base = get_preset(sc["preset"]).replace(steps=steps, seed=seed, background=raw_bg, depth_batch=256)
+    if depth_weight is not None:
+        base = base.replace(depth_weight=depth_weight)
     runs = {"LDR NeRF": (base.replace(loss="l2", background=min(sc["bg"] * ldr_gain, 1.0)), sc["cams"], ldr, None),
             "RawNeRF": (base.replace(loss="rawnerf"), bayer, mosaics, None),
             "ours (noise-aware NLL)": (base.replace(loss="nll"), bayer, mosaics, est)}
@@ -337,9 +340,9 @@ def _fmt(vals: list[float]) -> str:
 
 def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: int, seeds: int,
               shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None, train: bool = True,
-              depth_cues: bool = True) -> dict:
+              depth_cues: bool = True, depth_weight: float | None = None) -> dict:
     """The experiment on one scene: ``{"name", "sensor", "columns", "rows": {method: [[psnr per seed]
-    per column]}, "ssim", "seconds", "noise", "depth_cues", "depth_loss"}``."""
+    per column]}, "ssim", "seconds", "noise", "depth_cues", "depth_loss", "depth_weight"}``."""
     from rawfield.radiance import get_preset
 
     sc = _scene(scene, size, *views, depth_cues=depth_cues)
@@ -352,7 +355,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
     for label, shutter in shutters:
         cells = []
         for seed in range(seeds):
-            cells.append(_cell(sc, sensor, shutter, seed, steps, crop, train))
+            cells.append(_cell(sc, sensor, shutter, seed, steps, crop, train, depth_weight))
             if log:
                 log(f"shutter {sc['name']} {label} seed {seed}: " + ", ".join(
                     f"{m} {v if isinstance(v, float) else v[0]:.2f}" for m, v in cells[-1]["scores"].items()))
@@ -369,7 +372,8 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
             "sensor": {"electrons_at_white": sensor.electrons, "read_e": sensor.read_e, **truth},
             "rows": rows, "ssim": ssims, "seconds_per_cell": float(np.mean(secs)), "steps": steps, "seeds": seeds,
             "noise_estimates": noise, "depth_cues": 0 if sc["cues"] is None else len(sc["cues"]),
-            "depth_loss": get_preset(sc["preset"]).depth_loss}
+            "depth_loss": get_preset(sc["preset"]).depth_loss,
+            "depth_weight": get_preset(sc["preset"]).depth_weight if depth_weight is None else depth_weight}
 
 
 def _targets(res: dict) -> list[str]:
@@ -399,11 +403,13 @@ def _targets(res: dict) -> list[str]:
 def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: int | None = None,
                     steps: int | None = None, views: tuple[int, int] | None = None, seeds: int | None = None,
                     target_db: float = 23.33, log=None, train: bool = True,
-                    columns: list[str] | None = None, depth_cues: bool = True) -> Section:
+                    columns: list[str] | None = None, depth_cues: bool = True,
+                    depth_weight: float | None = None) -> Section:
     """The experiment of the module doc: on ``scene`` (else beer, with lego as the synthetic
     control; the built-in tabletop without shared data). Quick mode: the built-in tabletop (unless
     ``scene``) at 64 px, 3 columns, 1 seed. ``columns``: shutter labels to run (default all);
-    ``depth_cues``: the module doc's step 7."""
+    ``depth_cues``: the module doc's step 7; ``depth_weight``: its weight, the same for every
+    trained row (None: the preset's)."""
     size = size or (64 if quick else 160)
     steps = steps or (300 if quick else 1000)
     seeds = seeds or (1 if quick else 3)
@@ -422,7 +428,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         scenes = [(None, shutters)]
     t_all = time.perf_counter()
     results = [run_scene(s, size=size, views=(n_train, n_test), steps=steps, seeds=seeds, shutters=cols,
-                         target_db=target_db, log=log, train=train, depth_cues=depth_cues) for s, cols in scenes]
+                         target_db=target_db, log=log, train=train, depth_cues=depth_cues,
+                         depth_weight=depth_weight) for s, cols in scenes]
     main = results[0]
     sec = Section("shutter", f"RawNeRF shutter-speed experiment on {main['name']}"
                   + (f" (control: {', '.join(r['name'] for r in results[1:])})" if len(results) > 1 else ""))
@@ -454,7 +461,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         "white counts; each frame's exposure is its camera gain (the render is brightened, not the data)",
         "the NLL's noise is estimated from the training frames (calibration.noise.fit_frames), not the simulator's",
         *[f"{r['name']}: every trained row supervised by the same {r['depth_cues']} depth cues (the scene's SfM "
-          f"points seen from the training cameras, DS-NeRF; depth_loss {r.get('depth_loss', 'inverse')})"
+          f"points seen from the training cameras, DS-NeRF; depth_loss {r.get('depth_loss', 'inverse')}, "
+          f"weight {r.get('depth_weight')})"
           if r["depth_cues"] else
           f"{r['name']}: no depth cues (" + ("--no-depth-cues" if not depth_cues else "no sparse points") + ")"
           for r in results],

@@ -32,13 +32,15 @@ def bench_cli(
                                                 "input, BM3D-VST, burst merge), on the same captures.")] = False,
     depth_cues: Annotated[bool, typer.Option(help="shutter: supervise every trained row's depth with the scene's "
                                              "SfM points, where it has them.")] = True,
+    depth_weight: Annotated[float | None, typer.Option(min=0.0, help="shutter: the depth cues' weight, one for "
+                                                       "every trained row (default: the preset's, 0.1).")] = None,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
     from rawfield.errors import InvalidInputError
 
     shutter: dict = {"size": size, "steps": steps, "seeds": seeds, "train": False if skip_training else None,
-                     "depth_cues": None if depth_cues else False}
+                     "depth_cues": None if depth_cues else False, "depth_weight": depth_weight}
     if views is not None:
         parts = views.split(",")
         if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):

@@ -100,14 +100,27 @@ def test_unknown_section_is_a_clear_error(tmp_path):
     assert res.exit_code == 1 and "shutter" in res.output
 
 
-def test_shutter_experiment_on_any_scene_with_its_parameters(shared, tmp_path):
+def test_shutter_experiment_on_any_scene_with_its_parameters(shared, tmp_path, monkeypatch):
+    import rawfield.radiance as radiance
+
     lego = shared("multiview", "lego")
+    weights, real_trainer = [], radiance.Trainer
+
+    class SpyTrainer(real_trainer):
+        def __init__(self, cfg, *a, **k):
+            weights.append((cfg.loss, cfg.depth_weight))
+            super().__init__(cfg, *a, **k)
+
+    monkeypatch.setattr(radiance, "Trainer", SpyTrainer)
     res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "16", "--steps", "20",
-                                   "--seeds", "2", "--views", "6,1", "-o", str(tmp_path)])
+                                   "--seeds", "2", "--views", "6,1", "--depth-weight", "0.37", "-o", str(tmp_path)])
     assert res.exit_code == 0, res.output
+    # one cue weight for every trained row, as given
+    assert {loss for loss, _ in weights} == {"l2", "rawnerf", "nll"} and {w for _, w in weights} == {0.37}
     sec = json.loads((tmp_path / "bench.json").read_text())["sections"][0]
     assert sec["name"] == "shutter" and sec["data"]["scene"] == "lego" and sec["data"]["size"] == 16
     assert sec["data"]["steps"] == 20 and "6 training views" in sec["tables"][0]["caption"]
     assert all(len(seeds) == 2 for seeds in sec["data"]["scenes"][0]["rows"]["RawNeRF"])  # 2 seeds per cell
+    assert sec["data"]["scenes"][0]["depth_weight"] == 0.37
     res = CliRunner().invoke(app, ["bench", "shutter", "--views", "6", "-o", str(tmp_path)])
     assert res.exit_code == 1 and "TRAIN,TEST" in res.output
