@@ -43,7 +43,8 @@ camera makes dark captures and scored as the paper's code scores them.
    (``depth_batch``), as every committed table was measured (``rawfield train``'s default is 64). The
    committed tables: ``shutter_cues`` (∞, 1/60, 1/240) with ``depth_loss="inverse"``, the form then;
    ``shutter_termination`` (1/240) and ``shutter_termination_inf`` (∞) with ``termination``, the NLL unscaled;
-   ``shutter_full`` (∞, 1/7, 1/60, 1/240), the current code's (README).
+   ``shutter_full`` (∞, 1/7, 1/60, 1/240), the current code's (README); ``shutter_cue0.03`` and
+   ``shutter_cue0.3`` (∞, 1/240): the same at ``depth_weight`` 0.03 / 0.3 for every row (the cue-weight study).
 """
 
 from __future__ import annotations
