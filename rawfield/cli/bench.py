@@ -33,7 +33,7 @@ def bench_cli(
     depth_cues: Annotated[bool, typer.Option(help="shutter: supervise every trained row's depth with the scene's "
                                              "SfM points, where it has them.")] = True,
     depth_weight: Annotated[float | None, typer.Option(min=0.0, help="shutter: the depth cues' weight, one for "
-                                                       "every trained row (default: the preset's, 0.1).")] = None,
+                                                       "every trained row (default: the preset's).")] = None,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
