@@ -45,6 +45,12 @@ camera makes dark captures and scored as the paper's code scores them.
    ``shutter_termination`` (1/240) and ``shutter_termination_inf`` (∞) with ``termination``, the NLL unscaled;
    ``shutter_full`` (∞, 1/7, 1/60, 1/240), the current code's (README); ``shutter_cue0.03`` and
    ``shutter_cue0.3`` (∞, 1/240): the same at ``depth_weight`` 0.03 / 0.3 for every row (the cue-weight study).
+8. **The cue weight, chosen on training data** (``depth_weight`` a tuple of candidates, ``--depth-weight
+   0.03,0.1,0.3``): per column, each trained row trains every candidate on 35 of its 40 training frames
+   (seed 0's captures; cues from those cameras) and keeps the one with the smallest error on the other 5
+   against their own noisy data (:func:`validation_mse`: unbiased for the ranking by the clean error,
+   Noise2Noise), then trains its seeds on all 40 with it. The held-out views and their clean images are
+   not used: the weight is tuned as a user could tune it, the same way for every row.
 """
 
 from __future__ import annotations
@@ -211,7 +217,7 @@ def _scene(scene: Path | None, size: int, n_train: int, n_test: int, depth_cues:
     clean2 = [space.srgb_to_raw(crop(x)) for x in imgs2]
     test2 = [space.srgb_to_raw(crop(x)) for x in timgs2]
     cams = [cam1(c) for c in cams2]
-    return {"name": name, "preset": scene_preset(scene), "space": space, "aabb": aabb, "bg": bg,
+    return {"name": name, "scene": scene, "preset": scene_preset(scene), "space": space, "aabb": aabb, "bg": bg,
             "cues": _depth_cues(scene, cams) if depth_cues else None,
             "cams": cams, "tcams": [cam1(c) for c in tcams2],
             "train_mosaics2": [mosaic(x, "RGGB") for x in clean2],
@@ -265,17 +271,17 @@ def _bm3d_frame(capture: torch.Tensor, est) -> torch.Tensor:
     return _develop(out)
 
 
-def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps: int, crop: int,
-          train: bool = True, depth_weight: float | None = None) -> dict:
-    """One column and seed: every method trained and scored (``train`` False: only the rows that
-    need no training, with the same captures); returns ``{method: (psnr, ssim)}``, seconds per
-    method and the NLL's estimated noise. ``depth_weight``: the cues' weight for every trained row
-    (None: the preset's)."""
+def _training_data(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps: int,
+                   depth_weight: float | dict[str, float] | None = None) -> dict:
+    """A column's training captures for ``seed`` and each trained row's run: ``{"g", "scale", "capture",
+    "scorers", "est", "runs": {method: (cfg, cameras, images, noise)}}``. ``g`` has drawn the training
+    captures only, so the caller's next draws (held-out captures) follow them as before. ``depth_weight``:
+    one weight for every row, ``{method: weight}``, or None (the preset's)."""
     from rawfield.calibration.noise import fit_frames
     from rawfield.capture.burst import bin2x2
-    from rawfield.isp.encode import decode
+    from rawfield.isp.noise import NoiseModel
     from rawfield.metrics import quantise_srgb8
-    from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
+    from rawfield.radiance import get_preset
 
     space, scale = sc["space"], (1.0 if shutter is None else shutter / T_REF)
     g = torch.Generator().manual_seed(10_000 * seed + int(round(1e4 * scale)))  # its own noise per column and seed
@@ -284,24 +290,106 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
         return m2 * scale if shutter is None else sensor.capture(m2 * scale, g)
 
     caps = [capture(m) for m in sc["train_mosaics2"]]
-    scorers = [Scorer(space, c, crop) for c in sc["test_clean"]]
+    scorers = [Scorer(space, c, sc["crop"]) for c in sc["test_clean"]]
+    bayer = [replace(c, cfa="RGGB", binning=2, gain=scale) for c in sc["cams"]]
+    mosaics = [bin2x2(c, "RGGB") for c in caps]
+    ldr_gain = float(np.median([s.gain for s in scorers]))
+    ldr = [quantise_srgb8(space.raw_to_srgb(_develop(c) / scale) * ldr_gain) for c in caps]
+    fit = fit_frames([m[0].numpy() for m in mosaics], "RGGB", n_bins=8, min_blocks=4,
+                     block=2 if max(sc["size"]) < 96 else 4).model()
+    q = 1.0 / (sensor.white - sensor.black) / 2  # binned 14-bit quantisation: variance floor (step/2)² / 12·4
+    est = NoiseModel(shot=fit.shot, read=[max(r, q * q / 12) for r in fit.read])
+    raw_bg = tuple(space.srgb_to_raw(torch.full((3,), float(sc["bg"]))).tolist())
+    base = get_preset(sc["preset"]).replace(steps=steps, seed=seed, background=raw_bg, depth_batch=256)
+    runs = {"LDR NeRF": (base.replace(loss="l2", background=min(sc["bg"] * ldr_gain, 1.0)), sc["cams"], ldr, None),
+            "RawNeRF": (base.replace(loss="rawnerf"), bayer, mosaics, None),
+            "ours (noise-aware NLL)": (base.replace(loss="nll"), bayer, mosaics, est)}
+    if depth_weight is not None:
+        w = depth_weight if isinstance(depth_weight, dict) else dict.fromkeys(runs, depth_weight)
+        runs = {m: (cfg.replace(depth_weight=w[m]), *rest) for m, (cfg, *rest) in runs.items()}
+    return {"g": g, "scale": scale, "capture": capture, "scorers": scorers, "ldr_gain": ldr_gain, "est": est,
+            "runs": runs}
+
+
+def validation_split(n: int, k: int) -> list[int]:
+    """``k`` validation frames of ``n`` training frames, spread evenly over them (the middle of each of
+    ``k`` equal runs of the capture order)."""
+    if not 0 < k < n:
+        raise ValueError(f"need 0 < k < n validation frames, got k={k}, n={n}")
+    return [int((i + 0.5) * n / k) for i in range(k)]
+
+
+@torch.no_grad()
+def validation_mse(model, rays, loss: str, chunk: int = 8192) -> float:
+    """Mean squared error of a trained field against frames it did not train on, in its own
+    training data's space: ``rays`` a :class:`~rawfield.radiance.RayBatchSource` of those frames, the
+    render brightened by each ray's gain (× the learned group gain) as in training, measured channels
+    only; clipped at white (raw losses) or to [0, 1] (``loss`` ``l2``: 8-bit images), as the losses
+    clip it. On noisy frames its expectation is the error against the clean frames plus the noise
+    variance, the same for every model (the noise is independent of a model that never saw the
+    frame: Noise2Noise, Lehtinen et al. 2018), so it ranks models as the clean error would, with no
+    clean image used."""
+    model.eval()
+    dev = next(model.parameters()).device
+    r = rays.to(dev)
+    sq, n = torch.zeros((), dtype=torch.float64, device=dev), torch.zeros((), dtype=torch.float64, device=dev)
+    for s in range(0, len(r), chunk):
+        out = model.render_rays(r.origins[s : s + chunk], r.dirs[s : s + chunk])
+        pred = out["rgb"].float() * r.gain[s : s + chunk, None] * model.gains(r.group[s : s + chunk])
+        pred = pred.clamp(0.0, 1.0) if loss == "l2" else pred.clamp(max=1.0)
+        m = r.masks[s : s + chunk]
+        sq += (((pred - r.targets[s : s + chunk]) * m) ** 2).sum().double()
+        n += m.sum().double()
+    return float(sq / n.clamp_min(1.0))
+
+
+def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, steps: int,
+                       candidates: tuple[float, ...], n_val: int | None = None, log=None) -> dict:
+    """Each trained row's depth-cue weight for one column, chosen on its training data alone: the
+    column's seed-0 training captures split into ``n_val`` validation frames (default one in eight)
+    (:func:`validation_split`) and the rest; each candidate trained on the rest (cues from those
+    cameras only) and scored by :func:`validation_mse` on the validation frames' own noisy data.
+    Returns ``{method: {"weight", "validation_mse": {weight: mse}}}``; the smallest error wins (ties: the
+    first candidate)."""
+    from rawfield.radiance import RayBatchSource, Trainer
+
+    d = _training_data(sc, sensor, shutter, 0, steps)
+    val = validation_split(len(sc["cams"]), n_val or max(1, len(sc["cams"]) // 8))
+    fit = [i for i in range(len(sc["cams"])) if i not in val]
+    cues = _depth_cues(sc["scene"], [sc["cams"][i] for i in fit]) if sc["cues"] is not None else None
+    chosen = {}
+    for method, (cfg, cams, ims, noise) in d["runs"].items():
+        train_rays = RayBatchSource.from_frames([cams[i] for i in fit], [ims[i] for i in fit])
+        val_rays = RayBatchSource.from_frames([cams[i] for i in val], [ims[i] for i in val])
+        errs = {}
+        for w in candidates:
+            tr = Trainer(cfg.replace(depth_weight=w, seed=0), train_rays, sc["aabb"], noise=noise, cues=cues)
+            tr.train(progress=False)
+            errs[w] = validation_mse(tr.model, val_rays, cfg.loss)
+            if log:
+                log(f"cue weight {method} {w}: validation MSE {errs[w]:.6g} on frames {val}")
+        chosen[method] = {"weight": min(errs, key=errs.get), "validation_mse": errs}
+    return chosen
+
+
+def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps: int,
+          train: bool = True, depth_weight: float | dict[str, float] | None = None) -> dict:
+    """One column and seed: every method trained and scored (``train`` False: only the rows that
+    need no training, with the same captures); returns ``{method: (psnr, ssim)}``, seconds per
+    method and the NLL's estimated noise. ``depth_weight``: the cues' weight, one for every trained
+    row or ``{method: weight}`` (None: the preset's)."""
+    from rawfield.isp.encode import decode
+    from rawfield.radiance import RayBatchSource, Trainer, render_view
+
+    d = _training_data(sc, sensor, shutter, seed, steps, depth_weight)
+    space, scale, capture, scorers, est, g = sc["space"], d["scale"], d["capture"], d["scorers"], d["est"], d["g"]
     out: dict = {"noisy input": float("inf") if shutter is None else tuple(
         float(v) for v in np.mean([s.score(_develop(capture(m)) / scale)
                                    for m, s in zip(sc["test_mosaics2"], scorers, strict=True)], 0))}
     small = min(sc["test_mosaics2"][0].shape[-2:]) < 64  # the merge's pyramid needs 64 px
     out["burst merge (HDR+)"] = float("inf") if shutter is None else float("nan") if small else tuple(
-        float(v) for v in np.mean([s.score(_merged(sensor, m * scale, len(caps), g) / scale)
+        float(v) for v in np.mean([s.score(_merged(sensor, m * scale, len(sc["cams"]), g) / scale)
                                    for m, s in zip(sc["test_mosaics2"], scorers, strict=True)], 0))
-    bayer = [replace(c, cfa="RGGB", binning=2, gain=scale) for c in sc["cams"]]
-    mosaics = [bin2x2(c, "RGGB") for c in caps]
-    ldr_gain = float(np.median([s.gain for s in scorers]))
-    ldr = [quantise_srgb8(space.raw_to_srgb(_develop(c) / scale) * ldr_gain) for c in caps]
-    from rawfield.isp.noise import NoiseModel
-
-    fit = fit_frames([m[0].numpy() for m in mosaics], "RGGB", n_bins=8, min_blocks=4,
-                     block=2 if max(sc["size"]) < 96 else 4).model()
-    q = 1.0 / (sensor.white - sensor.black) / 2  # binned 14-bit quantisation: variance floor (step/2)² / 12·4
-    est = NoiseModel(shot=fit.shot, read=[max(r, q * q / 12) for r in fit.read])
     has_bm3d = importlib.util.find_spec("bm3d") is not None  # the denoise extra
     out["BM3D-VST (1 frame)"] = float("inf") if shutter is None else float("nan") if not has_bm3d else tuple(
         float(v) for v in np.mean([s.score(_bm3d_frame(capture(m), est) / scale)
@@ -309,15 +397,8 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
     if not train:
         out.update({m: float("nan") for m in TRAINED})
         return {"scores": out, "seconds": {}, "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
-    raw_bg = tuple(space.srgb_to_raw(torch.full((3,), float(sc["bg"]))).tolist())
-    base = get_preset(sc["preset"]).replace(steps=steps, seed=seed, background=raw_bg, depth_batch=256)
-    if depth_weight is not None:
-        base = base.replace(depth_weight=depth_weight)
-    runs = {"LDR NeRF": (base.replace(loss="l2", background=min(sc["bg"] * ldr_gain, 1.0)), sc["cams"], ldr, None),
-            "RawNeRF": (base.replace(loss="rawnerf"), bayer, mosaics, None),
-            "ours (noise-aware NLL)": (base.replace(loss="nll"), bayer, mosaics, est)}
     seconds = {}
-    for method, (cfg, cams, ims, noise) in runs.items():
+    for method, (cfg, cams, ims, noise) in d["runs"].items():
         t0 = time.perf_counter()
         tr = Trainer(cfg, RayBatchSource.from_frames(cams, ims), sc["aabb"], noise=noise, cues=sc["cues"])
         tr.train(progress=False)
@@ -325,7 +406,7 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
         for cam, s in zip(sc["tcams"], scorers, strict=True):
             pred = render_view(tr.model, cam)["rgb"]
             if method == "LDR NeRF":  # 8-bit sRGB prediction → linear → raw at the reference exposure
-                pred = space.srgb_to_raw(decode(pred.clamp(0, 1), "srgb") / ldr_gain)
+                pred = space.srgb_to_raw(decode(pred.clamp(0, 1), "srgb") / d["ldr_gain"])
             scores.append(s.score(pred))
         out[method] = tuple(float(v) for v in np.mean(scores, 0))
         seconds[method] = time.perf_counter() - t0
@@ -341,22 +422,38 @@ def _fmt(vals: list[float]) -> str:
 
 def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: int, seeds: int,
               shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None, train: bool = True,
-              depth_cues: bool = True, depth_weight: float | None = None) -> dict:
+              depth_cues: bool = True, depth_weight: float | tuple[float, ...] | None = None) -> dict:
     """The experiment on one scene: ``{"name", "sensor", "columns", "rows": {method: [[psnr per seed]
-    per column]}, "ssim", "seconds", "noise", "depth_cues", "depth_loss", "depth_weight"}``."""
+    per column]}, "ssim", "seconds", "noise", "depth_cues", "depth_loss", "depth_weight", "cue_selection"}``.
+    ``depth_weight``: one weight for every trained row; a tuple of candidates: each row's weight chosen
+    per column on its training frames (:func:`select_cue_weights`; recorded in ``cue_selection``, one
+    ``{method: {"weight", "validation_mse"}}`` per column); None: the preset's."""
     from rawfield.radiance import get_preset
 
     sc = _scene(scene, size, *views, depth_cues=depth_cues)
-    crop = max(2, min(sc["size"]) // 32)
+    sc["crop"] = crop = max(2, min(sc["size"]) // 32)
     sensor = _calibrate(sc, crop, target_db)
     rows = {m: [] for m in METHODS}
     ssims = {m: [] for m in METHODS}
     secs: list[float] = []
-    noise = []
+    noise, selection, trainings = [], [], 0
+    select = isinstance(depth_weight, tuple | list) and train and sc["cues"] is not None
     for label, shutter in shutters:
+        weight = depth_weight
+        if select:
+            sel = select_cue_weights(sc, sensor, shutter, steps, tuple(depth_weight), log=log)
+            selection.append(sel)
+            trainings += len(depth_weight) * len(sel)
+            weight = {m: v["weight"] for m, v in sel.items()}
+            if log:
+                log(f"shutter {sc['name']} {label}: cue weights chosen on validation frames: "
+                    + ", ".join(f"{m} {w}" for m, w in weight.items()))
+        elif isinstance(weight, tuple | list):
+            weight = None  # nothing to choose: no cues, or no training
         cells = []
         for seed in range(seeds):
-            cells.append(_cell(sc, sensor, shutter, seed, steps, crop, train, depth_weight))
+            cells.append(_cell(sc, sensor, shutter, seed, steps, train, weight))
+            trainings += len(TRAINED) if train else 0
             if log:
                 log(f"shutter {sc['name']} {label} seed {seed}: " + ", ".join(
                     f"{m} {v if isinstance(v, float) else v[0]:.2f}" for m, v in cells[-1]["scores"].items()))
@@ -368,13 +465,19 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
         noise.append(cells[0]["noise_estimate"])
     truth = {"shot": 1 / sensor.electrons, "read": (sensor.read_e / sensor.electrons) ** 2,  # per sensor pixel
              "binned_shot": 0.25 / sensor.electrons, "binned_read": 0.25 * (sensor.read_e / sensor.electrons) ** 2}
+    preset_w = get_preset(sc["preset"]).depth_weight
     return {"name": sc["name"], "size": list(sc["size"]), "train_views": len(sc["cams"]),
             "test_views": len(sc["tcams"]), "crop": crop, "columns": [lbl for lbl, _ in shutters],
             "sensor": {"electrons_at_white": sensor.electrons, "read_e": sensor.read_e, **truth},
-            "rows": rows, "ssim": ssims, "seconds_per_cell": float(np.mean(secs)), "steps": steps, "seeds": seeds,
+            "rows": rows, "ssim": ssims, "seconds_per_cell": float(np.mean(secs)) if secs else 0.0, "steps": steps,
+            "seeds": seeds, "trainings": trainings,
             "noise_estimates": noise, "depth_cues": 0 if sc["cues"] is None else len(sc["cues"]),
             "depth_loss": get_preset(sc["preset"]).depth_loss,
-            "depth_weight": get_preset(sc["preset"]).depth_weight if depth_weight is None else depth_weight}
+            "depth_weight": ("chosen per row and column" if select else
+                             preset_w if depth_weight is None or isinstance(depth_weight, tuple | list)
+                             else depth_weight),
+            "cue_selection": [{"column": c, **{m: v for m, v in sel.items()}}
+                              for c, sel in zip([lbl for lbl, _ in shutters], selection, strict=False)]}
 
 
 def _targets(res: dict) -> list[str]:
@@ -405,12 +508,13 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                     steps: int | None = None, views: tuple[int, int] | None = None, seeds: int | None = None,
                     target_db: float = 23.33, log=None, train: bool = True,
                     columns: list[str] | None = None, depth_cues: bool = True,
-                    depth_weight: float | None = None) -> Section:
+                    depth_weight: float | tuple[float, ...] | None = None) -> Section:
     """The experiment of the module doc: on ``scene`` (else beer, with lego as the synthetic
     control; the built-in tabletop without shared data). Quick mode: the built-in tabletop (unless
     ``scene``) at 64 px, 3 columns, 1 seed. ``columns``: shutter labels to run (default all);
     ``depth_cues``: the module doc's step 7; ``depth_weight``: its weight, the same for every
-    trained row (None: the preset's)."""
+    trained row, or candidates each row chooses among per column on its training frames (module doc,
+    step 8); None: the preset's."""
     size = size or (64 if quick else 160)
     steps = steps or (300 if quick else 1000)
     seeds = seeds or (1 if quick else 3)
@@ -448,6 +552,15 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         sec.tables.append(Table(f"{r['name']}: held-out SSIM (mean over seeds)", header,
                                 [[m] + [("—" if not any(map(math.isfinite, v)) else round(float(np.mean(v)), 3))
                                         for v in vals] for m, vals in r["ssim"].items()]))
+        if r["cue_selection"]:
+            cands = list(r["cue_selection"][0][TRAINED[0]]["validation_mse"])
+            sec.tables.append(Table(
+                f"{r['name']}: depth-cue weight chosen per row and column on its training frames (seed 0's captures; "
+                f"one in eight held back, validation MSE on those in the row's own training data, candidates "
+                f"{', '.join(map(str, cands))}); cell: chosen weight (validation MSE per candidate)",
+                ["method"] + [c["column"] for c in r["cue_selection"]],
+                [[m] + [f"{c[m]['weight']} (" + " / ".join(f"{e:.5g}" for e in c[m]["validation_mse"].values()) + ")"
+                        for c in r["cue_selection"]] for m in TRAINED]))
     xs = [T_REF / t for lbl, t in SHUTTERS if lbl in main["columns"] and t is not None]
     sec.plots.append(plot_lines(out / "shutter_psnr.png",
                                 {m: (xs, [float(np.mean(v)) for c, v in zip(main["columns"], vals, strict=True)
@@ -469,7 +582,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
           for r in results],
         "BM3D-VST: one held-out frame denoised (bm3d package, σ = 1 after the generalised Anscombe transform of "
         "the noise estimated from the training frames, exact unbiased inverse)",
-        f"{sum(len(r['columns']) * r['seeds'] * 3 for r in results) if train else 0} trainings in "
+        f"{sum(r['trainings'] for r in results)} trainings in "
         f"{time.perf_counter() - t_all:.0f} s",
         *(_targets(main) if train else ["training skipped (--skip-training): the trained rows are not measured"]),
     ]

@@ -32,15 +32,26 @@ def bench_cli(
                                                 "input, BM3D-VST, burst merge), on the same captures.")] = False,
     depth_cues: Annotated[bool, typer.Option(help="shutter: supervise every trained row's depth with the scene's "
                                              "SfM points, where it has them.")] = True,
-    depth_weight: Annotated[float | None, typer.Option(min=0.0, help="shutter: the depth cues' weight, one for "
-                                                       "every trained row (default: the preset's).")] = None,
+    depth_weight: Annotated[str | None, typer.Option(help="shutter: the depth cues' weight, one for every "
+                                                     "trained row (default: the preset's); several, e.g. "
+                                                     "'0.03,0.1,0.3': each row's chosen per column on its "
+                                                     "training frames (one in eight held back).")] = None,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
     from rawfield.errors import InvalidInputError
 
     shutter: dict = {"size": size, "steps": steps, "seeds": seeds, "train": False if skip_training else None,
-                     "depth_cues": None if depth_cues else False, "depth_weight": depth_weight}
+                     "depth_cues": None if depth_cues else False}
+    if depth_weight is not None:
+        try:
+            ws = tuple(float(w) for w in depth_weight.split(",") if w.strip())
+        except ValueError:
+            ws = ()
+        if not ws or any(not w >= 0 for w in ws):
+            raise InvalidInputError(f"--depth-weight {depth_weight!r}",
+                                    hint="give a weight ≥ 0, or several to choose among, e.g. 0.03,0.1,0.3")
+        shutter["depth_weight"] = ws[0] if len(ws) == 1 else ws
     if views is not None:
         parts = views.split(",")
         if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):

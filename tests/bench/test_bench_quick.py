@@ -124,3 +124,39 @@ def test_shutter_experiment_on_any_scene_with_its_parameters(shared, tmp_path, m
     assert sec["data"]["scenes"][0]["depth_weight"] == 0.37
     res = CliRunner().invoke(app, ["bench", "shutter", "--views", "6", "-o", str(tmp_path)])
     assert res.exit_code == 1 and "TRAIN,TEST" in res.output
+
+
+def test_shutter_chooses_each_rows_cue_weight_on_its_training_frames(shared, tmp_path, monkeypatch):
+    """``--depth-weight 0.05,0.5``: every row trains each candidate on 7 of its 8 training frames (cues
+    from those cameras), the smallest validation error on the 8th picks its weight, and its seeds then
+    train on all 8 with it; the report records the choice."""
+    import rawfield.bench.shutter as shutter
+    import rawfield.radiance as radiance
+
+    beer = shared("multiview", "beer")
+    runs, real_trainer = [], radiance.Trainer
+
+    class SpyTrainer(real_trainer):
+        def __init__(self, cfg, rays, *a, cues=None, **k):
+            runs.append((cfg.loss, cfg.depth_weight, len(rays), 0 if cues is None else len(cues)))
+            super().__init__(cfg, rays, *a, cues=cues, **k)
+
+    monkeypatch.setattr(radiance, "Trainer", SpyTrainer)
+    # LDR NeRF's validation favours the small weight, the raw rows' the large one
+    monkeypatch.setattr(shutter, "validation_mse",
+                        lambda model, rays, loss: model.cfg.depth_weight * (1 if loss == "l2" else -1))
+    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(beer), "--size", "24", "--steps", "5",
+                                   "--seeds", "1", "--views", "8,1", "--columns", "1/240", "--depth-weight",
+                                   "0.05,0.5", "-o", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    select, final = runs[:6], runs[6:]
+    assert [(loss, w) for loss, w, _, _ in select] == [(m, w) for m in ("l2", "rawnerf", "nll") for w in (0.05, 0.5)]
+    assert [(loss, w) for loss, w, _, _ in final] == [("l2", 0.05), ("rawnerf", 0.5), ("nll", 0.5)]
+    assert all(n * 8 == final[0][2] * 7 for _, _, n, _ in select)  # one frame of eight held back
+    assert all(0 < c < final[0][3] for _, _, _, c in select)  # cues from the other seven cameras only
+    scene = json.loads((tmp_path / "bench.json").read_text())["sections"][0]["data"]["scenes"][0]
+    sel = scene["cue_selection"][0]
+    assert sel["column"] == "1/240" and sel["LDR NeRF"]["weight"] == 0.05 and sel["RawNeRF"]["weight"] == 0.5
+    assert scene["trainings"] == 9 and scene["depth_weight"] == "chosen per row and column"
+    res = CliRunner().invoke(app, ["bench", "shutter", "--depth-weight", "0.1,x", "-o", str(tmp_path)])
+    assert res.exit_code == 1 and "0.03,0.1,0.3" in res.output

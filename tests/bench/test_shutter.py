@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 
 from rawfield.bench.shutter import T_REF, DarkSensor, align_affine
@@ -49,3 +50,43 @@ def test_dark_captures_are_unbiased_and_keep_negative_values():
     sigma = 3.0 / 100.0  # read noise in normalised units
     assert math.isclose(float(black.double().std()), sigma, rel_tol=0.02)
     assert sensor.black >= 6 * sigma * (sensor.white - sensor.black)  # 0 counts are never reached
+
+
+def test_validation_split_spreads_distinct_frames_over_the_capture():
+    from rawfield.bench.shutter import validation_split
+
+    assert validation_split(40, 5) == [4, 12, 20, 28, 36]
+    v = validation_split(10, 1)
+    assert v == [5]
+    for n, k in [(40, 5), (7, 3), (9, 8)]:
+        v = validation_split(n, k)
+        assert len(set(v)) == k and all(0 <= i < n for i in v) and v == sorted(v)
+    with pytest.raises(ValueError):
+        validation_split(4, 4)
+
+
+def test_validation_mse_is_the_clean_error_plus_the_noise_variance():
+    """Against noisy frames a field's validation error is its error against the clean frames plus the
+    noise variance (Noise2Noise), in the frames' own units: the render brightened by the rays' gain,
+    measured Bayer channels only."""
+    from dataclasses import replace as dc_replace
+
+    from rawfield.bench.data import scene_views
+    from rawfield.bench.shutter import validation_mse
+    from rawfield.radiance import RayBatchSource, Trainer, get_preset
+
+    cams, imgs, tcams, _, aabb, _, _ = scene_views(64, 4, 1, builtin=True)
+    tr = Trainer(get_preset("fast").replace(steps=5, seed=0), RayBatchSource.from_frames(cams, imgs), aabb)
+    tr.train(progress=False)
+    cam = dc_replace(tcams[0], cfa="RGGB", gain=0.25)
+    rays = RayBatchSource.from_frames([cam], [torch.zeros(1, cam.height, cam.width)])
+    with torch.no_grad():
+        clean = tr.model.render_rays(rays.origins, rays.dirs)["rgb"] * 0.25 * rays.masks
+    g = torch.Generator().manual_seed(0)
+    noise = 0.02 * torch.randn(clean.shape, generator=g) * rays.masks
+    garbage = 5.0 * (1 - rays.masks)  # unmeasured channels say nothing
+    assert validation_mse(tr.model, dc_replace(rays, targets=clean + garbage), "rawnerf") < 1e-12
+    mse = validation_mse(tr.model, dc_replace(rays, targets=clean + noise + garbage), "nll")
+    assert mse == pytest.approx(0.02**2, rel=0.1)
+    off = validation_mse(tr.model, dc_replace(rays, targets=clean + 0.03 * rays.masks + noise + garbage), "rawnerf")
+    assert off == pytest.approx(0.03**2 + 0.02**2, rel=0.1)
