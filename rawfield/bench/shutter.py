@@ -325,10 +325,13 @@ def validation_mse(model, rays, loss: str, chunk: int = 8192) -> float:
     training data's space: ``rays`` a :class:`~rawfield.radiance.RayBatchSource` of those frames, the
     render brightened by each ray's gain (× the learned group gain) as in training, measured channels
     only; clipped at white (raw losses) or to [0, 1] (``loss`` ``l2``: 8-bit images), as the losses
-    clip it. On noisy frames its expectation is the error against the clean frames plus the noise
-    variance, the same for every model (the noise is independent of a model that never saw the
-    frame: Noise2Noise, Lehtinen et al. 2018), so it ranks models as the clean error would, with no
-    clean image used."""
+    clip it. On noisy frames its expectation is the error against the frames' expected value plus the
+    noise variance, the same for every model (the noise is independent of a model that never saw the
+    frame: Noise2Noise, Lehtinen et al. 2018), so it ranks models as that error would, with no clean
+    image used: for raw data the expected value is the clean frame; for 8-bit images (``l2``) it is
+    the expected 8-bit image (clipping at 0 biases it), which is what that loss fits. The rays'
+    exposure groups index the learned gains as in training when every frame has one gain (each
+    column of the bench)."""
     model.eval()
     dev = next(model.parameters()).device
     r = rays.to(dev)

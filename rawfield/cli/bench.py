@@ -45,10 +45,10 @@ def bench_cli(
                      "depth_cues": None if depth_cues else False}
     if depth_weight is not None:
         try:
-            ws = tuple(float(w) for w in depth_weight.split(",") if w.strip())
+            ws = tuple(dict.fromkeys(float(w) for w in depth_weight.split(",") if w.strip()))
         except ValueError:
             ws = ()
-        if not ws or any(not w >= 0 for w in ws):
+        if not ws or any(not (0 <= w < float("inf")) for w in ws):
             raise InvalidInputError(f"--depth-weight {depth_weight!r}",
                                     hint="give a weight ≥ 0, or several to choose among, e.g. 0.03,0.1,0.3")
         shutter["depth_weight"] = ws[0] if len(ws) == 1 else ws

@@ -143,8 +143,13 @@ def test_shutter_chooses_each_rows_cue_weight_on_its_training_frames(shared, tmp
 
     monkeypatch.setattr(radiance, "Trainer", SpyTrainer)
     # LDR NeRF's validation favours the small weight, the raw rows' the large one
-    monkeypatch.setattr(shutter, "validation_mse",
-                        lambda model, rays, loss: model.cfg.depth_weight * (1 if loss == "l2" else -1))
+    scored = []
+
+    def fake_mse(model, rays, loss):
+        scored.append(len(rays))
+        return model.cfg.depth_weight * (1 if loss == "l2" else -1)
+
+    monkeypatch.setattr(shutter, "validation_mse", fake_mse)
     res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(beer), "--size", "24", "--steps", "5",
                                    "--seeds", "1", "--views", "8,1", "--columns", "1/240", "--depth-weight",
                                    "0.05,0.5", "-o", str(tmp_path)])
@@ -153,10 +158,12 @@ def test_shutter_chooses_each_rows_cue_weight_on_its_training_frames(shared, tmp
     assert [(loss, w) for loss, w, _, _ in select] == [(m, w) for m in ("l2", "rawnerf", "nll") for w in (0.05, 0.5)]
     assert [(loss, w) for loss, w, _, _ in final] == [("l2", 0.05), ("rawnerf", 0.5), ("nll", 0.5)]
     assert all(n * 8 == final[0][2] * 7 for _, _, n, _ in select)  # one frame of eight held back
+    assert scored == [final[0][2] // 8] * 6  # and scored on that frame alone
     assert all(0 < c < final[0][3] for _, _, _, c in select)  # cues from the other seven cameras only
     scene = json.loads((tmp_path / "bench.json").read_text())["sections"][0]["data"]["scenes"][0]
     sel = scene["cue_selection"][0]
     assert sel["column"] == "1/240" and sel["LDR NeRF"]["weight"] == 0.05 and sel["RawNeRF"]["weight"] == 0.5
     assert scene["trainings"] == 9 and scene["depth_weight"] == "chosen per row and column"
-    res = CliRunner().invoke(app, ["bench", "shutter", "--depth-weight", "0.1,x", "-o", str(tmp_path)])
-    assert res.exit_code == 1 and "0.03,0.1,0.3" in res.output
+    for bad in ("0.1,x", "inf", "-1"):
+        res = CliRunner().invoke(app, ["bench", "shutter", "--depth-weight", bad, "-o", str(tmp_path)])
+        assert res.exit_code == 1 and "0.03,0.1,0.3" in res.output

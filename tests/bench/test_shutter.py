@@ -90,3 +90,14 @@ def test_validation_mse_is_the_clean_error_plus_the_noise_variance():
     assert mse == pytest.approx(0.02**2, rel=0.1)
     off = validation_mse(tr.model, dc_replace(rays, targets=clean + 0.03 * rays.masks + noise + garbage), "rawnerf")
     assert off == pytest.approx(0.03**2 + 0.02**2, rel=0.1)
+    # clipped as the losses clip: at white for raw data, to [0, 1] for 8-bit images
+    with torch.no_grad():
+        render = tr.model.render_rays(rays.origins, rays.dirs)["rgb"]
+    bright = dc_replace(rays, gain=torch.full_like(rays.gain, 1e3), targets=rays.masks + garbage)
+    m = rays.masks > 0
+    want = float(((render * 1e3).clamp(max=1.0) - 1.0)[m].square().mean())
+    assert want < 0.5 * float((render * 1e3 - 1.0)[m].square().mean())  # the clip matters here
+    assert validation_mse(tr.model, bright, "rawnerf") == pytest.approx(want, rel=1e-4, abs=1e-9)
+    rgb = dc_replace(bright, masks=torch.ones_like(rays.masks), targets=-torch.ones_like(rays.targets))
+    want = float(((render * 1e3).clamp(0, 1) + 1.0).square().mean())
+    assert validation_mse(tr.model, rgb, "l2") == pytest.approx(want, rel=1e-4)
