@@ -50,7 +50,8 @@ camera makes dark captures and scored as the paper's code scores them.
    (seed 0's captures; cues from those cameras) and keeps the one with the smallest error on the other 5
    against their own noisy data (:func:`validation_mse`: unbiased for the ranking by the clean error,
    Noise2Noise), then trains its seeds on all 40 with it. The held-out views and their clean images are
-   not used: the weight is tuned as a user could tune it, the same way for every row.
+   not used: the weight is tuned as a user could tune it, the same way for every row. Committed:
+   ``shutter_cue_chosen`` (∞, 1/240) and ``shutter_cue_chosen_1_60``.
 """
 
 from __future__ import annotations
