@@ -51,7 +51,7 @@ camera makes dark captures and scored as the paper's code scores them.
    against their own noisy data (:func:`validation_mse`: unbiased for the ranking by the clean error,
    Noise2Noise), then trains its seeds on all 40 with it. The held-out views and their clean images are
    not used: the weight is tuned as a user could tune it, the same way for every row. Committed:
-   ``shutter_cue_chosen`` (∞, 1/240) and ``shutter_cue_chosen_1_60``.
+   ``shutter_cue_chosen`` (∞, 1/240), ``shutter_cue_chosen_1_60`` and ``shutter_cue_chosen_1_7``.
 """
 
 from __future__ import annotations
