@@ -454,6 +454,10 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
                     + ", ".join(f"{m} {w}" for m, w in weight.items()))
         elif isinstance(weight, tuple | list):
             weight = None  # nothing to choose: no cues, or no training
+            if log and label == shutters[0][0]:
+                log(f"shutter {sc['name']}: cue weight candidates {tuple(depth_weight)} not used: "
+                    + ("no training (--skip-training)" if not train else "the scene has no depth cues")
+                    + "; the preset's weight stands")
         cells = []
         for seed in range(seeds):
             cells.append(_cell(sc, sensor, shutter, seed, steps, train, weight))
@@ -473,8 +477,8 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
     return {"name": sc["name"], "size": list(sc["size"]), "train_views": len(sc["cams"]),
             "test_views": len(sc["tcams"]), "crop": crop, "columns": [lbl for lbl, _ in shutters],
             "sensor": {"electrons_at_white": sensor.electrons, "read_e": sensor.read_e, **truth},
-            "rows": rows, "ssim": ssims, "seconds_per_cell": float(np.mean(secs)) if secs else 0.0, "steps": steps,
-            "seeds": seeds, "trainings": trainings,
+            "rows": rows, "ssim": ssims, "seconds_per_cell": float(np.mean(secs)) if secs else float("nan"),
+            "steps": steps, "seeds": seeds, "trainings": trainings,
             "noise_estimates": noise, "depth_cues": 0 if sc["cues"] is None else len(sc["cues"]),
             "depth_loss": get_preset(sc["preset"]).depth_loss,
             "depth_weight": ("chosen per row and column" if select else
@@ -546,7 +550,9 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         header = ["method"] + r["columns"]
         caption = (f"{r['name']}: held-out PSNR (dB, mean ± std over {r['seeds']} seeds; {r['test_views']} views "
                    f"at {r['size'][0]}x{r['size'][1]}, border crop {r['crop']} px) after {r['steps']} steps per cell "
-                   f"({r['seconds_per_cell']:.0f} s a cell), {r['train_views']} training views; sensor (a calibration "
+                   + (f"({r['seconds_per_cell']:.0f} s a cell), " if math.isfinite(r["seconds_per_cell"])
+                      else "(no training), ")
+                   + f"{r['train_views']} training views; sensor (a calibration "
                    f"to 23.33 dB at 1/7 s): {r['sensor']['electrons_at_white']:.0f} e⁻ at white, read 3 e⁻")
         table = [[m] + [_fmt(v) for v in vals] for m, vals in r["rows"].items()]
         if r is main:

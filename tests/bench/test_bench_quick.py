@@ -167,3 +167,26 @@ def test_shutter_chooses_each_rows_cue_weight_on_its_training_frames(shared, tmp
     for bad in ("0.1,x", "inf", "-1"):
         res = CliRunner().invoke(app, ["bench", "shutter", "--depth-weight", bad, "-o", str(tmp_path)])
         assert res.exit_code == 1 and "0.03,0.1,0.3" in res.output
+
+
+def test_shutter_says_when_cue_weight_candidates_have_nothing_to_choose(shared, tmp_path, monkeypatch):
+    """Candidates with no training (``--skip-training``) or on a scene without cues (lego) are not
+    silently dropped: the log says the preset's weight stands, nothing trains, and the report has no
+    seconds a cell (NaN in the data, "no training" in the caption) rather than a measured-looking 0."""
+    import rawfield.radiance as radiance
+
+    lego = shared("multiview", "lego")
+
+    def no_training(*a, **k):
+        raise AssertionError("nothing may train with --skip-training")
+
+    monkeypatch.setattr(radiance, "Trainer", no_training)
+    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "16", "--seeds", "1",
+                                   "--views", "6,1", "--columns", "∞,1/240", "--skip-training",
+                                   "--depth-weight", "0.03,0.3", "-o", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "candidates (0.03, 0.3) not used: no training" in " ".join(res.output.split())
+    sec = json.loads((tmp_path / "bench.json").read_text())["sections"][0]
+    scene = sec["data"]["scenes"][0]
+    assert math.isnan(scene["seconds_per_cell"]) and scene["trainings"] == 0 and scene["cue_selection"] == []
+    assert "(no training)" in sec["tables"][0]["caption"] and "s a cell" not in sec["tables"][0]["caption"]
