@@ -490,6 +490,17 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
                               for c, sel in zip([lbl for lbl, _ in shutters], selection, strict=False)]}
 
 
+def time_target(seconds: float, results: list[dict], budget_min: float = 90.0) -> str:
+    """The issue's run-time target, stated hit or missed for what this run measured: ``seconds`` of the
+    whole run, ``results`` the scenes' :func:`run_scene` results (their columns named, so a run of some
+    columns is not read as the whole table)."""
+    cols = "; ".join(f"{r['name']} {', '.join(r['columns'])}" for r in results)
+    every = len(results) > 1 and len(results[0]["columns"]) == len(SHUTTERS)
+    what = "the full run (every column and the control)" if every else f"this run ({cols})"
+    return (f"target full run ≤ {budget_min:.0f} minutes here: {what} took {seconds / 60:.0f} min — "
+            + ("hit" if seconds <= 60 * budget_min else "missed"))
+
+
 def _targets(res: dict) -> list[str]:
     """The issue's targets on the main scene, each stated hit or missed."""
     cols, rows = res["columns"], res["rows"]
@@ -596,6 +607,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         "the noise estimated from the training frames, exact unbiased inverse)",
         f"{sum(r['trainings'] for r in results)} trainings in "
         f"{time.perf_counter() - t_all:.0f} s",
+        *([] if quick else [time_target(time.perf_counter() - t_all, results)]),
         *(_targets(main) if train else ["training skipped (--skip-training): the trained rows are not measured"]),
     ]
     sec.data = {"scenes": results, "rows": {m: [float(np.mean(v)) for v in vals] for m, vals in main["rows"].items()},

@@ -101,3 +101,17 @@ def test_validation_mse_is_the_clean_error_plus_the_noise_variance():
     rgb = dc_replace(bright, masks=torch.ones_like(rays.masks), targets=-torch.ones_like(rays.targets))
     want = float(((render * 1e3).clamp(0, 1) + 1.0).square().mean())
     assert validation_mse(tr.model, rgb, "l2") == pytest.approx(want, rel=1e-4)
+
+
+def test_time_target_names_what_the_run_measured():
+    """The ≤ 90-minute line is hit or missed on the run's own seconds, and a run of some columns says so
+    rather than reading as the whole table."""
+    from rawfield.bench.shutter import SHUTTERS, time_target
+
+    every = [lbl for lbl, _ in SHUTTERS]
+    full = [{"name": "beer", "columns": every}, {"name": "lego", "columns": ["∞", "1/7", "1/240"]}]
+    assert time_target(89.5 * 60, full).endswith("the full run (every column and the control) took 90 min — hit")
+    assert time_target(91 * 60, full).endswith("took 91 min — missed")
+    part = time_target(78 * 60, [{"name": "beer", "columns": ["∞", "1/7", "1/60", "1/240"]}])
+    assert "this run (beer ∞, 1/7, 1/60, 1/240) took 78 min — hit" in part
+    assert "full run (every" not in time_target(10, full[:1])  # no control scene: not the full run
