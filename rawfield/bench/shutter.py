@@ -43,9 +43,10 @@ camera makes dark captures and scored as the paper's code scores them.
    (``depth_batch``), as every committed table was measured (``rawfield train``'s default is 64). The
    committed tables: ``shutter_cues`` (∞, 1/60, 1/240) with ``depth_loss="inverse"``, the form then;
    ``shutter_termination`` (1/240) and ``shutter_termination_inf`` (∞) with ``termination``, the NLL unscaled;
-   ``shutter_full`` (∞, 1/7, 1/60, 1/240), the current code's (README), with ``shutter_full_1_120`` (1/120) and
-   the lego control ``shutter_lego`` (∞, 1/7, 1/60, 1/240); ``shutter_cue0.03`` and
-   ``shutter_cue0.3`` (∞, 1/240): the same at ``depth_weight`` 0.03 / 0.3 for every row (the cue-weight study).
+   ``shutter_full`` (∞, 1/7, 1/60, 1/240), the current code's (README), with ``shutter_full_1_120`` (1/120),
+   ``shutter_full_1_15_1_30`` (1/15, 1/30) and the lego control ``shutter_lego`` (∞, 1/7, 1/60, 1/240);
+   ``shutter_cue0.03`` and ``shutter_cue0.3`` (∞, 1/240): the same at ``depth_weight`` 0.03 / 0.3 for every
+   row (the cue-weight study).
 8. **The cue weight, chosen on training data** (``depth_weight`` a tuple of candidates, ``--depth-weight
    0.03,0.1,0.3``): per column, each trained row trains every candidate on 35 of its 40 training frames
    (seed 0's captures; cues from those cameras) and keeps the one with the smallest error on the other 5
