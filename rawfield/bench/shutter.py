@@ -591,6 +591,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                                           if c != "∞"]) for m, vals in main["rows"].items()},
                                 title=f"PSNR against shutter speed on {main['name']}",
                                 xlabel="light reduction vs 1/7 s (×)", ylabel="PSNR (dB)", logx=True))
+    elapsed = time.perf_counter() - t_all  # the trainings' line and the time target read the same clock
     sec.notes += [
         "every row scored the same way: raw-space per-channel affine fit of the estimate on the ground truth, "
         "inverted (multinerf), then white balance + colour matrix, exposure with the clean 97th percentile at 0.9, "
@@ -606,9 +607,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
           for r in results],
         "BM3D-VST: one held-out frame denoised (bm3d package, σ = 1 after the generalised Anscombe transform of "
         "the noise estimated from the training frames, exact unbiased inverse)",
-        f"{sum(r['trainings'] for r in results)} trainings in "
-        f"{time.perf_counter() - t_all:.0f} s",
-        *([] if quick else [time_target(time.perf_counter() - t_all, results)]),
+        f"{sum(r['trainings'] for r in results)} trainings in {elapsed:.0f} s",
+        *([] if quick else [time_target(elapsed, results)]),
         *(_targets(main) if train else ["training skipped (--skip-training): the trained rows are not measured"]),
     ]
     sec.data = {"scenes": results, "rows": {m: [float(np.mean(v)) for v in vals] for m, vals in main["rows"].items()},
