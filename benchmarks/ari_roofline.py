@@ -6,13 +6,12 @@ In one run, 2 threads, run it alone:
    streamed memory bandwidth (a numba triad over three 134 MB arrays);
 2. ``ari_planes`` on square noise mosaics of several sides (untiled), each numba pass timed from the
    Python driver, and the floating-point operations each pass performs, counted from its source
-   (:data:`FLOPS`: per element of the planes it sweeps) over the elements of every call; the share of
-   those operations a kernel could skip on rows where the pass's sample mask is all zero
-   (:data:`SKIPPABLE`);
+   (:data:`FLOPS`: per element of the planes it sweeps, less what it skips on rows without samples)
+   over the elements of every call;
 3. the fused Menon kernel on the same 1 MP mosaic, the target's unit (``ari2017`` at ≤ 10× its time).
 
-From these: the compute bound of the method as implemented (counted operations at the BLAS rate, with
-and without the zero rows) in ms/MP and × Menon. Writes ``ari_roofline.json`` / ``.md`` under
+From these: the compute bound of the method as implemented (counted operations at the BLAS rate) in
+ms/MP and × Menon. Writes ``ari_roofline.json`` / ``.md`` under
 ``benchmarks/results/`` (or ``--out``).
 """
 
@@ -31,31 +30,31 @@ from numba import get_num_threads, njit, prange
 import rawfield.isp.kernels.ari as A
 from rawfield.isp.kernels.menon import menon_planes
 
-# operations per element of the swept planes, counted from the kernels' source (a multiply, add,
-# compare, abs, division or square root each count 1); ``args`` are the call's arguments
+
+def _off(flags: np.ndarray) -> float:
+    """Share of a pass's rows that a kernel skips (its ``(C, H)`` row flags false)."""
+    return float(np.mean(~flags))
+
+
+# operations per element of the swept planes a kernel performs, counted from its source (a multiply,
+# add, compare, abs, division or square root each count 1); ``args`` are the call's arguments
 FLOPS = {
     # running column sums (add + remove a row: 2 × 15), 6 prefix sums, the RI fit (16) and the
-    # residual weight (32); MLRI: 3 more moments (2 × 8), 3 prefix sums, its slope (7)
-    "_coefficients_hv": lambda a: a[0].size * (110 if a[8] else 84),
-    "_tentative_hv": lambda a: a[1].size * 25,  # 3 sums (2 × 6), 3 prefix sums, a̅·I + b̅ (10)
-    "_update": lambda a: a[0].size * 24,  # estimate (13), |criterion| (4), |its gradient| (7)
+    # residual weight (32); MLRI: 3 more moments (2 × 8), 3 prefix sums, its slope (7); the moments of
+    # rows without samples (zero) are not added
+    "_coefficients_hv": lambda a: a[1].size * ((110 - 46 * _off(a[7])) if a[10] else (84 - 30 * _off(a[7]))),
+    # 3 sums (2 × 6), 3 prefix sums, a̅·I + b̅ (10); the last two only on rows whose output is used
+    "_tentative_hv": lambda a: a[7].size * (25 - 13 * _off(a[3])),
+    # estimate (13), |criterion| (4), |its gradient| (7); the horizontal pass copies the unused rows
+    "_update": lambda a: a[0].size * 24 * (1.0 if a[7] else 1 - _off(a[6])),
     "_keep_best": lambda a: a[3][0].size * 7,  # per pixel
-    "_conv": lambda a: a[6].size * (2 * len(a[5]) - 1),  # taps × (multiply, add)
+    "_conv": lambda a: a[4].size * (2 * len(a[3]) - 1),  # taps × (multiply, add)
     "_box_diag": lambda a: a[3].size * (2 * a[1] + 1) + a[4].size * (2 * a[2] + 1),  # line sums
     "_moments": lambda a: a[0].size * 8,
     "_lap_moments": lambda a: a[0].size * 4,
     "_coefficients": lambda a: a[0][0].size * (30 if a[2] else 34),
     "_tentative": lambda a: a[1].size * 5,
-    "_mirror_pad": lambda a: 0,
 }
-# passes whose sample mask (argument index) says which rows have samples; ``_tentative_hv`` takes the
-# rows of the ``_coefficients_hv`` call before it
-MASKED = {"_coefficients_hv": 2, "_update": 5}
-# the part of a pass's operations on a row with no samples that a kernel could skip: the moments added
-# there are zero; the fits there are not (their windows reach sampled rows, and the weighted averaging
-# sums them), the averaged output and the update there are multiplied by zero
-SKIPPABLE = {"_coefficients_hv": lambda a: (46 / 110) if a[8] else (30 / 84), "_tentative_hv": lambda a: 10 / 25,
-             "_update": lambda a: 1.0}
 
 
 @njit(parallel=True, cache=True)
@@ -76,9 +75,8 @@ def machine() -> dict:
 
 
 def profile(side: int, rng: np.random.Generator) -> dict:
-    """Time, counted operations and zero-row share of each pass of one untiled ``ari_planes`` call."""
+    """Time and counted operations of each pass of one untiled ``ari_planes`` call."""
     secs, flops = collections.defaultdict(float), collections.defaultdict(float)
-    zero, last_zero = [0.0], [0.0]  # skippable operations; the zero-row share of the last masked pass
     originals = {name: getattr(A, name) for name in FLOPS}
 
     def wrap(name, f):
@@ -87,13 +85,7 @@ def profile(side: int, rng: np.random.Generator) -> dict:
             t = time.perf_counter()
             r = f(*args)
             secs[name] += time.perf_counter() - t
-            n = FLOPS[name](args)
-            flops[name] += n
-            if name in MASKED:
-                m = args[MASKED[name]]
-                last_zero[0] = float(np.mean(~m.reshape(-1, m.shape[-1]).any(-1)))
-            if name in SKIPPABLE:
-                zero[0] += n * last_zero[0] * SKIPPABLE[name](args)
+            flops[name] += FLOPS[name](args)
             return r
         return g
 
@@ -109,7 +101,6 @@ def profile(side: int, rng: np.random.Generator) -> dict:
             setattr(A, name, f)
     mp = side * side / 1e6
     return {"side": side, "ms_per_mp": total / mp * 1e3, "flops_per_px": sum(flops.values()) / (mp * 1e6),
-            "zero_row_flops_share": zero[0] / sum(flops.values()),
             "passes_ms_per_mp": {k: v / mp * 1e3 for k, v in sorted(secs.items(), key=lambda kv: -kv[1])},
             "passes_gflop_s": {k: flops[k] / secs[k] / 1e9 for k in secs if flops[k] > 0},
             "glue_ms_per_mp": (total - sum(secs.values())) / mp * 1e3}
@@ -129,7 +120,6 @@ def main() -> None:
     menon = best_of(lambda: menon_planes(x, "RGGB"), 5) / (x.size / 1e6) * 1e3
     big = runs[-1]
     bound = big["flops_per_px"] / mach["dgemm_gflop_s"]  # ms/MP: flops/px × 1e6 px / (GFLOP/s × 1e9) in ms
-    bound_rows = bound * (1 - big["zero_row_flops_share"])
     lines = [f"# Fused ari2017 against this CPU's limits ({get_num_threads()} threads)", "",
              f"- machine: float64 matrix multiply {mach['dgemm_gflop_s']:.1f} GFLOP/s (numpy BLAS), streamed "
              f"bandwidth {mach['triad_gb_s']:.1f} GB/s (triad)",
@@ -143,12 +133,10 @@ def main() -> None:
     lines += ["", f"Passes at {big['side']} px (ms/MP, GFLOP/s):", ""]
     lines += [f"- `{k}` {v:.0f} ms/MP" + (f", {big['passes_gflop_s'][k]:.2f} GFLOP/s" if k in big["passes_gflop_s"]
                                          else "") for k, v in big["passes_ms_per_mp"].items()]
-    lines += ["", f"Compute bound (counted operations at the BLAS rate): {bound:.0f} ms/MP = {bound / menon:.0f}× "
-              f"Menon; without the {100 * big['zero_row_flops_share']:.0f}% a kernel could skip on rows with no "
-              f"samples: "
-              f"{bound_rows:.0f} ms/MP = {bound_rows / menon:.1f}× Menon."]
+    lines += ["", f"Compute bound (counted operations at the BLAS rate): {bound:.0f} ms/MP = {bound / menon:.1f}× "
+              "Menon."]
     write_results(args.out, "ari_roofline", {"machine": mach, "menon_ms_per_mp": menon, "runs": runs,
-                                             "bound_ms_per_mp": bound, "bound_skip_zero_rows_ms_per_mp": bound_rows},
+                                             "bound_ms_per_mp": bound},
                   lines)
 
 

@@ -53,36 +53,32 @@ def _box_diag(zp, a, b, tmp, out):
                 o[x] += row[x]
 
 
+@njit(inline="always")
+def _mirror(i, n):
+    """Index ``i`` reflected once about both ends of ``[0, n)`` (``x[-1] = x[1]``, ``x[n] = x[n - 2]``)."""
+    i = abs(i)
+    return 2 * n - 2 - i if i >= n else i
+
+
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
-def _conv(src, ph, pw, dy, dx, wt, out):
-    """True convolution on a mirror-padded stack (``ph``, ``pw`` px each side):
-    ``out[y, x] = Σ_t wt[t] · src[y − dy[t], x − dx[t]]``."""
+def _conv(src, dy, dx, wt, out):
+    """True convolution with mirror borders, no padded copy:
+    ``out[y, x] = Σ_t wt[t] · src[y − dy[t], x − dx[t]]`` (taps summed in order, as a padded sweep would)."""
     n, h, w = out.shape
     for qy in prange(n * h):
         q, y = qy // h, qy % h
         o = out[q, y]
         o[:] = 0.0
         for t in range(wt.shape[0]):
-            x0 = pw - dx[t]
-            row = src[q, y + ph - dy[t], x0 : x0 + w]  # a view: plain indices below (they vectorise)
-            k = wt[t]
-            for x in range(w):
-                o[x] += k * row[x]
-
-
-@njit(parallel=True, nogil=True, cache=True, error_model="numpy")
-def _mirror_pad(src, ph, pw, out):
-    n, h, w = src.shape
-    for qy in prange(n * (h + 2 * ph)):
-        q, yy = qy // (h + 2 * ph), qy % (h + 2 * ph)
-        y = abs(yy - ph)
-        y = 2 * h - 2 - y if y >= h else y
-        row, o, inner = src[q, y], out[q, yy], out[q, yy, pw : pw + w]
-        for x in range(w):
-            inner[x] = row[x]
-        for j in range(pw):
-            o[pw - 1 - j] = row[j + 1]
-            o[pw + w + j] = row[w - 2 - j]
+            row, k, d = src[q, _mirror(y - dy[t], h)], wt[t], dx[t]
+            lo, hi = max(d, 0), w + min(d, 0)  # x − d inside the row for lo ≤ x < hi
+            ov, rv = o[lo:hi], row[lo - d : hi - d]  # views: plain indices below (they vectorise)
+            for x in range(hi - lo):
+                ov[x] += k * rv[x]
+            for x in range(lo):
+                o[x] += k * row[_mirror(x - d, w)]
+            for x in range(hi, w):
+                o[x] += k * row[_mirror(x - d, w)]
 
 
 def _taps(rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -91,16 +87,29 @@ def _taps(rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return (ii - k.shape[0] // 2).astype(np.int64), (jj - k.shape[1] // 2).astype(np.int64), k[ii, jj]
 
 
-def conv(x: np.ndarray, taps) -> np.ndarray:
-    """True 2D convolution of ``(P, H, W)`` with mirror borders (``x[-1] = x[1]``, as the torch ``sparse_conv``)."""
-    dy, dx, _ = taps
-    ph, pw = int(np.abs(dy).max()), int(np.abs(dx).max())
-    pad = np.empty((x.shape[0], x.shape[1] + 2 * ph, x.shape[2] + 2 * pw)) if ph or pw else x
-    if ph or pw:
-        _mirror_pad(x, ph, pw, pad)
-    out = np.empty_like(x)
-    _conv(pad, ph, pw, *taps, out)
+def conv(x: np.ndarray, taps, out: np.ndarray | None = None) -> np.ndarray:
+    """True 2D convolution of ``(P, H, W)`` with mirror borders (``x[-1] = x[1]``, as the torch
+    ``sparse_conv``; the taps reach less than a side), into ``out`` if given."""
+    out = np.empty_like(x) if out is None else out
+    _conv(x, *taps, out)
     return out
+
+
+class _Buffers:
+    """Scratch arrays reused across the iterations, one per name (re-made when its shape changes): a
+    fresh array of this size is mapped anew and page-faults on first touch, which cost ~20% of the
+    method's time when every iteration allocated its planes."""
+
+    def __init__(self) -> None:
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def __call__(self, name: str, shape: tuple[int, ...], zero: bool = False) -> np.ndarray:
+        a = self._arrays.get(name)
+        if a is None or a.shape != tuple(shape):
+            self._arrays.pop(name, None)
+            a = np.zeros(shape) if zero else np.empty(shape)
+            self._arrays[name] = a
+        return a
 
 
 # -- the masked guided filter (Kiku et al. 2016; MLRI's Laplacian slope) -----------------------------
@@ -178,22 +187,46 @@ class _Geometry:
         else:
             self.lap = _taps([[1, 0, -2, 0, 1]])
 
-    def box(self, x: np.ndarray, along: int, across: int) -> np.ndarray:
+    def box(self, x: np.ndarray, along: int, across: int, ws: _Buffers, name: str) -> np.ndarray:
         """Window sums of a stack ``(..., H, W)`` over the diagonal pass's rotated rectangles (the
-        horizontal passes stream theirs inside :func:`_coefficients_hv`)."""
+        horizontal passes stream theirs inside :func:`_coefficients_hv`), in ``ws``'s ``name`` buffers."""
         shape, a, b = x.shape, along, across
         x = x.reshape(-1, *shape[-2:])
-        out = np.empty_like(x)
-        zp = np.zeros((x.shape[0], shape[-2] + 2 * (a + b), shape[-1] + 2 * (a + b)))
-        zp[:, a + b : a + b + shape[-2], a + b : a + b + shape[-1]] = x
-        _box_diag(zp, a, b, np.empty((x.shape[0], shape[-2] + 2 * b, shape[-1] + 2 * b)), out)
+        n, h, w = x.shape
+        zp = ws(name + "_zp", (n, h + 2 * (a + b), w + 2 * (a + b)), zero=True)  # its border stays zero
+        zp[:, a + b : a + b + h, a + b : a + b + w] = x
+        out = ws(name + "_box", x.shape)
+        _box_diag(zp, a, b, ws(name + "_tmp", (n, h + 2 * b, w + 2 * b)), out)
         return out.reshape(shape)
 
 
+class _Guide:
+    """Each iteration's guide, as ``(stack, order)``: channel ``c``'s guide is ``stack[order[c]]`` — a
+    fixed stack (the R/B passes: green), or the estimate itself in another order (the green pass: R's
+    estimate guides G's, and G's guides R's; no copy)."""
+
+    def __init__(self, fixed: np.ndarray | None = None, order: tuple[int, ...] = ()) -> None:
+        self.fixed, self._lap = fixed, None
+        self.order = np.arange(len(fixed)) if fixed is not None else np.asarray(order, np.int64)
+
+    def of(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (p if self.fixed is None else self.fixed), self.order
+
+    def lap(self, dp: np.ndarray, taps) -> np.ndarray:
+        """The guide's Laplacian stack (same order), given the estimate's ``dp``: the fixed guide's,
+        once; else ``dp`` itself (the convolution acts on each plane alone)."""
+        if self.fixed is None:
+            return dp
+        if self._lap is None:
+            self._lap = conv(self.fixed, taps)
+        return self._lap
+
+
 @njit(inline="always", error_model="numpy")
-def _add_row(col, I, p, M, di, dp, ml, c, y, sgn, mlri):
-    """Add (``sgn`` = 1) or remove (−1) row ``y``'s moments to the column sums ``col`` (K, W)."""
-    ir, pr, mr = I[c, y], p[c, y], M[c, y]
+def _add_row(col, I, p, M, di, dp, ml, c, gc, y, sgn, mlri):
+    """Add (``sgn`` = 1) or remove (−1) row ``y``'s moments of channel ``c`` (its guide: plane ``gc`` of
+    ``I`` and ``di``) to the column sums ``col`` (K, W)."""
+    ir, pr, mr = I[gc, y], p[c, y], M[c, y]
     c0, c1, c2, c3, c4, c5 = col[0], col[1], col[2], col[3], col[4], col[5]
     for x in range(col.shape[1]):
         i, v, m = ir[x], pr[x], mr[x] * sgn
@@ -204,7 +237,7 @@ def _add_row(col, I, p, M, di, dp, ml, c, y, sgn, mlri):
         c4[x] += v * v * m
         c5[x] += i * v * m
     if mlri:
-        ar, br, qr = di[c, y], dp[c, y], ml[c, y]
+        ar, br, qr = di[gc, y], dp[c, y], ml[c, y]
         c6, c7, c8 = col[6], col[7], col[8]
         for x in range(col.shape[1]):
             a, b, q = ar[x], br[x], qr[x] * sgn
@@ -214,28 +247,66 @@ def _add_row(col, I, p, M, di, dp, ml, c, y, sgn, mlri):
 
 
 @njit(inline="always", error_model="numpy")
+def _chains3(col, rx, ext, k):
+    a, b, c = col[k], col[k + 1], col[k + 2]
+    ea, eb, ec = ext[k], ext[k + 1], ext[k + 2]
+    ra, rb, rc = 0.0, 0.0, 0.0
+    w = col.shape[1]
+    for j in range(w):
+        ra += a[j]
+        rb += b[j]
+        rc += c[j]
+        ea[j + rx + 1] = ra
+        eb[j + rx + 1] = rb
+        ec[j + rx + 1] = rc
+    for j in range(w + rx + 1, w + 2 * rx + 1):
+        ea[j] = ra
+        eb[j] = rb
+        ec[j] = rc
+
+
+@njit(inline="always", error_model="numpy")
+def _chains6(col, rx, ext):
+    a, b, c, d, e, f = col[0], col[1], col[2], col[3], col[4], col[5]
+    ea, eb, ec, ed, ee, ef = ext[0], ext[1], ext[2], ext[3], ext[4], ext[5]
+    ra, rb, rc, rd, re, rf = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    w = col.shape[1]
+    for j in range(w):
+        ra += a[j]
+        rb += b[j]
+        rc += c[j]
+        rd += d[j]
+        re += e[j]
+        rf += f[j]
+        ea[j + rx + 1] = ra
+        eb[j + rx + 1] = rb
+        ec[j + rx + 1] = rc
+        ed[j + rx + 1] = rd
+        ee[j + rx + 1] = re
+        ef[j + rx + 1] = rf
+    for j in range(w + rx + 1, w + 2 * rx + 1):
+        ea[j] = ra
+        eb[j] = rb
+        ec[j] = rc
+        ed[j] = rd
+        ee[j] = re
+        ef[j] = rf
+
+
+@njit(inline="always", error_model="numpy")
 def _prefix(col, rx, ext):
     """``ext[k, j]`` = Σ of ``col[k, :j − rx]`` (clamped at both ends), so the zero-padded window sum
     over ``[x − rx, x + rx]`` is ``ext[k, x + 2rx + 1] − ext[k, x]``."""
-    k_, w = col.shape  # k_: a multiple of 3 — three independent running sums at a time
+    k_ = col.shape[0]  # 3, 6 or 9: independent running sums, six (then three) at a time
     for k in range(k_):
         for j in range(rx + 1):
             ext[k, j] = 0.0
-    for k in range(0, k_, 3):
-        a, b, c = col[k], col[k + 1], col[k + 2]
-        ea, eb, ec = ext[k], ext[k + 1], ext[k + 2]
-        ra, rb, rc = 0.0, 0.0, 0.0
-        for j in range(w):
-            ra += a[j]
-            rb += b[j]
-            rc += c[j]
-            ea[j + rx + 1] = ra
-            eb[j + rx + 1] = rb
-            ec[j + rx + 1] = rc
-        for j in range(w + rx + 1, w + 2 * rx + 1):
-            ea[j] = ra
-            eb[j] = rb
-            ec[j] = rc
+    k0 = 0
+    if k_ >= 6:
+        _chains6(col, rx, ext)
+        k0 = 6
+    for k in range(k0, k_, 3):
+        _chains3(col, rx, ext, k)
 
 
 @njit(inline="always", error_model="numpy")
@@ -274,28 +345,32 @@ def _fit_row(ext, d, w, mlri, o0, o1, o2):
 
 
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
-def _coefficients_hv(I, p, M, di, dp, ml, ry, rx, mlri, bands, out):
+def _coefficients_hv(I, p, M, di, dp, ml, gi, sampled, ry, rx, mlri, bands, out):
     """Moments, their ``(2ry+1) × (2rx+1)`` zero-padded window sums and each window's linear fit in
-    one streamed sweep per (channel, band of rows): running column sums, prefix sums along the row.
+    one streamed sweep per (channel, band of rows): running column sums, prefix sums along the row
+    (rows where ``sampled`` ``(C, H)`` is false have zero moments and are not added); channel ``c``'s
+    guide is plane ``gi[c]`` of ``I`` (and of its Laplacian ``di``).
     ``out`` ``(3, C, H, W)``: wt = 1 / RMS residual of the fit, a·wt, b·wt."""
     c_, h, w = I.shape
     k_ = 9 if mlri else 6
     d = 2 * rx + 1
     for task in prange(c_ * bands):
         c, band = task // bands, task % bands
+        gc = gi[c]
         y0, y1 = band * h // bands, (band + 1) * h // bands
         col = np.zeros((k_, w))
         ext = np.empty((k_, w + d))
         for y in range(max(y0 - ry, 0), min(y0 + ry, h - 1) + 1):
-            _add_row(col, I, p, M, di, dp, ml, c, y, 1.0, mlri)
+            if sampled[c, y]:
+                _add_row(col, I, p, M, di, dp, ml, c, gc, y, 1.0, mlri)
         for y in range(y0, y1):
             _prefix(col, rx, ext)
             _fit_row(ext, d, w, mlri, out[0, c, y], out[1, c, y], out[2, c, y])
             if y + 1 < y1:
-                if y + ry + 1 < h:
-                    _add_row(col, I, p, M, di, dp, ml, c, y + ry + 1, 1.0, mlri)
-                if y - ry >= 0:
-                    _add_row(col, I, p, M, di, dp, ml, c, y - ry, -1.0, mlri)
+                if y + ry + 1 < h and sampled[c, y + ry + 1]:
+                    _add_row(col, I, p, M, di, dp, ml, c, gc, y + ry + 1, 1.0, mlri)
+                if y - ry >= 0 and sampled[c, y - ry]:
+                    _add_row(col, I, p, M, di, dp, ml, c, gc, y - ry, -1.0, mlri)
 
 
 @njit(inline="always", error_model="numpy")
@@ -307,8 +382,9 @@ def _add_b(col, B, c, y, sgn):
 
 
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
-def _tentative_hv(B, I, ry, rx, bands, out):
-    """Window sums of (wt, a·wt, b·wt), streamed as above → ``a̅·I + b̅`` (the weighted averages)."""
+def _tentative_hv(B, I, gi, used, ry, rx, bands, out):
+    """Window sums of (wt, a·wt, b·wt), streamed as above → ``a̅·I + b̅`` (the weighted averages) on
+    the rows where ``used`` ``(C, H)`` is true, 0 on the others; channel ``c``'s guide: ``I[gi[c]]``."""
     _, c_, h, w = B.shape
     d = 2 * rx + 1
     for task in prange(c_ * bands):
@@ -319,12 +395,15 @@ def _tentative_hv(B, I, ry, rx, bands, out):
         for y in range(max(y0 - ry, 0), min(y0 + ry, h - 1) + 1):
             _add_b(col, B, c, y, 1.0)
         for y in range(y0, y1):
-            _prefix(col, rx, ext)
-            o, g = out[c, y], I[c, y]
-            n0, n1, n2, h0, h1, h2 = ext[0, :w], ext[1, :w], ext[2, :w], ext[0, d:], ext[1, d:], ext[2, d:]
-            for x in range(w):
-                inv = 1.0 / ((h0[x] - n0[x]) + 1e-4)
-                o[x] = (h1[x] - n1[x]) * inv * g[x] + (h2[x] - n2[x]) * inv
+            o, g = out[c, y], I[gi[c], y]
+            if used[c, y]:
+                _prefix(col, rx, ext)
+                n0, n1, n2, h0, h1, h2 = ext[0, :w], ext[1, :w], ext[2, :w], ext[0, d:], ext[1, d:], ext[2, d:]
+                for x in range(w):
+                    inv = 1.0 / ((h0[x] - n0[x]) + 1e-4)
+                    o[x] = (h1[x] - n1[x]) * inv * g[x] + (h2[x] - n2[x]) * inv
+            else:
+                o[:] = 0.0
             if y + 1 < y1:
                 if y + ry + 1 < h:
                     _add_b(col, B, c, y + ry + 1, 1.0)
@@ -335,27 +414,31 @@ def _tentative_hv(B, I, ry, rx, bands, out):
 _BANDS = 8  # row bands per channel: the parallel tasks of the streamed sweeps
 
 
-def _guided(I, p, M, geo: _Geometry, along: int, across: int, mlri: bool, Ml) -> np.ndarray:
-    """Masked guided filter of ``p`` by ``I`` over samples ``M`` (``(C, H, W)``), MLRI slope over ``Ml``."""
-    di, dp = (conv(I, geo.lap), conv(p, geo.lap)) if mlri else (I, p)
-    B = np.empty((3, *I.shape))
-    out = np.empty_like(I)
+def _guided(I, gi, p, M, geo: _Geometry, along: int, across: int, mlri: bool, Ml, di, dp, rows, ws: _Buffers
+            ) -> np.ndarray:
+    """Masked guided filter of ``p`` (``(C, H, W)``) by ``I[gi]`` over samples ``M``, MLRI slope over
+    ``Ml`` from the Laplacians ``di[gi]``, ``dp``; ``rows``: per channel, the rows with samples and the
+    rows whose output is used (the horizontal geometry skips the others)."""
+    B = ws("B", (3, *p.shape))
+    out = ws("tent", p.shape)
     if not geo.diagonal:
-        bands = max(1, min(_BANDS, I.shape[1] // 64))
-        _coefficients_hv(I, p, M, di, dp, Ml, across, along, mlri, bands, B)
-        _tentative_hv(B, I, across, along, bands, out)
+        bands = max(1, min(_BANDS, p.shape[1] // 64))
+        sampled, used = rows
+        _coefficients_hv(I, p, M, di, dp, Ml, gi, sampled, across, along, mlri, bands, B)
+        _tentative_hv(B, I, gi, used, across, along, bands, out)
         return out
-    S = np.empty((6, *I.shape))
+    assert np.array_equal(gi, np.arange(len(gi))), "the diagonal pass takes a fixed guide"
+    S = ws("S", (6, *I.shape))
     _moments(I, p, M, S)
-    S = geo.box(S, along, across)
+    S = geo.box(S, along, across, ws, "S")
     if mlri:
-        L = np.empty((3, *I.shape))
+        L = ws("L", (3, *I.shape))
         _lap_moments(di, dp, Ml, L)
-        L = geo.box(L, along, across)
+        L = geo.box(L, along, across, ws, "L")
     else:
         L = S[:3]
     _coefficients(S, L, mlri, B)
-    B = geo.box(B, along, across)
+    B = geo.box(B, along, across, ws, "B")
     _tentative(B, I, out)
     return out
 
@@ -390,11 +473,12 @@ def _update_row(ob, te, oo, ff, pp, mm, pn, obm, tem, oom, ppm, mmm, obp, tep, o
 
 
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
-def _update(obs, tent, o, f, p, M, diagonal, p_new, sums):
+def _update(obs, tent, o, f, p, M, used, diagonal, p_new, sums):
     """One iteration's new estimate and criterion inputs, in one sweep (mirror borders):
     ``p_new = obs + (tent + interp((obs − tent)·o))·f``; with ``cri = (p − tent)·M``,
     ``sums[0] = Σ_c |cri|`` and ``sums[1] = Σ_c |grad(cri)|`` (the ±1 taps along the pass's direction:
-    the same row for the horizontal pass, the main diagonal for the diagonal one)."""
+    the same row for the horizontal pass, the main diagonal for the diagonal one). The horizontal
+    pass's rows where ``used`` ``(C, H)`` is false (``o``, ``f`` and ``M`` zero) keep ``obs``."""
     c_, h, w = obs.shape
     for y in prange(h):
         ym = (1 if y == 0 else y - 1) if diagonal else y + 0
@@ -403,6 +487,11 @@ def _update(obs, tent, o, f, p, M, diagonal, p_new, sums):
         s0[:] = 0.0
         s1[:] = 0.0
         for c in range(c_):
+            if not (diagonal or used[c, y]):
+                pn, ob = p_new[c, y], obs[c, y]
+                for x in range(w):
+                    pn[x] = ob[x]
+                continue
             _update_row(obs[c, y], tent[c, y], o[c, y], f[c, y], p[c, y], M[c, y], p_new[c, y],
                         obs[c, ym], tent[c, ym], o[c, ym], p[c, ym], M[c, ym],
                         obs[c, yp], tent[c, yp], o[c, yp], p[c, yp], M[c, yp], s0, s1)
@@ -433,26 +522,36 @@ def _gauss_taps():
 _GAUSS = _gauss_taps()
 
 
-def _smooth(x: np.ndarray) -> np.ndarray:
-    """The 5 × 5 Gaussian (σ = 2) of the criterion, as two 1D passes."""
-    return conv(conv(x, _GAUSS[0]), _GAUSS[1])
+def _smooth(x: np.ndarray, ws: _Buffers | None = None) -> np.ndarray:
+    """The 5 × 5 Gaussian (σ = 2) of the criterion, as two 1D passes (into ``ws``'s buffers if given)."""
+    t = conv(x, _GAUSS[0], None if ws is None else ws("smooth_h", x.shape))
+    return conv(t, _GAUSS[1], None if ws is None else ws("smooth_v", x.shape))
 
 
-def _pass(obs, o, f, M, p0, guide, geo: _Geometry, iterations: int, region):
+def _pass(obs, o, f, M, p0, guide: _Guide, geo: _Geometry, iterations: int, region, ws: _Buffers):
     """One directional ARI pass for RI and for MLRI (Monno et al. 2017, Algorithm 1): per filter
     ``(best estimate (C, H, W), its criterion (H, W))``."""
     norm = np.maximum(_smooth(region), 1e-12)
+    # rows where a channel has samples, and where its estimate is used (the update multiplies the
+    # others' by zero: the horizontal geometry's neighbours are on the same row)
+    sampled = (M != 0).any(-1) | (o != 0).any(-1)
+    rows = (sampled, sampled | (f != 0).any(-1))
     out = []
     for use_lap, (along0, across0) in ((False, geo.ri), (True, geo.mlri)):
         p, best = p0, p0.copy()
         w_best = np.full(region.shape[-2:], np.inf)
         for k in range(iterations):
             along, across = along0 + k, across0 + k
-            I = guide(p)
-            tent = _guided(I, p, M, geo, along, across, use_lap, o)
-            p_new, sums = np.empty_like(obs), np.empty((2, *obs.shape[-2:]))
-            _update(obs, tent, o, f, p, M, geo.diagonal, p_new, sums)
-            _keep_best(_smooth(sums), norm, region, p_new, best, w_best)
+            I, gi = guide.of(p)
+            if use_lap:
+                dp = conv(p, geo.lap, ws("dp", p.shape))
+                di = guide.lap(dp, geo.lap)
+            else:
+                di, dp = I, p
+            tent = _guided(I, gi, p, M, geo, along, across, use_lap, o, di, dp, rows, ws)
+            p_new, sums = ws(f"p{k % 2}", obs.shape), ws("sums", (2, *obs.shape[-2:]))  # p: the other one
+            _update(obs, tent, o, f, p, M, rows[1], geo.diagonal, p_new, sums)
+            _keep_best(_smooth(sums, ws), norm, region, p_new, best, w_best)
             p = p_new
         out.append((best, w_best))
     return out
@@ -474,7 +573,7 @@ def _flip(*xs):
 _HALF_HV = _taps([[0.5, 0, 0.5]])  # the linear interpolation of the initial estimate
 
 
-def _green(x, rm, gm, bm, iterations):
+def _green(x, rm, gm, bm, iterations, ws):
     cands = []
     for vertical in (False, True):
         xx, r, g, b = _t(x, rm, gm, bm) if vertical else (x, rm, gm, bm)
@@ -487,14 +586,14 @@ def _green(x, rm, gm, bm, iterations):
         obs = xx * o
         p0 = obs + conv(xx[None], _HALF_HV) * f
         geo = _Geometry(False, ri=(2, 1), mlri=(4, 0))
-        for best, w in _pass(obs, o, f, M, p0, lambda p: np.ascontiguousarray(p[[2, 3, 0, 1]]), geo, iterations,
-                             np.ones((1, *xx.shape))):
+        for best, w in _pass(obs, o, f, M, p0, _Guide(order=(2, 3, 0, 1)), geo, iterations,
+                             np.ones((1, *xx.shape)), ws):
             green = best[0] + best[1]
             cands.append(tuple(_t(green, w)) if vertical else (green, w))
     return _combine(cands)
 
 
-def _rb_diagonal(x, rm, bm, green, iterations):
+def _rb_diagonal(x, rm, bm, green, iterations, ws):
     cands = []
     for flip in (False, True):
         xx, r, b, g = _flip(x, rm, bm, green) if flip else (x, rm, bm, green)
@@ -504,13 +603,12 @@ def _rb_diagonal(x, rm, bm, green, iterations):
         geo = _Geometry(True, ri=(2, 2), mlri=(2, 0))
         p0 = obs + conv(obs, _taps([[0.5, 0, 0], [0, 0, 0], [0, 0, 0.5]])) * f
         guide = np.stack([g * rb, g * rb])
-        for best, w in _pass(obs, o, f, np.stack([rb, rb]), p0, lambda p, gd=guide: gd, geo, iterations,
-                             rb[None]):
+        for best, w in _pass(obs, o, f, np.stack([rb, rb]), p0, _Guide(guide), geo, iterations, rb[None], ws):
             cands.append(tuple(_flip(best, w)) if flip else (best, w))
     return _combine(cands)
 
 
-def _rb_at_green(red, blue, rm, bm, green, iterations):
+def _rb_at_green(red, blue, rm, bm, green, iterations, ws):
     cands = []
     for vertical in (False, True):
         rr, bb, r, b, g = _t(red, blue, rm, bm, green) if vertical else (red, blue, rm, bm, green)
@@ -521,21 +619,21 @@ def _rb_at_green(red, blue, rm, bm, green, iterations):
         geo = _Geometry(False, ri=(2, 2), mlri=(2, 0))
         ones = np.ones_like(o)
         guide = np.stack([g, g])
-        for best, w in _pass(obs, o, f, ones, p0, lambda p, gd=guide: gd, geo, iterations, ones[:1]):
+        for best, w in _pass(obs, o, f, ones, p0, _Guide(guide), geo, iterations, ones[:1], ws):
             cands.append(tuple(_t(best, w)) if vertical else (best, w))
     return _combine(cands)
 
 
-def _ari(x: np.ndarray, cidx: np.ndarray, y0: int, x0: int, iterations: int) -> np.ndarray:
+def _ari(x: np.ndarray, cidx: np.ndarray, y0: int, x0: int, iterations: int, ws: _Buffers) -> np.ndarray:
     """ARI of one scaled float64 mosaic ``(H, W)`` whose top-left pixel has CFA phase ``(y0, x0)`` → ``(3, H, W)``."""
     h, w = x.shape
     c = cidx[(np.arange(h)[:, None] + y0) % 2, (np.arange(w)[None, :] + x0) % 2]
     rm, gm, bm = ((c == k).astype(np.float64) for k in range(3))
-    green = _green(x, rm, gm, bm, iterations) * (1 - gm) + x * gm
-    rb = _rb_diagonal(x, rm, bm, green, 2)
+    green = _green(x, rm, gm, bm, iterations, ws) * (1 - gm) + x * gm
+    rb = _rb_diagonal(x, rm, bm, green, 2, ws)
     red = x * rm + rb[0] * bm
     blue = x * bm + rb[1] * rm
-    rb = _rb_at_green(red, blue, rm, bm, green, 2)
+    rb = _rb_at_green(red, blue, rm, bm, green, 2, ws)
     return np.stack([red + rb[0] * gm, green, blue + rb[1] * gm])
 
 
@@ -569,14 +667,14 @@ def ari_planes(mosaic: np.ndarray, cfa: str, iterations: int = 11, peak: float =
     x = np.asarray(mosaic, np.float64) * scale
     t, mg = tile + tile % 2, margin + margin % 2
     if t <= 0 or (h <= t + 2 * mg and w <= t + 2 * mg):
-        out = _ari(x, cidx, 0, 0, iterations)
+        out = _ari(x, cidx, 0, 0, iterations, _Buffers())
     else:
-        out = np.empty((3, h, w))
+        out, ws = np.empty((3, h, w)), _Buffers()
         for y0 in range(0, h, t):
             for x0 in range(0, w, t):
                 y1, x1 = min(y0 + t, h), min(x0 + t, w)
                 a, b, c, d = max(y0 - mg, 0), min(y1 + mg, h), max(x0 - mg, 0), min(x1 + mg, w)
-                res = _ari(np.ascontiguousarray(x[a:b, c:d]), cidx, a, c, iterations)
+                res = _ari(np.ascontiguousarray(x[a:b, c:d]), cidx, a, c, iterations, ws)
                 out[:, y0:y1, x0:x1] = res[:, y0 - a : y1 - a, x0 - c : x1 - c]
     out /= scale
     return out
