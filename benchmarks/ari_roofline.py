@@ -36,13 +36,27 @@ def _off(flags: np.ndarray) -> float:
     return float(np.mean(~flags))
 
 
+def _coefficients_hv_flops(a) -> float:
+    """Per lead channel: running column sums of 6 moments (add + remove a row: 2 × 15) and their 6
+    prefix sums, shared with its partner; per channel: the RI fit (16) and the residual weight (32);
+    MLRI: 3 more moments (2 × 8), 3 prefix sums and its slope (7). Rows without samples add nothing."""
+    p, sampled, lead, partner, mlri = a[1], a[7], a[8], a[9], a[12]
+    px, on = p[0].size, sampled.mean(-1)
+    n = 0.0
+    for c in lead:
+        q = partner[c]
+        rows = (sampled[c] | sampled[q]).mean() if q >= 0 else on[c]
+        n += px * (30 * rows + 6)
+    n += p.size * 48
+    if mlri:
+        n += px * sum(16 * on[c] + 10 for c in range(len(p)))
+    return n
+
+
 # operations per element of the swept planes a kernel performs, counted from its source (a multiply,
 # add, compare, abs, division or square root each count 1); ``args`` are the call's arguments
 FLOPS = {
-    # running column sums (add + remove a row: 2 × 15), 6 prefix sums, the RI fit (16) and the
-    # residual weight (32); MLRI: 3 more moments (2 × 8), 3 prefix sums, its slope (7); the moments of
-    # rows without samples (zero) are not added
-    "_coefficients_hv": lambda a: a[1].size * ((110 - 46 * _off(a[7])) if a[10] else (84 - 30 * _off(a[7]))),
+    "_coefficients_hv": _coefficients_hv_flops,
     # 3 sums (2 × 6), 3 prefix sums, a̅·I + b̅ (10); the last two only on rows whose output is used
     "_tentative_hv": lambda a: a[7].size * (25 - 13 * _off(a[3])),
     # estimate (13), |criterion| (4), |its gradient| (7); the horizontal pass copies the unused rows

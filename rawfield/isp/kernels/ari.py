@@ -26,22 +26,24 @@ _EPS = 1e-10  # guided-filter regularisation on the 0..255 scale (Monno et al.)
 
 # -- stencils on stacks of planes (P, H, W), float64 ------------------------------------------------
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
-def _box_diag(zp, a, b, tmp, out):
+def _box_diag(x, a, b, tmp, out):
     """Zero-padded sums over the rotated rectangle ``{(i+j, i-j): |i| ≤ a, |j| ≤ b}`` (as the torch
-    ``box_diag``) of ``zp``, the stack zero-padded by ``a + b``: a main-diagonal line sum on a canvas
-    ``b`` px larger than the image (``tmp``), then an anti-diagonal one."""
+    ``box_diag``) of the stack ``x`` ``(n, H, W)``: a main-diagonal line sum on a canvas ``b`` px larger
+    than the image (``tmp``; the terms outside the image are zero and skipped), then an anti-diagonal one."""
     n, h, w = out.shape
-    P = a + b
     hh, ww = h + 2 * b, w + 2 * b
     for qy in prange(n * hh):
         q, yy = qy // hh, qy % hh
         t = tmp[q, yy]
         t[:] = 0.0
         for i in range(-a, a + 1):
-            off = i + P - b
-            row = zp[q, yy - b + i + P, off : off + ww]
-            for xx in range(ww):
-                t[xx] += row[xx]
+            r, s = yy - b + i, i - b  # canvas (yy, xx) takes image (r, xx + s)
+            if r < 0 or r >= h:
+                continue
+            lo, hi = max(0, -s), min(ww, w - s)
+            tv, rv = t[lo:hi], x[q, r, lo + s : hi + s]
+            for k in range(hi - lo):
+                tv[k] += rv[k]
     for qy in prange(n * h):
         q, y = qy // h, qy % h
         o = out[q, y]
@@ -49,8 +51,8 @@ def _box_diag(zp, a, b, tmp, out):
         for j in range(-b, b + 1):
             off = b - j
             row = tmp[q, y + j + b, off : off + w]
-            for x in range(w):
-                o[x] += row[x]
+            for k in range(w):
+                o[k] += row[k]
 
 
 @njit(inline="always")
@@ -103,12 +105,11 @@ class _Buffers:
     def __init__(self) -> None:
         self._arrays: dict[str, np.ndarray] = {}
 
-    def __call__(self, name: str, shape: tuple[int, ...], zero: bool = False) -> np.ndarray:
+    def __call__(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         a = self._arrays.get(name)
         if a is None or a.shape != tuple(shape):
             self._arrays.pop(name, None)
-            a = np.zeros(shape) if zero else np.empty(shape)
-            self._arrays[name] = a
+            a = self._arrays[name] = np.empty(shape)
         return a
 
 
@@ -193,10 +194,8 @@ class _Geometry:
         shape, a, b = x.shape, along, across
         x = x.reshape(-1, *shape[-2:])
         n, h, w = x.shape
-        zp = ws(name + "_zp", (n, h + 2 * (a + b), w + 2 * (a + b)), zero=True)  # its border stays zero
-        zp[:, a + b : a + b + h, a + b : a + b + w] = x
         out = ws(name + "_box", x.shape)
-        _box_diag(zp, a, b, ws(name + "_tmp", (n, h + 2 * b, w + 2 * b)), out)
+        _box_diag(x, a, b, ws(name + "_tmp", (n, h + 2 * b, w + 2 * b)), out)
         return out.reshape(shape)
 
 
@@ -223,9 +222,9 @@ class _Guide:
 
 
 @njit(inline="always", error_model="numpy")
-def _add_row(col, I, p, M, di, dp, ml, c, gc, y, sgn, mlri):
-    """Add (``sgn`` = 1) or remove (−1) row ``y``'s moments of channel ``c`` (its guide: plane ``gc`` of
-    ``I`` and ``di``) to the column sums ``col`` (K, W)."""
+def _add_base(col, I, p, M, c, gc, y, sgn):
+    """Add (``sgn`` = 1) or remove (−1) row ``y``'s guided-filter moments of channel ``c`` (its guide:
+    plane ``gc`` of ``I``) to the column sums ``col[:6]``."""
     ir, pr, mr = I[gc, y], p[c, y], M[c, y]
     c0, c1, c2, c3, c4, c5 = col[0], col[1], col[2], col[3], col[4], col[5]
     for x in range(col.shape[1]):
@@ -236,14 +235,33 @@ def _add_row(col, I, p, M, di, dp, ml, c, gc, y, sgn, mlri):
         c3[x] += i * i * m
         c4[x] += v * v * m
         c5[x] += i * v * m
+
+
+@njit(inline="always", error_model="numpy")
+def _add_lap(col, k, di, dp, ml, c, gc, y, sgn):
+    """The same for MLRI's Laplacian moments of channel ``c``, into ``col[k : k + 3]``."""
+    ar, br, qr = di[gc, y], dp[c, y], ml[c, y]
+    c6, c7, c8 = col[k], col[k + 1], col[k + 2]
+    for x in range(col.shape[1]):
+        a, b, q = ar[x], br[x], qr[x] * sgn
+        c6[x] += a * b * q
+        c7[x] += a * a * q
+        c8[x] += q
+
+
+@njit(inline="always", error_model="numpy")
+def _add_row(col, I, p, M, di, dp, ml, gi, sampled, c, q, y, sgn, mlri):
+    """Add (``sgn`` = 1) or remove (−1) row ``y``'s moments of channel ``c`` to the column sums ``col``
+    ``(K, W)``, and those of its partner ``q`` (≥ 0): its six guided-filter moments are ``c``'s with
+    guide and estimate swapped (the fit reads them in that order), its Laplacian ones its own
+    (``col[9:12]``). Rows without samples add zeros and are skipped."""
+    if sampled[c, y] or (q >= 0 and sampled[q, y]):
+        _add_base(col, I, p, M, c, gi[c], y, sgn)
     if mlri:
-        ar, br, qr = di[gc, y], dp[c, y], ml[c, y]
-        c6, c7, c8 = col[6], col[7], col[8]
-        for x in range(col.shape[1]):
-            a, b, q = ar[x], br[x], qr[x] * sgn
-            c6[x] += a * b * q
-            c7[x] += a * a * q
-            c8[x] += q
+        if sampled[c, y]:
+            _add_lap(col, 6, di, dp, ml, c, gi[c], y, sgn)
+        if q >= 0 and sampled[q, y]:
+            _add_lap(col, 9, di, dp, ml, q, gi[q], y, sgn)
 
 
 @njit(inline="always", error_model="numpy")
@@ -310,11 +328,13 @@ def _prefix(col, rx, ext):
 
 
 @njit(inline="always", error_model="numpy")
-def _fit_row(ext, d, w, mlri, o0, o1, o2):
-    """One row of window fits from the prefix sums ``ext`` (see :func:`_prefix`). (Views offset by
-    ``d`` keep every index a plain ``x``: the loops vectorise.)"""
-    n0, n1, n2, n3, n4, n5 = ext[0, :w], ext[1, :w], ext[2, :w], ext[3, :w], ext[4, :w], ext[5, :w]
-    h0, h1, h2, h3, h4, h5 = ext[0, d:], ext[1, d:], ext[2, d:], ext[3, d:], ext[4, d:], ext[5, d:]
+def _fit_row(ext, d, w, mlri, swap, lap, o0, o1, o2):
+    """One row of window fits from the prefix sums ``ext`` (see :func:`_prefix`): rows 0–5 the
+    count and the I, p, I², p², I·p sums (I's and p's exchanged if ``swap``), MLRI's three from row
+    ``lap``. (Views offset by ``d`` keep every index a plain ``x``: the loops vectorise.)"""
+    r1, r2, r3, r4 = (2, 1, 4, 3) if swap else (1, 2, 3, 4)
+    n0, n1, n2, n3, n4, n5 = ext[0, :w], ext[r1, :w], ext[r2, :w], ext[r3, :w], ext[r4, :w], ext[5, :w]
+    h0, h1, h2, h3, h4, h5 = ext[0, d:], ext[r1, d:], ext[r2, d:], ext[r3, d:], ext[r4, d:], ext[5, d:]
     for x in range(w):
         n = h0[x] - n0[x]
         n = n if n > 0.5 else 1.0
@@ -324,7 +344,8 @@ def _fit_row(ext, d, w, mlri, o0, o1, o2):
         o1[x] = (s_ip * inv - m_i * m_p) / (s_ii * inv - m_i * m_i + _EPS)  # the RI slope; MLRI's below
         o0[x] = n
     if mlri:
-        n6, n7, n8, h6, h7, h8 = ext[6, :w], ext[7, :w], ext[8, :w], ext[6, d:], ext[7, d:], ext[8, d:]
+        n6, n7, n8 = ext[lap, :w], ext[lap + 1, :w], ext[lap + 2, :w]
+        h6, h7, h8 = ext[lap, d:], ext[lap + 1, d:], ext[lap + 2, d:]
         for x in range(w):
             o1[x] = (h6[x] - n6[x]) / ((h7[x] - n7[x]) + _EPS * max(h8[x] - n8[x], 1.0))
     for x in range(w):
@@ -345,32 +366,34 @@ def _fit_row(ext, d, w, mlri, o0, o1, o2):
 
 
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
-def _coefficients_hv(I, p, M, di, dp, ml, gi, sampled, ry, rx, mlri, bands, out):
+def _coefficients_hv(I, p, M, di, dp, ml, gi, sampled, lead, partner, ry, rx, mlri, bands, out):
     """Moments, their ``(2ry+1) × (2rx+1)`` zero-padded window sums and each window's linear fit in
-    one streamed sweep per (channel, band of rows): running column sums, prefix sums along the row
-    (rows where ``sampled`` ``(C, H)`` is false have zero moments and are not added); channel ``c``'s
-    guide is plane ``gi[c]`` of ``I`` (and of its Laplacian ``di``).
-    ``out`` ``(3, C, H, W)``: wt = 1 / RMS residual of the fit, a·wt, b·wt."""
-    c_, h, w = I.shape
-    k_ = 9 if mlri else 6
+    one streamed sweep per (channel, band of rows): running column sums, prefix sums along the row.
+    Channel ``c``'s guide is plane ``gi[c]`` of ``I`` (and of its Laplacian ``di``); rows where
+    ``sampled`` ``(C, H)`` is false add nothing. The sweep runs for the ``lead`` channels; a lead's
+    ``partner`` (≥ 0: guided by the lead's estimate, guiding it, with the same samples ``M``) shares
+    its window sums. ``out`` ``(3, C, H, W)``: wt = 1 / RMS residual of the fit, a·wt, b·wt."""
+    _, h, w = p.shape
     d = 2 * rx + 1
-    for task in prange(c_ * bands):
-        c, band = task // bands, task % bands
-        gc = gi[c]
+    for task in prange(lead.shape[0] * bands):
+        c, band = lead[task // bands], task % bands
+        q = partner[c]
+        k_ = 6 + (3 if mlri else 0) * (2 if q >= 0 else 1)
         y0, y1 = band * h // bands, (band + 1) * h // bands
         col = np.zeros((k_, w))
         ext = np.empty((k_, w + d))
         for y in range(max(y0 - ry, 0), min(y0 + ry, h - 1) + 1):
-            if sampled[c, y]:
-                _add_row(col, I, p, M, di, dp, ml, c, gc, y, 1.0, mlri)
+            _add_row(col, I, p, M, di, dp, ml, gi, sampled, c, q, y, 1.0, mlri)
         for y in range(y0, y1):
             _prefix(col, rx, ext)
-            _fit_row(ext, d, w, mlri, out[0, c, y], out[1, c, y], out[2, c, y])
+            _fit_row(ext, d, w, mlri, False, 6, out[0, c, y], out[1, c, y], out[2, c, y])
+            if q >= 0:
+                _fit_row(ext, d, w, mlri, True, 9, out[0, q, y], out[1, q, y], out[2, q, y])
             if y + 1 < y1:
-                if y + ry + 1 < h and sampled[c, y + ry + 1]:
-                    _add_row(col, I, p, M, di, dp, ml, c, gc, y + ry + 1, 1.0, mlri)
-                if y - ry >= 0 and sampled[c, y - ry]:
-                    _add_row(col, I, p, M, di, dp, ml, c, gc, y - ry, -1.0, mlri)
+                if y + ry + 1 < h:
+                    _add_row(col, I, p, M, di, dp, ml, gi, sampled, c, q, y + ry + 1, 1.0, mlri)
+                if y - ry >= 0:
+                    _add_row(col, I, p, M, di, dp, ml, gi, sampled, c, q, y - ry, -1.0, mlri)
 
 
 @njit(inline="always", error_model="numpy")
@@ -423,8 +446,8 @@ def _guided(I, gi, p, M, geo: _Geometry, along: int, across: int, mlri: bool, Ml
     out = ws("tent", p.shape)
     if not geo.diagonal:
         bands = max(1, min(_BANDS, p.shape[1] // 64))
-        sampled, used = rows
-        _coefficients_hv(I, p, M, di, dp, Ml, gi, sampled, across, along, mlri, bands, B)
+        sampled, used, lead, partner = rows
+        _coefficients_hv(I, p, M, di, dp, Ml, gi, sampled, lead, partner, across, along, mlri, bands, B)
         _tentative_hv(B, I, gi, used, across, along, bands, out)
         return out
     assert np.array_equal(gi, np.arange(len(gi))), "the diagonal pass takes a fixed guide"
@@ -535,7 +558,14 @@ def _pass(obs, o, f, M, p0, guide: _Guide, geo: _Geometry, iterations: int, regi
     # rows where a channel has samples, and where its estimate is used (the update multiplies the
     # others' by zero: the horizontal geometry's neighbours are on the same row)
     sampled = (M != 0).any(-1) | (o != 0).any(-1)
-    rows = (sampled, sampled | (f != 0).any(-1))
+    # channel pairs that guide each other with the same samples (the green pass: G and R on R rows, G
+    # and B on B rows) share their window sums
+    partner = np.full(len(p0), -1)
+    for c, q in enumerate(guide.order):
+        if guide.fixed is None and q != c and guide.order[q] == c and np.array_equal(M[c], M[q]):
+            partner[c] = q
+    lead = np.array([c for c in range(len(p0)) if partner[c] < 0 or c < partner[c]], np.int64)
+    rows = (sampled, sampled | (f != 0).any(-1), lead, partner)
     out = []
     for use_lap, (along0, across0) in ((False, geo.ri), (True, geo.mlri)):
         p, best = p0, p0.copy()
