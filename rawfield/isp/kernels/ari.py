@@ -105,6 +105,10 @@ class _Buffers:
     def __init__(self) -> None:
         self._arrays: dict[str, np.ndarray] = {}
 
+    def clear(self) -> None:
+        """Drop them (between the stages, whose planes differ: the peak stays one stage's)."""
+        self._arrays.clear()
+
     def __call__(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         a = self._arrays.get(name)
         if a is None or a.shape != tuple(shape):
@@ -660,7 +664,9 @@ def _ari(x: np.ndarray, cidx: np.ndarray, y0: int, x0: int, iterations: int, ws:
     c = cidx[(np.arange(h)[:, None] + y0) % 2, (np.arange(w)[None, :] + x0) % 2]
     rm, gm, bm = ((c == k).astype(np.float64) for k in range(3))
     green = _green(x, rm, gm, bm, iterations, ws) * (1 - gm) + x * gm
+    ws.clear()
     rb = _rb_diagonal(x, rm, bm, green, 2, ws)
+    ws.clear()
     red = x * rm + rb[0] * bm
     blue = x * bm + rb[1] * rm
     rb = _rb_at_green(red, blue, rm, bm, green, 2, ws)
