@@ -6,10 +6,15 @@ The same passes, windows, borders, constants and float64 arithmetic as the torch
 module doc for the method); only the summation order differs: ~1e-12 after one guided filter, which
 the iterations (each guided by the last estimate) carry to ~1e-6 of white on fine detail and ~1e-5 on
 texture against clipped highlights, and a near-tied per-pixel iteration choice can flip (as between
-the torch tiles). 5× faster than the torch one: each horizontal/vertical guided filter is two streamed
-sweeps (running column sums of the window moments and a prefix sum along the row, then the fit; the
-same for the weighted averaging), the new estimate, residual interpolation and criterion one more,
-all with no per-op allocation (``rawfield bench demosaic`` prices it).
+the torch tiles). Faster than the torch one (``rawfield bench demosaic`` prices both): each
+horizontal/vertical guided filter is two streamed sweeps (running column sums of the window moments and
+a prefix sum along the row, then the fit; the same for the weighted averaging), the new estimate,
+residual interpolation and criterion one more. What the masks make zero is not computed: rows without
+samples add no moments, and the rows whose estimate the update multiplies by zero are neither averaged
+nor updated; the green pass's channel pairs that guide each other (G and R on R rows, G and B on B
+rows) share one set of window sums (the same six moments, guide and estimate exchanged). The scratch
+planes are allocated once per stage and reused by every iteration (a fresh plane of this size is mapped
+anew and page-faults on first touch). Each of these leaves the output bit for bit as it was.
 """
 
 from __future__ import annotations
