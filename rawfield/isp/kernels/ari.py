@@ -324,7 +324,7 @@ def _chains6(col, rx, ext):
 def _prefix(col, rx, ext):
     """``ext[k, j]`` = Σ of ``col[k, :j − rx]`` (clamped at both ends), so the zero-padded window sum
     over ``[x − rx, x + rx]`` is ``ext[k, x + 2rx + 1] − ext[k, x]``."""
-    k_ = col.shape[0]  # 3, 6 or 9: independent running sums, six (then three) at a time
+    k_ = col.shape[0]  # 3, 6, 9 or 12: independent running sums, six (then three) at a time
     for k in range(k_):
         for j in range(rx + 1):
             ext[k, j] = 0.0
