@@ -459,7 +459,8 @@ def _guided(I, gi, p, M, geo: _Geometry, along: int, across: int, mlri: bool, Ml
         _coefficients_hv(I, p, M, di, dp, Ml, gi, sampled, lead, partner, across, along, mlri, bands, B)
         _tentative_hv(B, I, gi, used, across, along, bands, out)
         return out
-    assert np.array_equal(gi, np.arange(len(gi))), "the diagonal pass takes a fixed guide"
+    if not np.array_equal(gi, np.arange(len(gi))):
+        raise ValueError("ari2017: the diagonal pass takes a fixed guide, one plane per channel")
     S = ws("S", (6, *I.shape))
     _moments(I, p, M, S)
     S = geo.box(S, along, across, ws, "S")
