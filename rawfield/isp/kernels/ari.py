@@ -449,8 +449,9 @@ _BANDS = 8  # row bands per channel: the parallel tasks of the streamed sweeps
 def _guided(I, gi, p, M, geo: _Geometry, along: int, across: int, mlri: bool, Ml, di, dp, rows, ws: _Buffers
             ) -> np.ndarray:
     """Masked guided filter of ``p`` (``(C, H, W)``) by ``I[gi]`` over samples ``M``, MLRI slope over
-    ``Ml`` from the Laplacians ``di[gi]``, ``dp``; ``rows``: per channel, the rows with samples and the
-    rows whose output is used (the horizontal geometry skips the others)."""
+    ``Ml`` from the Laplacians ``di[gi]``, ``dp``; ``rows`` (from :func:`_pass`): per channel, the rows
+    with samples and the rows whose output is used (the horizontal geometry skips the others), then the
+    lead channels and each one's partner (-1: none) that share window sums."""
     B = ws("B", (3, *p.shape))
     out = ws("tent", p.shape)
     if not geo.diagonal:
