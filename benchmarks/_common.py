@@ -12,8 +12,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def write_results(out: Path, name: str, results: dict, lines: list[str]) -> None:
-    """``out/<name>.json`` and ``out/<name>.md`` (the markdown ``lines``), and print the markdown."""
+    """``out/<name>.json`` and ``out/<name>.md`` (the markdown ``lines``, then the commit they were produced
+    from), and print the markdown."""
+    from rawfield.bench.report import source_commit
+
     out.mkdir(parents=True, exist_ok=True)
+    results = {"commit": source_commit(), **results}
+    lines = [*lines, "", f"_produced from commit {results['commit']}_"]
     (out / f"{name}.json").write_text(json.dumps(results, indent=2))
     (out / f"{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

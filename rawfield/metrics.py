@@ -7,6 +7,9 @@ values are in ``[0, peak]`` (display-referred) unless a function says otherwise.
 - :func:`cpsnr`: the colour PSNR of the demosaicing literature (one MSE over all three channels,
   after clipping to ``[0, 1]`` and cropping ``border`` pixels; Kodak/McMaster convention).
 - :func:`srgb8_psnr`: PSNR of the 8-bit sRGB encodings of two *linear* images (what a viewer sees).
+- :func:`align_affine`: multinerf's per-channel affine fit of an estimate on the truth, inverted (the
+  protocol for raw and dark inputs: a field's global gain and offset are not scored, its noise is);
+  :func:`affine_srgb8_psnr` scores an aligned linear estimate as :func:`srgb8_psnr` does.
 - :func:`ssim`: structural similarity (Wang et al. 2004), Gaussian window σ = 1.5, through kornia.
 - :func:`delta_e2000`: CIEDE2000 colour difference of XYZ under a white (Sharma et al. 2005), colour-science.
 """
@@ -52,6 +55,25 @@ def quantise_srgb8(linear: torch.Tensor) -> torch.Tensor:
 def srgb8_psnr(pred: torch.Tensor, target: torch.Tensor) -> float:
     """PSNR (dB) of the 8-bit sRGB encodings of linear ``(..., 3, H, W)`` images (clipped at 1)."""
     return psnr(quantise_srgb8(pred), quantise_srgb8(target))
+
+
+def align_affine(est: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """multinerf's direction: per channel fit ``est ≈ a·gt + b`` (least squares over the pixels of
+    ``(3, H, W)``) and return ``(est − b) / a``: the estimate's gain and offset removed, its noise
+    kept (a regression of ``gt`` on ``est`` would shrink pure noise toward the mean of ``gt``)."""
+    e, g = est.reshape(3, -1).double(), gt.reshape(3, -1).double()
+    out = torch.empty_like(e)
+    for k in range(3):
+        gc, ec = g[k] - g[k].mean(), e[k] - e[k].mean()
+        a = float((gc * ec).sum() / (gc * gc).sum().clamp_min(1e-20))
+        a = a if abs(a) > 1e-8 else 1e-8
+        out[k] = (e[k] - (e[k].mean() - a * g[k].mean())) / a
+    return out.reshape(est.shape).float()
+
+
+def affine_srgb8_psnr(pred: torch.Tensor, target: torch.Tensor) -> float:
+    """:func:`srgb8_psnr` of linear ``(3, H, W)`` images after :func:`align_affine` of ``pred`` on ``target``."""
+    return srgb8_psnr(align_affine(pred, target), target)
 
 
 def ssim(pred: torch.Tensor, target: torch.Tensor, window: int = 11, peak: float = 1.0) -> float:

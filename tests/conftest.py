@@ -3,6 +3,7 @@ synthetic DNGs written by the project itself."""
 
 from __future__ import annotations
 
+import os
 import warnings
 from pathlib import Path
 
@@ -74,3 +75,26 @@ def colmap_points_scene(tmp_path):
         return root
 
     return make
+
+
+def pytest_addoption(parser):
+    parser.addoption("--runslow", action="store_true", default=False,
+                     help="also run the slow tier (long trainings, full Kodak loops, whole bench runs)")
+
+
+def pytest_configure(config):
+    """Under pytest-xdist (``-n 2``) each worker runs torch on one thread: two workers on two cores."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        import torch
+
+        torch.set_num_threads(1)
+
+
+def pytest_collection_modifyitems(config, items):
+    """kornia's pattern: ``@pytest.mark.slow`` tests are skipped unless ``--runslow`` is given."""
+    if config.getoption("--runslow"):
+        return
+    skip = pytest.mark.skip(reason="slow tier: run with --runslow (make test-all)")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)

@@ -36,11 +36,26 @@ class Section:
         return cls(**{**d, "tables": [Table(**t) for t in d.get("tables", [])]})
 
 
+def source_commit() -> str:
+    """The git commit the code was run from (``+dirty`` when the tree has uncommitted changes; ``unknown``
+    outside a git checkout): every report records it, so it can be matched to the code that produced it."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
 def machine() -> dict:
     import numpy as np
     import torch
 
-    info = {"date": time.strftime("%Y-%m-%d %H:%M"), "platform": platform.platform(),
+    info = {"date": time.strftime("%Y-%m-%d %H:%M"), "commit": source_commit(), "platform": platform.platform(),
             "python": platform.python_version(), "cpu_threads": torch.get_num_threads(), "torch": torch.__version__,
             "numpy": np.__version__, "cuda": torch.cuda.is_available()}
     for mod in ("rawpy", "pycolmap", "colour", "kornia", "OpenImageIO"):
@@ -63,7 +78,8 @@ def write_report(out: Path, sections: list[Section], *, mode: str) -> tuple[Path
     doc = {"mode": mode, "machine": info, "sections": [asdict(s) for s in sections]}
     (out / "bench.json").write_text(json.dumps(doc, indent=2, default=str))
     lines = [f"# rawfield benchmark report ({mode})", "",
-             f"{info['date']} · {info['platform']} · Python {info['python']} · {info['cpu_threads']} torch threads · "
+             f"{info['date']} · commit {info['commit']} · {info['platform']} · Python {info['python']} · "
+             f"{info['cpu_threads']} torch threads · "
              f"torch {info['torch']}" + (" · CUDA" if info["cuda"] else " · CPU only"),
              "", "Versions: " + ", ".join(f"{k} {v}" for k, v in info.items()
                                           if k in ("numpy", "rawpy", "pycolmap", "colour", "kornia", "OpenImageIO")),

@@ -70,6 +70,7 @@ import torch
 
 from rawfield.bench.data import SHARED_DATA, scene_preset, scene_views
 from rawfield.bench.report import Section, Table, plot_lines
+from rawfield.metrics import align_affine  # the protocol's fit, shared with rawfield eval
 
 T_REF = 1 / 7
 SHUTTERS = [("∞", None), ("1/7", 1 / 7), ("1/15", 1 / 15), ("1/30", 1 / 30), ("1/60", 1 / 60), ("1/120", 1 / 120),
@@ -132,20 +133,6 @@ class DarkSensor:
         span = self.white - self.black
         counts = torch.round(self.black + v * span).clamp(0, self.white)
         return ((counts - self.black) / span).float()
-
-
-def align_affine(est: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
-    """multinerf's direction: per channel fit ``est ≈ a·gt + b`` (least squares over the pixels of
-    ``(3, H, W)``) and return ``(est − b) / a``: the estimate's gain and offset removed, its noise
-    kept (a regression of ``gt`` on ``est`` would shrink pure noise toward the mean of ``gt``)."""
-    e, g = est.reshape(3, -1).double(), gt.reshape(3, -1).double()
-    out = torch.empty_like(e)
-    for k in range(3):
-        gc, ec = g[k] - g[k].mean(), e[k] - e[k].mean()
-        a = float((gc * ec).sum() / (gc * gc).sum().clamp_min(1e-20))
-        a = a if abs(a) > 1e-8 else 1e-8
-        out[k] = (e[k] - (e[k].mean() - a * g[k].mean())) / a
-    return out.reshape(est.shape).float()
 
 
 class Scorer:

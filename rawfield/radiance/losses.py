@@ -84,6 +84,17 @@ def distortion_loss(weights: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
     return (inter + intra).mean()
 
 
+def grid_tv(planes: torch.Tensor, lines: torch.Tensor, line_ratio: float = 0.1) -> torch.Tensor:
+    """Total variation of a TensoRF VM grid (Chen et al. 2022 §4.3): the mean squared difference of
+    neighbouring cells of ``planes (3, C, R, R)`` along both axes, plus ``line_ratio`` × that of
+    ``lines (3, C, R, 1)`` along theirs. It pulls neighbouring features together, so a field explains
+    real views with smooth geometry rather than view-specific floaters."""
+    dy = (planes[..., 1:, :] - planes[..., :-1, :]).square().mean()
+    dx = (planes[..., :, 1:] - planes[..., :, :-1]).square().mean()
+    dl = (lines[..., 1:, :] - lines[..., :-1, :]).square().mean()
+    return dx + dy + line_ratio * dl
+
+
 def _rawnerf(pred, target, mask, noise):
     return rawnerf_loss(pred, target, mask)
 

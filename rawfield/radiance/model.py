@@ -40,7 +40,9 @@ from torch import nn
 
 from rawfield.errors import unknown_method
 from rawfield.radiance.fields import RadianceField, make_field
-from rawfield.radiance.samplers import OccupancyGrid, sample_pdf, stratified
+from rawfield.radiance.presets import PRESET_SETTINGS
+from rawfield.radiance.samplers import OccupancyGrid, sample_pdf
+from rawfield.radiance.space import FAR_RATIO, SceneSpace, contract, contracted_t, make_space  # noqa: F401
 from rawfield.radiance.volrend import compute_weights, volume_render
 
 
@@ -182,6 +184,18 @@ class RadianceConfig:
     opaque far shell (with world lengths, the transparent start's σ ≈ 0.007 is opaque over a far interval
     of hundreds of units: measured on beer, every ray's depth ended up > 1.7, the can never formed).
     No box shrinking; not for SDF fields."""
+    space: str = ""
+    """The scene space (:mod:`rawfield.radiance.space`): ``box``, ``contract`` or ``ndc`` (forward-facing
+    captures, LLFF's NDC with the frame ``ndc_frame``); empty: ``contract`` when ``contract`` is set, else
+    ``box`` (runs saved before this setting)."""
+    ndc_frame: tuple[float, ...] = ()
+    """The NDC space's reference frame (:class:`rawfield.radiance.space.NDCSpace`: 15 numbers), set by the
+    training setup from the cameras."""
+    tv_weight: float = 0.0
+    """Weight of the total-variation regulariser on the plane/line factor grids (TensoRF, Chen et al. 2022:
+    its LLFF setting weighs density and appearance TV); 0: off."""
+    tv_appearance_ratio: float = 0.1
+    """The appearance grids' TV weight relative to the density grids' (TensoRF's LLFF: 0.1)."""
     size_reference: int = 0
     """Sampling and grid sized to the training images (``fast``: 100 px): for images whose longer side is
     ``s`` px > this, :func:`sized_for` scales ``coarse_samples`` (and ``target_samples``) by ``s / ref`` (at
@@ -201,6 +215,11 @@ class RadianceConfig:
     """Autocast of the field queries: ``fp32`` (off), ``bf16``, ``fp16`` (with a gradient scaler), or
     ``auto`` (bf16 on a CUDA device that supports it, fp32 elsewhere: on CPU it does not pay).
     Compositing, losses and optimiser state stay float32."""
+
+    @property
+    def space_kind(self) -> str:
+        """:attr:`space`, or for runs saved before it, ``contract`` / ``box`` from :attr:`contract`."""
+        return self.space or ("contract" if self.contract else "box")
 
     @classmethod
     def from_saved(cls, d: dict) -> RadianceConfig:
@@ -223,14 +242,8 @@ SAVED_BEFORE = {"beta_end": 0.0, "beta_from": 0.0, "beta_until": 0.8, "contract"
                 "nll_scale": False}
 """Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
-PRESETS = {
-    "fast": RadianceConfig(lr=2e-2, lr_final=2e-3, colour_threshold=1e-4, size_reference=100),
-    "sdf": RadianceConfig(field="sdf", occupancy=False, shrink_step=0, coarse_samples=48, fine_samples=32,
-                          target_samples=0, mlp_lr_scale=1.0, depth_batch=256),
-    "unbounded": RadianceConfig(contract=True, lr_final=3e-3),
-    "paper": RadianceConfig(field="mlp", coarse_samples=64, fine_samples=128, separate_coarse=True, occupancy=False,
-                            lr=5e-4, lr_final=5e-5, warmup=100, batch_rays=1024, target_samples=0),
-}
+PRESETS = {name: RadianceConfig(**settings) for name, settings in PRESET_SETTINGS.items()}
+"""Preset name → config (:mod:`rawfield.radiance.presets`: the settings as plain data)."""
 
 
 def get_preset(name: str) -> RadianceConfig:
@@ -253,36 +266,12 @@ def sized_for(cfg: RadianceConfig, long_side: int) -> RadianceConfig:
                        target_samples=cfg.target_samples * samples // cfg.coarse_samples)
 
 
-FAR_RATIO = 1000.0
-"""Contracted rays end at this multiple of their box-exit distance (contracted radius ≈ 2 − 1/1000)."""
-
-
 def resolve_sdf_render(cfg: RadianceConfig, metric_cues: bool) -> RadianceConfig:
     """``cfg`` with ``sdf_render="auto"`` made concrete: ``neus`` for an SDF field trained with metric depth cues,
     ``volsdf`` otherwise (:attr:`RadianceConfig.sdf_render`)."""
     if cfg.sdf_render != "auto":
         return cfg
     return cfg.replace(sdf_render="neus" if metric_cues and cfg.field == "sdf" else "volsdf")
-
-
-def contract(pts: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
-    """World points ``(..., 3)`` → contracted coordinates in ``[-2, 2]³``: the box ``[lo, hi]`` maps
-    affinely onto ``[-1, 1]³``; beyond, ``u ↦ (2 − 1/‖u‖∞) u / ‖u‖∞`` (continuous, monotone along rays
-    from the box; mip-NeRF 360's contraction with the L∞ norm)."""
-    u = (pts - (hi + lo) / 2) / ((hi - lo) / 2)
-    n = u.abs().amax(-1, keepdim=True).clamp_min(1.0)
-    return u * ((2.0 - 1.0 / n) / n)
-
-
-def contracted_t(s: torch.Tensor, near: torch.Tensor, exit: torch.Tensor) -> torch.Tensor:
-    """Sample positions ``s (R, N+1)`` in ``[0, 1]`` → distances: ``s ≤ ½`` uniform from ``near (R,)`` to
-    the box exit ``exit (R,)``, beyond uniform in disparity from ``exit`` to ``FAR_RATIO · exit``
-    (mip-NeRF 360's s-space with g(t) = 1/t, Barron et al. 2022 §4, piecewise). Monotone in ``s``."""
-    near, exit = near[..., None], exit[..., None]
-    t_in = near + (exit - near) * (2 * s).clamp(max=1.0)
-    r = (2 * s - 1).clamp(min=0.0)
-    t_out = 1.0 / ((1 - r) / exit + r / (FAR_RATIO * exit))
-    return torch.where(s <= 0.5, t_in, t_out)
 
 
 def field_for(cfg: RadianceConfig, aabb: torch.Tensor) -> RadianceField:
@@ -296,18 +285,18 @@ def field_for(cfg: RadianceConfig, aabb: torch.Tensor) -> RadianceField:
 
 
 class WorldField(nn.Module):
-    """A contracted model's field seen from world points (``density``/``appearance`` contract them
-    first): what mesh export samples over the scene box."""
+    """A contracted or NDC model's field seen from world points (``density``/``appearance`` map them to the
+    field's coordinates first): what mesh export samples over the scene box."""
 
-    def __init__(self, field: RadianceField, lo: torch.Tensor, hi: torch.Tensor) -> None:
+    def __init__(self, field: RadianceField, model: RadianceModel) -> None:
         super().__init__()
-        self.field, self.lo, self.hi = field, lo, hi
+        self.field, self._to_field = field, model.to_field
 
     def density(self, pts: torch.Tensor):
-        return self.field.density(contract(pts, self.lo, self.hi))
+        return self.field.density(self._to_field(pts))
 
     def appearance(self, pts: torch.Tensor, dirs: torch.Tensor, h: torch.Tensor | None) -> torch.Tensor:
-        return self.field.appearance(contract(pts, self.lo, self.hi), dirs, h)
+        return self.field.appearance(self._to_field(pts), dirs, h)
 
 
 class RadianceModel(nn.Module):
@@ -323,13 +312,14 @@ class RadianceModel(nn.Module):
         cfg = resolve_sdf_render(cfg, False)  # a model built from an auto config alone: no cues, VolSDF
         self.cfg = cfg
         self.register_buffer("aabb", aabb.float())
-        if cfg.contract and cfg.field == "sdf":
+        self.space: SceneSpace = make_space(cfg.space_kind, cfg.ndc_frame)
+        if self.space.kind != "box" and cfg.field == "sdf":
             from rawfield.errors import ConfigError
 
-            raise ConfigError("contract (unbounded scenes) is not available for the sdf field",
-                              hint="train the sdf field on a bounded scene, or use the fast preset")
-        # the box the field and occupancy grid live in: the scene box, or the contracted cube
-        inner = torch.tensor([[-2.0] * 3, [2.0] * 3], device=aabb.device) if cfg.contract else aabb
+            raise ConfigError(f"the {self.space.kind} space (unbounded or forward-facing scenes) is not available "
+                              "for the sdf field", hint="train the sdf field on a bounded scene (--space box)")
+        # the box the field and occupancy grid live in: the scene box, the contracted cube, the NDC box
+        inner = self.space.field_box(self.aabb)
         self.field = field_for(cfg, inner)
         self.coarse = field_for(cfg, inner) if cfg.separate_coarse else None
         self.register_buffer("box", aabb.float().clone())
@@ -343,12 +333,8 @@ class RadianceModel(nn.Module):
         return g[groups]
 
     def near_far(self, origins: torch.Tensor, dirs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Ray/box intersection with the scene box (slab method); the shrunk box once shrunk."""
-        inv = 1.0 / torch.where(dirs.abs() < 1e-9, torch.full_like(dirs, 1e-9), dirs)
-        t0, t1 = (self.box[0] - origins) * inv, (self.box[1] - origins) * inv
-        near = torch.minimum(t0, t1).amax(-1).clamp_min(0.05)
-        far = torch.maximum(t0, t1).amin(-1)
-        return near, torch.maximum(far, near + 1e-3)
+        """Where each ray's samples start and end (:meth:`SceneSpace.near_far`; the shrunk box once shrunk)."""
+        return self.space.near_far(origins, dirs, self.box)
 
     def fields(self) -> list[nn.Module]:
         return [f for f in (self.field, self.coarse) if f is not None]
@@ -363,55 +349,38 @@ class RadianceModel(nn.Module):
         return round(r0 * (cfg.grid_resolution / r0) ** (k / len(cfg.upsample_steps)))
 
     def to_field(self, pts: torch.Tensor) -> torch.Tensor:
-        """World points → the coordinates the field and occupancy grid take (contracted when ``contract``)."""
-        return contract(pts, self.aabb[0], self.aabb[1]) if self.cfg.contract else pts
+        """World points → the coordinates the field and occupancy grid take (:meth:`SceneSpace.to_field`)."""
+        return self.space.to_field(pts, self.aabb)
 
     def world_field(self) -> nn.Module:
-        """The field as a function of world points (the field itself unless ``contract``)."""
-        return WorldField(self.field, self.aabb[0], self.aabb[1]) if self.cfg.contract else self.field
+        """The field as a function of world points (the field itself in a box space)."""
+        return self.field if self.space.kind == "box" else WorldField(self.field, self)
 
     def ray_t(self, origins: torch.Tensor, dirs: torch.Tensor, n: int, *, randomized: bool = False,
               generator: torch.Generator | None = None, jitter: torch.Tensor | None = None) -> torch.Tensor:
-        """Interval endpoints ``(R, n+1)`` along the rays: stratified between the box's near and far, or
-        (``contract``) stratified in the s-space of :func:`contracted_t`."""
-        near, far = self.near_far(origins, dirs)
-        if not self.cfg.contract:
-            return stratified(near, far, n, randomized=randomized, generator=generator, u=jitter)
-        s = stratified(torch.zeros_like(near), torch.ones_like(near), n, randomized=randomized, generator=generator,
-                       u=jitter)
-        return contracted_t(s, near, far)
+        """Interval endpoints ``(R, n+1)`` along the rays, stratified in the space's ray distance."""
+        return self.space.ray_t(origins, dirs, n, self.box, randomized=randomized, generator=generator,
+                                jitter=jitter)
 
     def ray_s(self, t: torch.Tensor, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
-        """Endpoints ``t (R, N+1)`` → normalised ray distance in ``[0, 1]`` (what the distortion loss
-        measures): ``(t − near) / (far − near)``, or (``contract``) the inverse of :func:`contracted_t`."""
-        near, far = (v[..., None] for v in self.near_far(origins, dirs))
-        if not self.cfg.contract:
-            return ((t - near) / (far - near)).clamp(0.0, 1.0)
-        s_in = 0.5 * (t - near) / (far - near)
-        r = (1.0 / far - 1.0 / t.clamp_min(1e-9)) / ((1.0 - 1.0 / FAR_RATIO) / far)
-        return torch.where(t <= far, s_in, 0.5 * (1.0 + r)).clamp(0.0, 1.0)
+        """Endpoints ``t (R, N+1)`` → normalised ray distance in ``[0, 1]`` (what the distortion loss measures)."""
+        return self.space.t_to_s(t, origins, dirs, self.box)
 
     def _optical_t(self, t: torch.Tensor, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
-        """The endpoints density is integrated over: ``t`` itself, or (``contract``) the arc length of
-        the contracted ray at ``t`` (from 0 at ``t[..., 0]``)."""
-        if not self.cfg.contract:
-            return t
-        c = self.to_field(origins[..., None, :] + dirs[..., None, :] * t[..., None])
-        seg = (c[..., 1:, :] - c[..., :-1, :]).norm(dim=-1)
-        return torch.cat([torch.zeros_like(seg[..., :1]), torch.cumsum(seg, -1)], -1)
+        """The endpoints density is integrated over (:meth:`SceneSpace.optical_t`)."""
+        return self.space.optical_t(t, origins, dirs, self.aabb)
 
     def _composite(self, sigma: torch.Tensor, rgb: torch.Tensor, t: torch.Tensor, origins: torch.Tensor,
                    dirs: torch.Tensor) -> dict[str, torch.Tensor]:
-        """:func:`volume_render` over world endpoints ``t``; with ``contract`` the optical depth is taken
-        over contracted lengths (the arc length of the contracted ray) and ``depth`` stays in world units."""
-        if not self.cfg.contract:
+        """:func:`volume_render` over the optical endpoints; ``depth`` stays in world units."""
+        if self.space.kind == "box":
             return volume_render(sigma, rgb, t, self.cfg.background)
         return volume_render(sigma, rgb, self._optical_t(t, origins, dirs), self.cfg.background, depth_t=t)
 
     @torch.no_grad()
     def shrink(self, margin: int = 1, opt_state: dict | None = None) -> None:
-        """Shrink the sampling box (and re-grid the fields onto it) to the occupied cells (not with ``contract``)."""
-        if self.cfg.contract or self.grid is None or not bool(self.grid.occupied.any()):
+        """Shrink the sampling box (and re-grid the fields onto it) to the occupied cells (box spaces only)."""
+        if not self.space.shrinkable or self.grid is None or not bool(self.grid.occupied.any()):
             return
         r = self.grid.resolution
         idx = self.grid.occupied.nonzero()

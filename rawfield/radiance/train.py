@@ -19,7 +19,7 @@ import torch
 
 from rawfield.errors import ConfigError, InvalidInputError, unknown_method
 from rawfield.radiance.cameras import Camera, bayer_mask, pixel_rays
-from rawfield.radiance.losses import LOSSES, distortion_loss, nll_reference_variance, observed_psnr
+from rawfield.radiance.losses import LOSSES, distortion_loss, grid_tv, nll_reference_variance, observed_psnr
 from rawfield.radiance.model import RadianceConfig, RadianceModel, resolve_sdf_render, sized_for
 
 
@@ -261,6 +261,16 @@ class Trainer:
                 total = total + cfg.depth_weight * term
         return total
 
+    def tv_term(self) -> torch.Tensor:
+        """TensoRF's total variation of the factor grids (:func:`grid_tv`): the density grids' at 1, the
+        appearance grids' at ``tv_appearance_ratio`` (fields with plane/line grids; 0 for the others)."""
+        total = torch.zeros((), device=self.device)
+        for f in self.model.fields():
+            for k, g in enumerate(f.grids()):
+                if hasattr(g, "planes"):
+                    total = total + (1.0 if k == 0 else self.cfg.tv_appearance_ratio) * grid_tv(g.planes, g.lines)
+        return total
+
     def _all_reduce_grads(self, samples: int) -> int:
         """Average gradients over ranks (one flat ``all_reduce``); returns the global sample count."""
         import torch.distributed as dist
@@ -310,6 +320,8 @@ class Trainer:
         if cfg.distortion_weight > 0:
             s = model.ray_s(out["t"], r.origins[idx], r.dirs[idx])
             loss = loss + cfg.distortion_weight * distortion_loss(out["weights"], s)
+        if cfg.tv_weight > 0:
+            loss = loss + cfg.tv_weight * self.tv_term()
         for g in self.opt.param_groups:
             g["lr"] = lr_at(self.step, cfg) * g["lr_scale"]
         self.opt.zero_grad(set_to_none=True)
@@ -335,13 +347,22 @@ class Trainer:
         self._pending = []
 
     def train(self, until: int | None = None, *, seconds: float | None = None, checkpoint: Path | None = None,
-              progress: bool = True) -> list[dict]:
+              progress: bool = True, fit_steps: bool = False) -> list[dict]:
         """Train to step ``until`` (default ``cfg.steps``), stopping early after ``seconds`` of wall
         clock when given (all ranks stop together), with a rich progress bar on rank 0;
-        checkpoints every ``cfg.checkpoint_every`` steps and at the end. Returns the whole history
-        (``{"step", "loss", "psnr"}`` per step, floats)."""
+        checkpoints every ``cfg.checkpoint_every`` steps and at the end. ``fit_steps`` (with ``seconds``):
+        the budget sets the steps — at every tenth of it ``cfg.steps`` becomes the steps done plus the rate
+        since the last tenth × the seconds left, so the learning-rate schedule ends with the budget; the
+        config then records the steps reached. Returns the whole history (``{"step", "loss", "psnr"}`` per
+        step, floats)."""
+        # (one process: under torch.distributed the ranks' clocks could fit different step counts)
+        fit = fit_steps and seconds is not None and seconds > 0 and self.world == 1
         end = min(until or self.cfg.steps, self.cfg.steps)
+        if fit:  # no decay until the first tenth of the budget has measured the rate
+            end = 10**9 if until is None else until
+            self.cfg = self.cfg.replace(steps=end)
         t0, start = time.perf_counter(), self.step
+        mark, mark_t, mark_step = 1, 0.0, self.step
         bar = None
         if progress and self.rank == 0:
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -351,25 +372,35 @@ class Trainer:
                                       "{task.fields[rate]:.0f} steps/s"), TimeRemainingColumn(), transient=True)
             bar.start()
             total, done = (seconds, 0.0) if seconds is not None else (end, self.step)
-            task = bar.add_task("train", total=total, completed=done, step=self.step, end=end, loss=0.0, psnr=0.0,
-                                rate=0.0)
+            task = bar.add_task("train", total=total, completed=done, step=self.step, end=end if not fit else "?",
+                                loss=0.0, psnr=0.0, rate=0.0)
         try:
             while self.step < end and not self._out_of_time(t0, seconds):
                 rec = self.train_step()
                 self._pending.append((rec["step"], rec["loss"], rec["psnr"]))
+                if fit:
+                    el = time.perf_counter() - t0
+                    if el >= mark * seconds / 10 and mark < 10:
+                        rate = (self.step - mark_step) / max(el - mark_t, 1e-9)
+                        end = max(self.step + 1, int(self.step + rate * (seconds - el)))
+                        self.cfg = self.cfg.replace(steps=end)
+                        mark, mark_t, mark_step = int(el * 10 / seconds) + 1, el, self.step
                 if self.step % self.log_every == 0 or self.step == end:
                     self._flush()
                     if bar is not None:
                         el = max(time.perf_counter() - t0, 1e-9)
                         last = self.history[-1]
                         bar.update(task, completed=el if seconds is not None else self.step, step=self.step,
-                                   loss=last["loss"], psnr=last["psnr"], rate=(self.step - start) / el)
+                                   end=end if not fit or mark > 1 else "?", loss=last["loss"], psnr=last["psnr"],
+                                   rate=(self.step - start) / el)
                 if checkpoint is not None and self.step % self.cfg.checkpoint_every == 0:
                     self.save(checkpoint)
         finally:
             self._flush()
             if bar is not None:
                 bar.stop()
+        if fit:
+            self.cfg = self.cfg.replace(steps=self.step)
         if checkpoint is not None:
             self.save(checkpoint)
         return self.history

@@ -64,25 +64,47 @@ def _jsonable(v):
     raise TypeError(type(v))
 
 
+def hold_out(ds, every: int) -> list[str]:
+    """Mark every ``every``-th frame of ``ds`` (0, K, 2K, ... in file order: LLFF's ``llffhold``) as held out
+    when its layout has no test split of its own; returns the held-out names (``every`` 0: none)."""
+    if ds.names("test") or every <= 0 or len(ds.frames) < 2:
+        return ds.names("test")
+    for i, f in enumerate(ds.frames):
+        if i % every == 0:
+            f.split = "test"
+    return ds.names("test")
+
+
+def load_scene(folder: str | Path, *, layout: str | None = None, holdout: int = 8, size: int | None = None):
+    """The dataset of ``folder`` with its held-out split (:func:`hold_out`) and, for LLFF, the ``images_N/``
+    folder at ``size``."""
+    from rawfield.capture.datasets import load_dataset
+
+    ds = load_dataset(folder, layout, size=size)
+    hold_out(ds, holdout)
+    return ds
+
+
 def poses_for(folder: str | Path, run: Run, *, binning: int = 1, poses_from: str | Path | None = None,
-              max_size: int = 1000, recompute: bool = False, progress=None, layout: str | None = None):
+              max_size: int = 1000, recompute: bool = False, progress=None, layout: str | None = None,
+              holdout: int = 0, size: int | None = None):
     """The scene in ``folder`` (any layout of :mod:`rawfield.capture.datasets`, detected unless
-    ``layout`` is given), its training frames (a burst at ``binning``) and the normalised poses of
+    ``layout`` is given), its training frames (a burst at ``binning``, image frames at most ``size`` px;
+    every ``holdout``-th frame held out where the layout has no test split) and the normalised poses of
     all its frames, kept in ``run/poses/poses.json``. Poses come from the layout, else are imported
     from ``poses_from``, else estimated from the raws by structure from motion. Returns
     ``(dataset, burst, poses)``."""
-    from rawfield.capture.datasets import load_dataset
     from rawfield.capture.poses import Poses, estimate_poses, load_poses
     from rawfield.errors import PoseEstimationError
 
-    ds = load_dataset(folder, layout)
-    burst = ds.burst("train", binning)
+    ds = load_scene(folder, layout=layout, holdout=holdout, size=size)
+    burst = ds.burst("train", binning, size)
     if run.poses_path.is_file() and not recompute and poses_from is None:
         return ds, burst, Poses.load(run.poses_path)
-    full = burst if binning == 1 else ds.burst("train", 1)  # poses and previews at full resolution
+    full = ds.burst(None, 1)  # poses and previews of every frame (held-out ones too) at full resolution
     if poses_from is not None:
         poses = load_poses(poses_from)
-        common = [n for n in burst.names if n in poses.names]
+        common = [n for n in full.names if n in poses.names]
         if len(common) < 3:
             raise PoseEstimationError(f"the imported poses match {len(common)} of the burst's {len(burst)} frames",
                                       path=Path(poses_from), hint="pose names must equal the raw files' stems")
@@ -122,26 +144,59 @@ def _colour(burst) -> dict:
             "space": "srgb", "notes": p.notes}
 
 
-def auto_preset(ds) -> tuple[str, str]:
+def auto_preset(ds, capture: str | None = None) -> tuple[str, str]:
     """The radiance preset ``preset="auto"`` trains the dataset ``ds`` with, and why: ``fast`` (a bounded
     box) when its frames are images with an alpha channel — an object cut out from its background, as
-    Blender's synthetic scenes —, ``unbounded`` (scene contraction, mip-NeRF 360) for every other capture:
-    raw frames and opaque photographs see walls and floors that run past any box. On beer (40 views, 5
-    held out, 1000 steps, held-out sRGB PSNR; script runs of 2026-12-19): ``unbounded`` 23.1 against
-    ``fast`` 21.0 dB at 160 px, 22.7 against 20.6 at 320 px in 68 against 178 s."""
+    Blender's synthetic scenes —; ``forward`` (LLFF's NDC) for a forward-facing capture (``capture``, the
+    kind :func:`rawfield.radiance.space.classify_capture` found); ``unbounded`` (scene contraction, mip-NeRF
+    360) for every other capture: raw frames and opaque photographs see walls and floors that run past any box."""
     from rawfield.imageio import has_alpha
 
     train = [f for f in ds.frames if f.split == "train"] or ds.frames
     if ds.kind == "image" and train and has_alpha(train[0].path):
         return "fast", "image frames with alpha: an object on its background, a bounded box"
-    return "unbounded", f"{ds.kind} frames without alpha: a real capture, whose surroundings run past any box"
+    if capture == "forward":
+        return "forward", f"a forward-facing capture of {ds.kind} frames: NDC"
+    return "unbounded", (f"{ds.kind} frames without alpha, an {capture or 'unclassified'} capture: "
+                         "surroundings that run past any box")
+
+
+SPACE_FOR_CAPTURE = {"forward": "ndc", "inward": "contract", "360": "contract"}
+"""The scene space each kind of capture trains in where the preset does not fix a bounded box."""
+
+
+def scene_space(cfg, poses, train_names: list[str], space: str | None = None):
+    """``cfg`` with its scene space made concrete (``space`` overrides the preset's), the scene box
+    ``(2, 3)`` and a record for ``run.json``: NDC gets its frame from the training cameras
+    (:meth:`~rawfield.radiance.space.NDCSpace.for_cameras`, near plane from the poses' near bound); the box
+    and the contraction's inner box come from :meth:`~rawfield.capture.poses.Poses.scene_box`."""
+    from rawfield.radiance.space import NDCSpace
+
+    kind = space or cfg.space_kind
+    if kind not in ("box", "contract", "ndc"):
+        from rawfield.errors import unknown_method
+
+        raise unknown_method("scene space", kind, ["box", "contract", "ndc"])
+    cfg = cfg.replace(space=kind, contract=kind == "contract")
+    aabb = torch.as_tensor(poses.scene_box(), dtype=torch.float32)
+    record: dict = {"kind": kind}
+    if kind == "ndc":
+        idx = [poses.index(n) for n in train_names if n in poses.names]
+        near = poses.near if poses.near else float(np.percentile(poses.camera_depths(), 5))
+        ndc = NDCSpace.for_cameras(poses.c2w[idx], poses.intrinsics[idx], poses.sizes[idx], near)
+        cfg = cfg.replace(ndc_frame=ndc.frame, shrink_step=0)
+        record.update(ndc.describe())
+    else:
+        record["box"] = aabb.tolist()
+    return cfg, aabb, record
 
 
 def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", steps: int | None = None,
           resume: bool = False, binning: int = 1, poses_from: str | Path | None = None, max_size: int = 1000,
           settings: dict | None = None, seconds: float | None = None, progress: bool = True, log=None,
           device: str | None = None, layout: str | None = None, profile: str | Path | None = None,
-          depth_cues: bool | None = None) -> dict:
+          depth_cues: bool | None = None, holdout: int = 8, size: int | None = None, space: str | None = None,
+          config: str | Path | None = None) -> dict:
     """Poses (if needed), rays, and training of a radiance field on the scene in ``folder`` (any
     layout of :mod:`rawfield.capture.datasets`; its training split; ``layout`` forces one).
 
@@ -154,7 +209,15 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
     and train their slice of every batch (:class:`~rawfield.radiance.train.Trainer`).
 
     ``preset``: a name of :data:`~rawfield.radiance.model.PRESETS`, or ``auto`` (:func:`auto_preset`:
-    ``fast`` for cut-out objects, ``unbounded`` for real captures); ``run.json`` records the one trained.
+    ``fast`` for cut-out objects, ``forward`` (NDC) for forward-facing captures, ``unbounded`` for the
+    others); ``config``: a TOML file of settings over the preset; ``space`` (``box``, ``contract``, ``ndc``)
+    overrides the preset's scene space; ``run.json`` records the preset, the capture's kind and the space.
+
+    ``holdout``: every K-th frame is held out (LLFF's 1 in 8; 0: train on all) where the layout has no test
+    split; ``size``: frames at that longer side (an LLFF ``images_N/`` folder at that size as it is, image
+    frames area-resized; raw frames: ``binning``). ``seconds`` with no ``steps``: the step count is set from
+    the rate measured on the first steps so the learning-rate schedule ends with the budget; with both,
+    training stops at the first reached.
 
     ``resume`` continues from ``run/checkpoints/last.pt`` with the stored config (``steps`` may
     raise the total). Without it, a run that already has a checkpoint is refused. ``seconds`` stops
@@ -188,30 +251,46 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
         if steps is not None:
             cfg = cfg.replace(steps=steps)
         binning = info["binning"]
+        holdout, size = info.get("holdout", 0), info.get("size")
         folder = info["input"] if folder is None else folder
         if depth_cues is None:
             depth_cues = bool(info.get("depth_cues", cfg.field == "sdf"))
     elif preset != "auto" and preset not in PRESETS:  # refused before any pose work
         raise unknown_method("radiance preset", preset, ["auto", *PRESETS])
+    file_settings = {}
+    if config is not None and not resume:
+        from rawfield.radiance.presets import load_settings
+
+        file_settings = load_settings(config)
     say("poses")
     if rank == 0:
         ds, burst, poses = poses_for(folder, run, binning=binning, poses_from=poses_from, max_size=max_size,
-                                     progress=say, layout=layout)
+                                     progress=say, layout=layout, holdout=holdout, size=size)
     if world > 1:
         import torch.distributed as dist
 
         dist.barrier()  # rank 0 has written poses.json
         if rank != 0:
-            ds, burst, poses = poses_for(folder, run, binning=binning, max_size=max_size, layout=layout)
+            ds, burst, poses = poses_for(folder, run, binning=binning, max_size=max_size, layout=layout,
+                                         holdout=holdout, size=size)
+    from rawfield.radiance.space import classify_capture
+
+    capture, measures = classify_capture(poses.c2w)
     chosen = None
     if not resume:
         if preset == "auto":
-            preset, why = auto_preset(ds)
+            preset, why = auto_preset(ds, capture)
             chosen = f"auto: {why}"
             say(f"preset {preset} ({why}; --preset chooses another)")
-        cfg = get_preset(preset).replace(**(settings or {}))
+        cfg = get_preset(preset).replace(**{**file_settings, **(settings or {})})
         if steps is not None:
             cfg = cfg.replace(steps=steps)
+        if not space and preset == "unbounded" and capture == "forward":
+            space = "ndc"
+        cfg, aabb, space_record = scene_space(cfg, poses, burst.names, space)
+        say(f"capture {capture} ({measures['axis_spread_deg']:.0f}° between optical axes); space {cfg.space_kind}")
+    else:
+        aabb = torch.tensor(info["aabb"], dtype=torch.float32)
     from rawfield.radiance.dataset import burst_frames
 
     say(f"loading {len(burst)} posed frames")
@@ -234,10 +313,12 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
     cfg = resolve_sdf_render(cfg, cues is not None)  # the saved config names the renderer the run trains with
     # sized as the Trainer would (RayBatchSource.image_size): the saved config holds the sampling it trains with
     cfg = sized_for(cfg, max(max(c.width, c.height) for c in cams))
-    aabb = torch.as_tensor(poses.bounds(), dtype=torch.float32)
+    budget_steps = steps is None and seconds is not None and not resume
     if rank == 0 and not resume:
         run.write_info({"input": str(Path(folder).resolve()), "layout": ds.layout, "binning": binning, "preset": preset,
-                        "preset_chosen": chosen,
+                        "preset_chosen": chosen, "holdout": holdout, "size": size,
+                        "capture": {"kind": capture, **measures}, "space": space_record,
+                        "budget": {"steps": steps, "seconds": seconds},
                         "test_frames": ds.names("test"),
                         "ground_truth": None if ds.ground_truth is None else str(ds.ground_truth),
                         "config": asdict(cfg), "aabb": aabb.tolist(), "frames": burst.names,
@@ -256,7 +337,11 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
         trainer.load(run.checkpoint)
     t0 = time.perf_counter()
     start = trainer.step
-    history = trainer.train(seconds=seconds, checkpoint=run.checkpoint, progress=progress)
+    history = trainer.train(seconds=seconds, checkpoint=run.checkpoint, progress=progress, fit_steps=budget_steps)
+    if budget_steps and rank == 0:  # the steps the budget reached: what a rerun with --steps reproduces
+        info = run.info()
+        info["config"] = asdict(trainer.cfg)
+        run.write_info(info)
     if rank == 0:
         run.log.parent.mkdir(parents=True, exist_ok=True)
         with open(run.log, "a") as f:

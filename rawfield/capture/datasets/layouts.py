@@ -225,22 +225,31 @@ def read_colmap_scene(root: Path) -> Dataset:
     return Dataset(root, "colmap", frames, poses)
 
 
-def _llff_images(root: Path) -> Path | None:
-    for d in [root / "images", *sorted(root.glob("images_*"))]:
-        if _files(d):
-            return d
-    return None
+def _llff_images(root: Path, size: int | None = None) -> Path | None:
+    """The first of ``images/``, ``images_N/`` that holds images; with ``size``, the folder whose images'
+    longer side is ``size`` px, else the smallest one still larger (read as it is, or area-resized)."""
+    folders = [d for d in [root / "images", *sorted(root.glob("images_*"))] if _files(d)]
+    if not folders:
+        return None
+    if size:
+        from rawfield.imageio import image_size
+
+        longer = {d: max(image_size(_files(d)[0])) for d in folders}
+        exact = [d for d in folders if longer[d] == size]
+        larger = sorted((d for d in folders if longer[d] > size), key=lambda d: longer[d])
+        return (exact or larger or folders)[0]
+    return folders[0]
 
 
 def _is_llff(root: Path) -> bool:
     return (root / "poses_bounds.npy").is_file() and _llff_images(root) is not None
 
 
-def read_llff(root: Path) -> Dataset:
-    """``poses_bounds.npy`` + the first of ``images/``, ``images_N/`` that holds images (the poses'
-    intrinsics are at the original size and rescale to the files'); one pose row per file, in
-    sorted file order."""
-    folder = _llff_images(root)
+def read_llff(root: Path, size: int | None = None) -> Dataset:
+    """``poses_bounds.npy`` + the first of ``images/``, ``images_N/`` that holds images (with ``size``: the
+    one at that longer side, :func:`_llff_images`; the poses' intrinsics are at the original size and
+    rescale to the files'); one pose row per file, in sorted file order."""
+    folder = _llff_images(root, size)
     files = _files(folder)
     pb = root / "poses_bounds.npy"
     n = len(np.load(pb))
@@ -287,15 +296,16 @@ def detect_layout(path: str | Path) -> str:
                           "poses_bounds.npy + images/ (LLFF), or a folder of raw files")
 
 
-def load_dataset(path: str | Path, layout: str | None = None) -> Dataset:
-    """Read the scene at ``path`` in ``layout`` (None: detected, :func:`detect_layout`)."""
+def load_dataset(path: str | Path, layout: str | None = None, *, size: int | None = None) -> Dataset:
+    """Read the scene at ``path`` in ``layout`` (None: detected, :func:`detect_layout`); ``size``: an LLFF
+    scene's images from its ``images_N/`` folder at that longer side where it has one."""
     root = Path(path)
     name = layout or detect_layout(root)
     if name not in LAYOUTS:
         from rawfield.errors import unknown_method
 
         raise unknown_method("layout", name, list(LAYOUTS))
-    ds = LAYOUTS[name][1](root)
+    ds = read_llff(root, size) if name == "llff" and size else LAYOUTS[name][1](root)
     if not ds.frames:
         raise SceneError("the scene holds no frames", path=root)
     if not ds.names("train"):

@@ -69,15 +69,16 @@ class Dataset:
         """``raw`` or ``image`` (a scene holds one kind)."""
         return self.frames[0].kind
 
-    def burst(self, split: str | None = "train", binning: int = 1) -> Burst | ImageFrames:
+    def burst(self, split: str | None = "train", binning: int = 1, size: int | None = None) -> Burst | ImageFrames:
         """The frames of ``split`` as a lazily decoded :class:`~rawfield.capture.burst.Burst` (raw
-        frames; headers checked for one camera and size) or :class:`ImageFrames`, ``binning`` 1 or 2.
+        frames; headers checked for one camera and size) or :class:`ImageFrames`, ``binning`` 1 or 2;
+        image frames area-resized so their longer side is at most ``size`` px (None: as stored).
         Gains are exposures relative to the longest training frame."""
         chosen = [f for f in self.frames if split is None or f.split == split]
         exposures = {f.name: f.exposure for f in self.frames if f.split == "train"}
         ref = max((e for e in exposures.values() if e), default=None)
         if self.kind == "image":
-            return ImageFrames([f.path for f in chosen], binning=binning)
+            return ImageFrames([f.path for f in chosen], binning=binning, size=size)
         burst = Burst.from_files([f.path for f in chosen], binning=binning)
         if ref is not None and all(f.exposure for f in chosen):
             by_name = {f.name: f for f in chosen}
@@ -91,21 +92,26 @@ class ImageFrames(Burst):
     :class:`~rawfield.capture.burst.Burst` whose ``frames[i]`` decodes to a
     :class:`~rawfield.capture.raw.RawImage` with ``cfa`` None, black 0, white 1 (``binning`` 2: a 2×2
     area mean). 8/16-bit files are sRGB-decoded to linear light; all gains are 1 (an image file's
-    exposure is already baked in)."""
+    exposure is already baked in). ``size``: the longer side is area-downscaled in linear light to at
+    most this many px (before binning; None: as stored)."""
 
-    def __init__(self, paths: list[Path], *, binning: int = 1) -> None:
+    def __init__(self, paths: list[Path], *, binning: int = 1, size: int | None = None) -> None:
         from rawfield.imageio import image_size
 
         frames = []
+        self.size = size
         for p in paths:
             w, h = image_size(p)
+            if size and max(w, h) > size:
+                s = size / max(w, h)
+                w, h = max(1, round(w * s)), max(1, round(h * s))
             frames.append(Frame(Path(p), w // binning, h // binning, None, CameraMetadata(), 1.0, (w, h)))
         super().__init__(frames, binning=binning, apply_opcodes=False)
 
     def __getitem__(self, i: int) -> RawImage:
         from rawfield.imageio import load_linear
 
-        x = load_linear(self.frames[i].path).numpy()
+        x = load_linear(self.frames[i].path, max_size=self.size).numpy()
         if self.binning == 2:
             x = np.ascontiguousarray(bin2x2(x, None))
         one = np.ones((1, 1, 1), dtype=np.float32)

@@ -80,6 +80,40 @@ class Poses:
         pad = (hi - lo) * margin + 1e-6
         return np.stack([lo - pad, hi + pad])
 
+    def scene_box(self, margin: float = 0.1) -> np.ndarray:
+        """The scene box ``(2, 3)`` a field trains in (a bounded box, or a contraction's inner box): with sparse
+        points, the box of their dense part (5–95th percentiles per axis: stray far points and the long tail
+        of a floor or a wall do not stretch it) joined with the box of the camera centres (mip-NeRF 360 keeps
+        the cameras inside its inner region), grown by ``margin`` of its size. Without points: the cameras'
+        frusta between ``near`` and ``min(far, 5·near)`` when the near bound is known (LLFF's
+        ``poses_bounds.npy``: its far bounds reach the background and would make the box a room), else a
+        cube around the point the cameras look at (:meth:`bounds`)."""
+        if self.points is not None and len(self.points) >= 8:
+            cams = self.c2w[:, :, 3]
+            lo = np.minimum(np.percentile(self.points, 5, 0), cams.min(0))
+            hi = np.maximum(np.percentile(self.points, 95, 0), cams.max(0))
+        elif self.near is not None:
+            far = min(self.far if self.far is not None else np.inf, 5 * self.near)
+            corners = []
+            for c2w, (w, h), (fx, fy, cx, cy) in zip(self.c2w, self.sizes, self.intrinsics, strict=True):
+                for u, v in ((0, 0), (w, 0), (0, h), (w, h)):
+                    ray = c2w[:, :3] @ np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
+                    corners += [c2w[:, 3] + ray * z for z in (self.near, far)]
+            lo, hi = np.min(corners, 0), np.max(corners, 0)
+        else:
+            return Poses(self.names, self.c2w, self.sizes, self.intrinsics, self.distortion).bounds(0.15)
+        pad = (hi - lo) * margin + 1e-6
+        return np.stack([lo - pad, hi + pad])
+
+    def camera_depths(self) -> np.ndarray:
+        """Depths along each camera's axis of the sparse points it sees in front of it, all cameras
+        together; without points, each camera's distance to the point the cameras look at."""
+        if self.points is None or len(self.points) < 8:
+            centre = look_at_centre(self.c2w)
+            return np.linalg.norm(self.c2w[:, :, 3] - centre, axis=1)
+        z = np.concatenate([(self.points - c[:, 3]) @ c[:, 2] for c in self.c2w])
+        return z[z > 0]
+
     def normalised(self, radius: float = 1.0) -> Poses:
         """Translate and scale so the sparse points (or the region the cameras look at) lie within
         ``radius`` of the origin (95th percentile distance); near/far from the points' depths."""

@@ -1,0 +1,54 @@
+"""Radiance presets as plain data, and settings files (TOML) over them.
+
+A preset is a dict of :class:`~rawfield.radiance.model.RadianceConfig` settings over its defaults
+(``get_preset`` builds the config). ``rawfield train --config run.toml`` reads a flat TOML table of the same
+settings (``load_settings``); the run records the resolved config in ``run.json``.
+
+- ``fast``: the planes field (TensoRF VM, Chen et al. 2022) in a bounded box, an occupancy grid, TensoRF's
+  appearance mask and learning rate, samples and grid sized to the frames (for objects on a background).
+- ``unbounded``: the same field with scene contraction (mip-NeRF 360) for real captures whose walls and floor
+  run past any box (inward arcs and 360° captures).
+- ``forward``: the same field in LLFF's NDC for forward-facing captures, with TensoRF's total variation on the
+  factor grids (its LLFF recipe), samples uniform in disparity.
+- ``sdf``: a signed distance field (surfaces, mesh export); ``paper``: RawNeRF's MLP, two passes.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+PRESET_SETTINGS: dict[str, dict] = {
+    "fast": {"lr": 2e-2, "lr_final": 2e-3, "colour_threshold": 1e-4, "size_reference": 100},
+    "sdf": {"field": "sdf", "occupancy": False, "shrink_step": 0, "coarse_samples": 48, "fine_samples": 32,
+            "target_samples": 0, "mlp_lr_scale": 1.0, "depth_batch": 256},
+    "unbounded": {"contract": True, "space": "contract", "lr_final": 3e-3},
+    "forward": {"space": "ndc", "lr": 2e-2, "lr_final": 2e-3, "colour_threshold": 1e-4, "coarse_samples": 128,
+                "grid_resolution": 128, "shrink_step": 0, "tv_weight": 0.05, "tv_appearance_ratio": 1.0,
+                "steps": 4000},
+    "paper": {"field": "mlp", "coarse_samples": 64, "fine_samples": 128, "separate_coarse": True, "occupancy": False,
+              "lr": 5e-4, "lr_final": 5e-5, "warmup": 100, "batch_rays": 1024, "target_samples": 0},
+}
+"""Preset name → settings over the :class:`~rawfield.radiance.model.RadianceConfig` defaults."""
+
+
+def load_settings(path: str | Path) -> dict:
+    """A TOML file of config settings (a flat table, or one under ``[radiance]``), checked against the
+    config's fields: a typed error names the file and the unknown setting."""
+    import dataclasses
+
+    from rawfield.errors import ConfigError
+    from rawfield.radiance.model import RadianceConfig
+
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise ConfigError(f"cannot read the settings file: {e}", path=path,
+                          hint="a TOML table of radiance settings, e.g. steps = 4000") from None
+    doc = doc.get("radiance", doc)
+    valid = {f.name for f in dataclasses.fields(RadianceConfig)}
+    bad = sorted(set(doc) - valid)
+    if bad:
+        raise ConfigError(f"unknown setting(s) {', '.join(bad)}", path=path, hint=f"valid: {', '.join(sorted(valid))}")
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in doc.items()}
