@@ -4,7 +4,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test demo lint bench clean
+.PHONY: setup test test-all test-slow coverage demo lint bench docs clean
+# pytest on both cores (pytest-xdist; tests/conftest.py gives each worker one torch thread)
+PYTEST := $(BIN)/python -m pytest -q -n 2 --durations=15
 
 setup: $(STAMP)
 
@@ -18,9 +20,23 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m compileall -q rawfield
 	touch $(STAMP)
 
+# the default tier (minutes): every module and command; the slow tier (@pytest.mark.slow) needs --runslow
 test: setup
 	$(BIN)/ruff check rawfield tests benchmarks
-	$(BIN)/python -m pytest -q
+	$(PYTEST)
+
+test-all: setup
+	$(BIN)/ruff check rawfield tests benchmarks
+	$(PYTEST) --runslow
+
+test-slow: setup
+	$(PYTEST) --runslow -m slow
+
+coverage: setup
+	$(PYTEST) --runslow --cov=rawfield --cov-report=term
+
+docs: setup
+	$(BIN)/python -m rawfield.cli._docs > docs/cli.md
 
 demo: setup
 	$(BIN)/rawfield demo

@@ -13,7 +13,7 @@ from rawfield.cli._common import console, err_console, report_errors
 
 @report_errors
 def inspect_cli(
-    files: Annotated[list[Path], typer.Argument(help="Raw files (DNG, CR2, NEF, ARW, KDC, ...).")],
+    files: Annotated[list[Path], typer.Argument(help="Raw files (DNG, CR2, NEF, ARW, KDC, ...) or folders of them.")],
     json_out: Annotated[bool, typer.Option("--json", help="Print a JSON list instead of a table.")] = False,
 ) -> None:
     """Print the CFA, levels, white balance, exposure and colour calibration of raw files.
@@ -23,6 +23,10 @@ def inspect_cli(
     from rawfield.capture.raw import describe
     from rawfield.errors import RawfieldError
 
+    from rawfield.capture.burst import collect_inputs
+
+    # a folder stands for its raw files; a file is described (or reported) as given
+    files = [p for f in files for p in (collect_inputs([f]) if f.is_dir() else [f])]
     records: list[dict[str, Any]] = []
     failed = 0
     for f in files:
@@ -53,7 +57,8 @@ def inspect_cli(
         console.print(table)
         for r in records:
             if "error" in r:
-                err_console.print(f"[red]{r['path']}[/]: {r['error_type']}: {r['error']}", highlight=False)
+                err_console.print(f"[red]{r['path']}[/]: {r['error_type']}: {r['error']}", highlight=False,
+                                  soft_wrap=True)  # a path never wraps
     if failed:
         err_console.print(f"{failed} of {len(files)} file(s) could not be read")
         raise typer.Exit(1)

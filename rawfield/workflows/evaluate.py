@@ -89,7 +89,7 @@ def evaluate(run_dir: str | Path, *, train_views: int = 4, images: bool = True, 
     ds = load_scene(info["input"], layout=info.get("layout"), holdout=info.get("holdout", 0), size=info.get("size"))
     train = [n for n in info["frames"] if n in poses.names]
     pick = sorted(set(np.linspace(0, len(train) - 1, min(train_views, len(train))).round().astype(int).tolist()))
-    image_run = info["colour"].get("notes", [""])[0].startswith("image frames")
+    image_run = ds.kind == "image"
     out_dir = run.root / "eval"
     out_dir.mkdir(parents=True, exist_ok=True)
     result: dict = {"run": str(run.root), "created": time.strftime("%Y-%m-%d %H:%M:%S"),

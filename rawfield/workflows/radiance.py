@@ -285,8 +285,6 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
         cfg = get_preset(preset).replace(**{**file_settings, **(settings or {})})
         if steps is not None:
             cfg = cfg.replace(steps=steps)
-        if not space and preset == "unbounded" and capture == "forward":
-            space = "ndc"
         cfg, aabb, space_record = scene_space(cfg, poses, burst.names, space)
         say(f"capture {capture} ({measures['axis_spread_deg']:.0f}° between optical axes); space {cfg.space_kind}")
     else:

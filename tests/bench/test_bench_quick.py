@@ -45,6 +45,7 @@ def report(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_report_has_every_section_with_numbers(report):
     doc = json.loads((report / "bench.json").read_text())
     assert doc["mode"] == "quick" and doc["machine"]["torch"]
@@ -62,6 +63,7 @@ def test_report_has_every_section_with_numbers(report):
             assert f"({p})" in md
 
 
+@pytest.mark.slow
 def test_measured_relations_hold(report):
     doc = {s["name"]: s for s in json.loads((report / "bench.json").read_text())["sections"]}
     cpsnr = doc["demosaic"]["data"]["cpsnr_db"]
@@ -81,6 +83,7 @@ def test_measured_relations_hold(report):
     assert max(shot_err) < 10
 
 
+@pytest.mark.slow
 def test_shutter_nll_gets_noise_estimated_from_its_frames_not_the_simulator(report):
     """Every NLL training received a noise model whose shot term is the estimator's (one fit per
     cell, run on the training frames), and none received the simulator's own 1 / electrons."""
@@ -95,11 +98,23 @@ def test_shutter_nll_gets_noise_estimated_from_its_frames_not_the_simulator(repo
         assert not any(np.allclose(model.shot, t, rtol=1e-6) for t in truths)
 
 
+def test_one_quick_section_writes_a_report_that_names_its_commit(tmp_path):
+    """The default tier's bench run: one cheap section through the CLI, its report naming the commit."""
+    res = CliRunner().invoke(app, ["bench", "calibration", "--quick", "-o", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "bench.json").read_text())
+    assert [s["name"] for s in doc["sections"]] == ["calibration"]
+    assert doc["machine"]["commit"] and doc["machine"]["commit"] in (tmp_path / "bench.md").read_text()
+    values = [v for t in doc["sections"][0]["tables"] for row in t["rows"] for v in row if isinstance(v, float)]
+    assert values and all(math.isfinite(v) for v in values)
+
+
 def test_unknown_section_is_a_clear_error(tmp_path):
     res = CliRunner().invoke(app, ["bench", "nope", "-o", str(tmp_path)])
     assert res.exit_code == 1 and "shutter" in res.output
 
 
+@pytest.mark.slow
 def test_shutter_experiment_on_any_scene_with_its_parameters(shared, tmp_path, monkeypatch):
     import rawfield.radiance as radiance
 
@@ -126,6 +141,7 @@ def test_shutter_experiment_on_any_scene_with_its_parameters(shared, tmp_path, m
     assert res.exit_code == 1 and "TRAIN,TEST" in res.output
 
 
+@pytest.mark.slow
 def test_shutter_chooses_each_rows_cue_weight_on_its_training_frames(shared, tmp_path, monkeypatch):
     """``--depth-weight 0.05,0.5``: every row trains each candidate on 7 of its 8 training frames (cues
     from those cameras), the smallest validation error on the 8th picks its weight, and its seeds then

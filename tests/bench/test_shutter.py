@@ -65,6 +65,7 @@ def test_validation_split_spreads_distinct_frames_over_the_capture():
         validation_split(4, 4)
 
 
+@pytest.mark.slow
 def test_validation_mse_is_the_clean_error_plus_the_noise_variance():
     """Against noisy frames a field's validation error is its error against the clean frames plus the
     noise variance (Noise2Noise), in the frames' own units: the render brightened by the rays' gain,

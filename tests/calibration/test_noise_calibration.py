@@ -70,6 +70,7 @@ def test_bad_inputs_give_calibration_errors():
     assert all(np.isfinite(v) for v in [*fit.shot.values(), *fit.read.values()])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("iso", [100, 1600, 6400])
 def test_calibration_from_dngs_within_3_percent_up_to_iso_6400(iso, tmp_path):
     """16 DNGs of the chart from the default sensor, exposure held (shutter ∝ 1/ISO), through

@@ -29,6 +29,7 @@ def _rotation_errors_deg(est: np.ndarray, gt: np.ndarray) -> np.ndarray:
     return np.array(errs)
 
 
+@pytest.mark.slow
 def test_sacre_coeur_registers_with_subpixel_error(shared, tmp_path):
     folder = shared("multiview", "sacre_coeur")
     rec = run_sfm(folder, tmp_path, single_camera=False)  # photos from different cameras

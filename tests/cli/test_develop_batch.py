@@ -51,6 +51,7 @@ def test_dask_cluster_gives_identical_outputs(folder, tmp_path):
     assert outputs(tmp_path / "dask") == outputs(tmp_path / "local")
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_is_a_clear_error(folder, tmp_path):
     pytest.importorskip("distributed")
     res = runner.invoke(app, ["develop", str(folder), "-o", str(tmp_path / "x"), "--scheduler", "tcp://127.0.0.1:9"])

@@ -113,6 +113,7 @@ def test_simulate_takes_a_fractional_shutter(tmp_path):
     assert bad.returncode != 0 and "shutter" in bad.stderr and "Traceback" not in bad.stderr
 
 
+@pytest.mark.slow
 def test_baseline_exposure_keeps_highlights_by_default(tmp_path):
     """A +2.65 EV BaselineExposure DNG of a scene with bright areas: the default look rolls the
     highlights off (clipped output pixels ≤ clipped raw pixels + 1%); --tonemap none still clips."""

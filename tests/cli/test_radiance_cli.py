@@ -21,17 +21,28 @@ runner = CliRunner()
 BIN = Path(sys.executable).with_name("rawfield")
 
 
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory):
+def _demo(tmp_path_factory, steps: int):
     if not BIN.exists():
         pytest.skip("console script not installed in this environment")
     out = tmp_path_factory.mktemp("demo")
     res = subprocess.run([str(BIN), "demo", "-o", str(out), "--frames", "8", "--width", "320", "--height", "240",
-                          "--steps", "1500", "--seconds", "120"], capture_output=True,
+                          "--steps", str(steps), "--seconds", "120"], capture_output=True,
                          text=True, env={**os.environ, "COLUMNS": "200"}, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "nanobind" not in res.stderr, res.stderr[-3000:]  # a clean exit: no leak report
     return out, res.stdout
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    """The demo at a tiny step budget: every file it promises, and a run folder the other commands take."""
+    return _demo(tmp_path_factory, 40)
+
+
+@pytest.fixture(scope="module")
+def demo_trained(tmp_path_factory):
+    """The demo trained far enough (1500 steps) for its render to beat the noisy input."""
+    return _demo(tmp_path_factory, 1500)
 
 
 def test_demo_writes_every_file_it_promises(demo):
@@ -56,10 +67,11 @@ def test_demo_writes_every_file_it_promises(demo):
     assert "results in" in stdout and "noise-free capture" in stdout
 
 
-def test_demo_render_beats_its_noisy_input_against_the_known_ground_truth(demo):
+@pytest.mark.slow
+def test_demo_render_beats_its_noisy_input_against_the_known_ground_truth(demo_trained):
     """The scene is ours, so the novel view has a ground truth: the render must score above a noisy
     input frame developed the same way (CI size: 8 frames at 160x120, 1500 steps)."""
-    out, _ = demo
+    out, _ = demo_trained
     doc = json.loads((out / "demo.json").read_text())
     assert doc["render_size"] == [160, 120]
     assert doc["psnr"]["render"] > doc["psnr"]["input"] + 2.0, doc["psnr"]

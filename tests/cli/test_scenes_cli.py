@@ -56,7 +56,8 @@ def test_train_nll_on_dngs_uses_their_noise_profile_and_true_poses(tmp_path):
     assert res.exit_code == 0, res.output
     info = json.loads((tmp_path / "run" / "run.json").read_text())
     assert info["layout"] == "transforms" and info["config"]["loss"] == "nll"
-    assert info["preset"] == "unbounded" and info["config"]["contract"]  # --preset auto: raw frames, a real capture
+    # --preset auto: raw frames of cameras that all look ahead, a forward-facing capture: NDC
+    assert info["preset"] == "forward" and info["config"]["space"] == "ndc" and info["capture"]["kind"] == "forward"
     assert info["noise"]["source"] == "dng NoiseProfile" and len(info["noise"]["models"]) == 1
     assert info["noise"]["models"][0]["iso"] == 3200
     poses = json.loads((tmp_path / "run" / "poses" / "poses.json").read_text())
@@ -65,19 +66,21 @@ def test_train_nll_on_dngs_uses_their_noise_profile_and_true_poses(tmp_path):
     assert log and all(np.isfinite(r["loss"]) for r in log)
 
 
-@pytest.mark.parametrize(("channels", "preset"), [(3, "unbounded"), (4, "fast")])
+@pytest.mark.parametrize(("channels", "preset"), [(3, "forward"), (4, "fast")])
 def test_train_auto_preset_follows_the_frames(tmp_path, channels, preset):
     """``--preset auto`` (the default): an object cut out of its background (image frames with alpha)
-    trains in a box (``fast``), an opaque photograph's capture with scene contraction (``unbounded``);
-    run.json records the choice and why, and an explicit --preset overrides it."""
+    trains in a box (``fast``), an opaque photograph's capture — these cameras all look ahead, a
+    forward-facing capture — in NDC (``forward``); run.json records the choice and why, and an explicit
+    --preset overrides it."""
     _image_scene(tmp_path / "scene", "colmap", channels)
     res = runner.invoke(app, ["train", str(tmp_path / "scene"), "-o", str(tmp_path / "run"), "--steps", "3",
                               "--device", "cpu"])
     assert res.exit_code == 0, res.output
     info = json.loads((tmp_path / "run" / "run.json").read_text())
-    assert info["preset"] == preset and info["config"]["contract"] == (preset == "unbounded")
+    assert info["preset"] == preset and info["config"]["space"] == ("ndc" if preset == "forward" else "box")
+    assert info["capture"]["kind"] == "forward"
     assert info["preset_chosen"].startswith("auto: ") and f"preset {preset}" in res.output
-    other = "fast" if preset == "unbounded" else "unbounded"
+    other = "fast" if preset == "forward" else "unbounded"
     res = runner.invoke(app, ["train", str(tmp_path / "scene"), "-o", str(tmp_path / "run2"), "--steps", "3",
                               "--device", "cpu", "--preset", other])
     assert res.exit_code == 0, res.output
@@ -113,7 +116,7 @@ def test_train_gives_a_density_field_the_scenes_points_as_depth_cues(tmp_path, m
                                   *flag])
         assert res.exit_code == 0, res.output
         info = json.loads((tmp_path / run / "run.json").read_text())
-        assert info["preset"] == "unbounded" and info["config"]["depth_weight"] > 0
+        assert info["preset"] == "forward" and info["config"]["depth_weight"] > 0  # cameras that all look ahead
         assert ("depth cues:" in res.output) == (not flag)
         cues = given[-1]
         if flag:

@@ -48,17 +48,30 @@ def kodak_cpsnr(shared, method: str) -> float:
         truth = read_image(shared("demosaic", "kodak24", f"kodim{i:02d}.png"))[0][..., :3].astype(np.float32) / 255
         t = torch.from_numpy(truth).permute(2, 0, 1)
         with torch.no_grad():
-            out = demosaic(mosaic(t, "RGGB"), "RGGB", method).clamp(0, 1)
+            if method == "ari2017":
+                from rawfield.isp import kernels
+
+                out = torch.from_numpy(kernels.ari_planes(mosaic(t, "RGGB")[0].double().numpy(), "RGGB")).float()
+            else:
+                out = demosaic(mosaic(t, "RGGB"), "RGGB", method)
+            out = out.clamp(0, 1)
         err = (out - t)[:, 10:-10, 10:-10]
         scores.append(float(10 * torch.log10(1.0 / err.pow(2).mean())))
     return float(np.mean(scores))
 
 
-@pytest.mark.parametrize("method,floor", [("bilinear", 30.0), ("malvar2004", 35.5), ("menon2007", 39.0),
-                                          ("mlri2016", 39.2), ("ari2017", 39.5), ("gharbi2016", 41.5)])
+SLOW = pytest.mark.slow
+
+
+@pytest.mark.parametrize("method,floor", [("bilinear", 30.0), ("malvar2004", 35.5),
+                                          pytest.param("menon2007", 39.0, marks=SLOW),
+                                          pytest.param("mlri2016", 39.2, marks=SLOW),
+                                          pytest.param("ari2017", 39.5, marks=SLOW),
+                                          pytest.param("gharbi2016", 41.5, marks=SLOW)])
 def test_kodak24_cpsnr(shared, method, floor):
     """The issue's targets for ari2017 (measured 40.02 dB) and gharbi2016 (42.22 dB) included; mlri2016
-    measured 39.38 dB (the IPOL reference's WMLRI: 39.43)."""
+    measured 39.38 dB (the IPOL reference's WMLRI: 39.43). ari2017 runs through its numba kernel (equal to
+    the torch ``ari2017`` to 1e-5: ``tests/isp/test_kernels.py``), 8× faster."""
     if method == "gharbi2016":
         pytest.importorskip("demosaicnet", reason="the learned extra (demosaicnet) is not installed")
     score = kodak_cpsnr(shared, method)
@@ -99,8 +112,12 @@ def test_batch_shapes_and_module_twin(method, rng):
 
 @pytest.mark.parametrize("method", EXACT)
 def test_gradcheck(method, rng):
+    """Analytical gradients against finite differences (float64); the iterative residual methods through
+    gradcheck's fast mode (a random projection of the Jacobian: their full Jacobian takes minutes)."""
     x = torch.from_numpy(rng.random((1, 8, 8))).double().requires_grad_()
-    assert torch.autograd.gradcheck(lambda t: demosaic(t, "RGGB", method), (x,), eps=1e-6, atol=1e-5)
+    fast = method in ("ari2017", "mlri2016")
+    assert torch.autograd.gradcheck(lambda t: demosaic(t, "RGGB", method), (x,), eps=1e-6, atol=1e-5,
+                                    fast_mode=fast)
 
 
 def test_bad_input():

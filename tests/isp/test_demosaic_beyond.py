@@ -75,6 +75,7 @@ def test_mlri_tiles_equal_an_untiled_run_and_peak_scales():
         demosaic(m, "GRBG", "mlri2016", sigma=0.0)
 
 
+@pytest.mark.slow
 def test_mlri_between_malvar_and_ari_on_fine_colour_detail(shared):
     """Kodak crops with fine detail (the fences): MLRI above the linear Malvar 2004 and below ARI, which
     iterates it (Monno et al. 2017). Menon 2007 scores above MLRI on these crops (35.03 against 34.64
@@ -103,6 +104,7 @@ def test_ari_nearly_exact_when_colours_are_affine_in_green(cfa):
         assert ari > cpsnr(demosaic(m, cfa, classic), img) + 10.0, classic
 
 
+@pytest.mark.slow
 def test_ari_beats_menon_on_fine_colour_detail(shared):
     """Kodak crops with fine detail (the fence of kodim01/05/08/13): ARI above Menon 2007 by ≥ 0.5 dB
     mean (measured here: see the bench's demosaic section for the whole Kodak24)."""
@@ -125,6 +127,7 @@ def test_ari_fewer_iterations_is_a_valid_trade_and_bad_count_raises():
         demosaic(m, "RGGB", "ari2017", iterations=0)
 
 
+@pytest.mark.slow
 def test_ari_tiles_match_an_untiled_run(shared):
     """Tiles with 64 px of context against the whole image (kodim01 crop): the same but where a
     per-pixel near tie flips on rounding."""

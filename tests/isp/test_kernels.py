@@ -147,7 +147,8 @@ def _detailed_scene(h: int, w: int, seed: int = 0):
 
 
 @pytest.mark.parametrize("cfa", ["RGGB", "BGGR", "GRBG", "GBRG"])
-@pytest.mark.parametrize("shape,tile,margin", [((64, 97), 0, 64), ((101, 64), 0, 64), ((90, 130), 32, 16)])
+@pytest.mark.parametrize("shape,tile,margin", [((64, 97), 0, 64), ((101, 64), 0, 64),
+                                               pytest.param((90, 130), 32, 16, marks=pytest.mark.slow)])
 def test_numba_ari_matches_torch_ari(cfa, shape, tile, margin):
     """The numba port equals the differentiable torch ``ari2017`` to 1e-5 of white (float64 in another
     summation order: ~1e-12 after one guided filter; the iterations, each guided by the last, carry it

@@ -70,6 +70,7 @@ def test_alignment_recovers_integer_and_subpixel_shifts_at_iso_800(dy, dx):
     assert med["lk"] <= 0.85 * med[True], med
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("warp", WARPS)
 def test_merging_a_static_burst_lowers_the_noise_by_sqrt_n(warp):
     scene, g, n = texture(2), torch.Generator().manual_seed(3), 8
@@ -161,6 +162,7 @@ def test_the_numba_resampling_equals_torchs_grid_sample(cfa):
     assert torch.equal(fast[0, :, :8], to_planes(frames[0])[:, :8])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("warp", WARPS)
 def test_the_merge_is_differentiable_in_the_frames_and_takes_integer_frames(warp):
     """Gradients reach the frames through the torch path (the numba kernel is for inputs without

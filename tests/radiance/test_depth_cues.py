@@ -83,6 +83,7 @@ def _uniform_views(n: int = 4, size: int = 12):
     return cams, [torch.full((3, size, size), 0.5) for _ in cams]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("form", ["termination", "inverse"])
 def test_cues_move_a_contracted_fields_rendered_depth_to_them(form):
     """Uniform grey views (over black) fix no depth; cue rays through the scene centre at depth 2 bring the

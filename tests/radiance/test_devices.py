@@ -101,6 +101,7 @@ def _rank(rank: int, world: int, init: str, rays: RayBatchSource, cfg, out: str)
         dist.destroy_process_group()
 
 
+@pytest.mark.slow
 def test_two_gloo_ranks_give_the_parameters_of_one(tmp_path):
     """2 ranks × B/2 rays (same global batch, gradients averaged by all_reduce) = 1 rank × B rays,
     across occupancy updates and the box shrink, to float tolerance after a few steps (Adam with

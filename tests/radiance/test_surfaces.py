@@ -193,6 +193,7 @@ def scan():
             _train(2000, cues, cams, imgs))
 
 
+@pytest.mark.slow
 def test_sdf_zero_level_lies_within_one_percent_of_the_sphere(scan):
     """The main sphere's learned zero level set against its true radius along 4000 radial directions
     (bench: median 0.86%, see ``rawfield bench surface``), the exported mesh's Chamfer distance to the
@@ -206,6 +207,7 @@ def test_sdf_zero_level_lies_within_one_percent_of_the_sphere(scan):
     assert plain.history[-1]["psnr"] > plain.history[0]["psnr"] + 5
 
 
+@pytest.mark.slow
 def test_sparse_depth_cues_improve_the_surface(scan):
     """Same steps, same seed, same renderer (NeuS) with and without metric cues at 5% of the pixels: with them
     the learned distance at the cue points (true surface points) is nearer zero, the main sphere's zero level

@@ -30,6 +30,7 @@ CFG = dict(steps=400, batch_rays=512, coarse_samples=48, fine_samples=0, grid_re
            lr_final=2e-3, background=0.05, occupancy=False)
 
 
+@pytest.mark.slow
 def test_training_lowers_the_loss_and_reaches_a_stated_psnr():
     """12 noisy RGGB frames of 32x32, RawNeRF loss, 400 steps (~30 s on 2 cores): the loss falls
     10x and a held-out view (full RGB) scores >= 21 dB against the exact render (measured 23.5)."""

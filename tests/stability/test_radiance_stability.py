@@ -78,6 +78,7 @@ def _train_tabletop(precision: str):
     return tr, tr.train(progress=False)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("precision", ["bf16", "fp16"])
 def test_training_under_mixed_precision_stays_finite_and_tracks_full_precision(precision):
     """The Trainer's autocast path (``precision``; fp16 with its gradient scaler) on CPU: every loss
