@@ -25,13 +25,13 @@ def main() -> None:
     args = ap.parse_args()
     from rawfield.bench.data import scene_views
     from rawfield.metrics import srgb8_psnr
-    from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
+    from rawfield.radiance import build_training, get_preset, render_view
     from rawfield.radiance.train import resolve_device
 
     dev = resolve_device(args.device)
     cams, imgs, tcams, timgs, aabb, name, bg = scene_views(args.size, 90, 10)
     cfg = get_preset("fast").replace(loss="l2", background=bg, steps=args.steps, precision=args.precision)
-    tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb, device=dev)
+    tr = build_training(cfg, (cams, imgs), aabb, device=dev)
     if dev.type == "cuda":
         torch.cuda.synchronize()
     t = time.perf_counter()

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU check, one short script (under 10 minutes on one GPU): the device-generic tests on the device,
 # one fast-preset training on lego (fp32, then --precision auto: bf16 on CUDA) with its held-out PSNR and
-# steps/s, and one render; the log goes to
+# steps/s, one render, and fern through `rawfield train --size 504 --seconds 240` + `rawfield eval`; the log goes to
 # benchmarks/results/gpu_check_<device>.log (+ .json/.md).
 #   bash benchmarks/gpu_check.sh                # on a CUDA machine
 #   bash benchmarks/gpu_check.sh --device cpu   # the dry run on any machine (a short training)
@@ -62,6 +62,16 @@ LOG=benchmarks/results/gpu_check_${KIND}.log
   (cd benchmarks && "$PY" gpu_check.py --device "$DEVICE" --steps $STEPS) &&
     (cd benchmarks && "$PY" gpu_check.py --device "$DEVICE" --steps $STEPS --precision auto)  # bf16 where it pays
   runs=$?
+  # fern through the command line a user types: NDC, 1-in-8 held out, a few GPU minutes (CPU dry run: 20 s)
+  FERN=${RAWFIELD_SHARED_DATA:-../shared/data}/multiview/fern
+  if [[ -d "$FERN" ]]; then
+    SECS=240; [[ "$KIND" == "cpu" ]] && SECS=20
+    rm -rf /tmp/gpu_check_fern
+    "$PY" -m rawfield train "$FERN" -o /tmp/gpu_check_fern --size 504 --seconds $SECS --device "$DEVICE" &&
+      "$PY" -m rawfield eval /tmp/gpu_check_fern --json --no-images --device "$DEVICE" \
+        > benchmarks/results/gpu_check_${KIND}_fern.json
+    runs=$(( runs || $? ))
+  fi
   echo "# tests exit $tests, trainings exit $runs"
   [[ $tests -eq 0 && $runs -eq 0 ]]
 } 2>&1 | tee "$LOG"

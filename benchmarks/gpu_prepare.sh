@@ -8,6 +8,7 @@
 #   .device/whl/          the OpenImageIO wheel (the version here) for the image's Python 3.12, manylinux x86-64,
 #                         and plyfile's (the mesh-export test reads its PLY back with it)
 #   .device/data/multiview/lego/   a copy of ../shared/data/multiview/lego (the check's scene)
+#   .device/data/multiview/fern/   fern's images_8/ and poses_bounds.npy (the forward-facing training)
 # then name it in the call: carry [".device"], command "bash benchmarks/gpu_check.sh" (or --mlp-curve).
 # gpu_check.sh installs the wheels to /tmp/site, points RAWFIELD_SHARED_DATA at .device/data and
 # copies its logs and results to $OUT, so they come back.
@@ -31,5 +32,10 @@ if [[ -d "$DATA/multiview/lego" ]]; then
   cp -r "$DATA/multiview/lego" .device/data/multiview/lego
 else
   echo "no $DATA/multiview/lego: the check will train on the built-in tabletop instead" >&2
+fi
+if [[ -d "$DATA/multiview/fern" ]]; then  # fern's images_8 (~6.5 MB) and poses: the check's forward-facing training
+  rm -rf .device/data/multiview/fern
+  mkdir -p .device/data/multiview/fern
+  cp -r "$DATA/multiview/fern/images_8" "$DATA/multiview/fern/poses_bounds.npy" .device/data/multiview/fern/
 fi
 du -sh .device

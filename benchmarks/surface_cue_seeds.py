@@ -21,7 +21,7 @@ import torch
 from _common import ROOT, write_results
 
 from rawfield.bench.surface import chamfer, level_fn, spheres_scan
-from rawfield.radiance import RayBatchSource, Trainer, get_preset
+from rawfield.radiance import build_training, get_preset
 from rawfield.radiance.export import extract_mesh
 
 
@@ -37,7 +37,7 @@ def run(seed: int, steps: int, views: int, weight: float | None, fraction: float
         cfg = cfg.replace(coarse_loss=coarse_loss)
     if weight is not None:
         cfg = cfg.replace(point_weight=weight)
-    tr = Trainer(cfg, RayBatchSource.from_frames(train, imgs), scene.aabb,
+    tr = build_training(cfg, (train, imgs), scene.aabb,
                  cues=all_cues if weight is not None else None)
     t0 = time.perf_counter()
     tr.train(progress=False)

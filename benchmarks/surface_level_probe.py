@@ -16,7 +16,7 @@ import torch
 from _common import ROOT, write_results
 
 from rawfield.bench.surface import level_fn, spheres_scan
-from rawfield.radiance import RayBatchSource, Trainer, get_preset
+from rawfield.radiance import build_training, get_preset
 
 
 def main() -> None:
@@ -34,7 +34,7 @@ def main() -> None:
         cfg = cfg.replace(beta_end=a.beta_end)
     if a.coarse_loss is not None:
         cfg = cfg.replace(coarse_loss=bool(a.coarse_loss))
-    tr = Trainer(cfg, RayBatchSource.from_frames(train, imgs), scene.aabb)
+    tr = build_training(cfg, (train, imgs), scene.aabb)
     tr.train(progress=False)
     field, model, r = tr.model.field, tr.model, tr.rays
     lvl = scene.level_error(level_fn(field))

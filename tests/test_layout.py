@@ -71,3 +71,19 @@ def test_every_error_class_lives_in_errors():
 def test_no_assert_validates_input():
     for f in PKG.rglob("*.py"):
         assert not any(isinstance(n, ast.Assert) for n in ast.walk(ast.parse(f.read_text()))), f
+
+
+def test_build_training_is_the_only_constructor_of_a_trainer_outside_radiance():
+    """Workflows, the bench, ``benchmarks/`` and the tests (but those of the Trainer itself, in tests/radiance/)
+    train through :func:`rawfield.radiance.setup.build_training`, so the bench cannot drift from ``rawfield train``."""
+    root = PKG.parent
+    files = [*PKG.rglob("*.py"), *(root / "benchmarks").rglob("*.py"), *(root / "tests").rglob("*.py")]
+    offenders = []
+    for f in files:
+        rel = f.relative_to(root).as_posix()
+        if rel.startswith(("rawfield/radiance/", "tests/radiance/")) or rel == "tests/test_layout.py":
+            continue
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", None)) == "Trainer":
+                offenders.append(f"{rel}:{node.lineno}")
+    assert not offenders, offenders

@@ -153,11 +153,11 @@ def train_curve(cfg, cams, imgs, aabb, test_cams, test_imgs, budgets: list[float
     CUDA when present); on CUDA the seconds are taken after a synchronise. ``cues``: depth cues for the
     Trainer (:class:`~rawfield.radiance.cues.DepthCues`)."""
     from rawfield.metrics import srgb8_psnr
-    from rawfield.radiance import RayBatchSource, Trainer, render_view
+    from rawfield.radiance import build_training, render_view
 
     if unit == "steps":
         cfg = cfg.replace(steps=int(budgets[-1]))
-    tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), aabb, device=device, cues=cues)
+    tr = build_training(cfg, (cams, imgs), aabb, device=device, cues=cues)
 
     def sync() -> None:
         if tr.device.type == "cuda":

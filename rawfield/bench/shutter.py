@@ -345,7 +345,7 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
     cameras only) and scored by :func:`validation_mse` on the validation frames' own noisy data.
     Returns ``{method: {"weight", "validation_mse": {weight: mse}}}``; the smallest error wins (ties: the
     first candidate)."""
-    from rawfield.radiance import RayBatchSource, Trainer
+    from rawfield.radiance import RayBatchSource, build_training
 
     d = _training_data(sc, sensor, shutter, 0, steps)
     val = validation_split(len(sc["cams"]), n_val or max(1, len(sc["cams"]) // 8))
@@ -357,7 +357,7 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
         val_rays = RayBatchSource.from_frames([cams[i] for i in val], [ims[i] for i in val])
         errs = {}
         for w in candidates:
-            tr = Trainer(cfg.replace(depth_weight=w, seed=0), train_rays, sc["aabb"], noise=noise, cues=cues)
+            tr = build_training(cfg.replace(depth_weight=w, seed=0), train_rays, sc["aabb"], noise=noise, cues=cues)
             tr.train(progress=False)
             errs[w] = validation_mse(tr.model, val_rays, cfg.loss)
             if log:
@@ -373,7 +373,7 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
     method and the NLL's estimated noise. ``depth_weight``: the cues' weight, one for every trained
     row or ``{method: weight}`` (None: the preset's)."""
     from rawfield.isp.encode import decode
-    from rawfield.radiance import RayBatchSource, Trainer, render_view
+    from rawfield.radiance import build_training, render_view
 
     d = _training_data(sc, sensor, shutter, seed, steps, depth_weight)
     space, scale, capture, scorers, est, g = sc["space"], d["scale"], d["capture"], d["scorers"], d["est"], d["g"]
@@ -394,7 +394,7 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
     seconds = {}
     for method, (cfg, cams, ims, noise) in d["runs"].items():
         t0 = time.perf_counter()
-        tr = Trainer(cfg, RayBatchSource.from_frames(cams, ims), sc["aabb"], noise=noise, cues=sc["cues"])
+        tr = build_training(cfg, (cams, ims), sc["aabb"], noise=noise, cues=sc["cues"])
         tr.train(progress=False)
         scores = []
         for cam, s in zip(sc["tcams"], scorers, strict=True):

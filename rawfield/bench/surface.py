@@ -86,7 +86,7 @@ def _lego_table(budgets: list[int], res: int, log: Callable[[str], None] | None 
     alpha masks (all 100 views) — lego ships no ground-truth mesh or depth. None without the data."""
     from rawfield.bench.data import LEGO, scene_views
     from rawfield.metrics import srgb8_psnr
-    from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
+    from rawfield.radiance import build_training, get_preset, render_view
     from rawfield.radiance.export import extract_mesh
     from rawfield.sim.sources import load_scene
 
@@ -102,7 +102,7 @@ def _lego_table(budgets: list[int], res: int, log: Callable[[str], None] | None 
     runs = {"sdf": get_preset("sdf").replace(**base), "density field (fast preset)": get_preset("fast").replace(**base)}
     rows, data = [], {}
     for label, cfg in runs.items():
-        trainer = Trainer(cfg, RayBatchSource.from_frames(tr_c, tr_i), aabb)
+        trainer = build_training(cfg, (tr_c, tr_i), aabb)
         secs, pts = 0.0, []
         for b in budgets:
             t0 = time.perf_counter()
@@ -150,7 +150,7 @@ def spheres_scan(n_views: int, size: int, seed: int = 0, fraction: float = 0.05)
 
 def surface_section(out: Path, quick: bool, log: Callable[[str], None] | None = None) -> Section:
     """The spheres scan (and lego in full mode): one line to ``log`` per finished row."""
-    from rawfield.radiance import RayBatchSource, Trainer, get_preset, render_view
+    from rawfield.radiance import build_training, get_preset, render_view
     from rawfield.radiance.export import extract_mesh
 
     size, n_views = (32, 14) if quick else (64, 46)
@@ -164,7 +164,7 @@ def surface_section(out: Path, quick: bool, log: Callable[[str], None] | None = 
     res = 128 if quick else 192
     rows, curves, data = [], {}, {}
     for label, (cfg, cue) in runs.items():
-        tr = Trainer(cfg, RayBatchSource.from_frames(train_cams, list(imgs)), scene.aabb, cues=cue)
+        tr = build_training(cfg, (train_cams, list(imgs)), scene.aabb, cues=cue)
         secs, pts = 0.0, []
         for b in budgets:
             t0 = time.perf_counter()

@@ -20,10 +20,9 @@ def inspect_cli(
 
     A file that cannot be read is reported (in JSON as {"path", "error"}) and the exit code is 1.
     """
+    from rawfield.capture.burst import collect_inputs
     from rawfield.capture.raw import describe
     from rawfield.errors import RawfieldError
-
-    from rawfield.capture.burst import collect_inputs
 
     # a folder stands for its raw files; a file is described (or reported) as given
     files = [p for f in files for p in (collect_inputs([f]) if f.is_dir() else [f])]

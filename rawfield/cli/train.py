@@ -31,8 +31,9 @@ def train_cli(
                                                   "(the rate measured as it trains), so the schedule ends with "
                                                   "the budget.")] = None,
     size: Annotated[int | None, typer.Option(help="Train on frames at this longer side in px (an LLFF images_N/ "
-                                             "folder of that size as it is, image frames area-resized). "
-                                             "Wins over --binning for image frames; raw frames use --binning.")]
+                                             "folder of that size as it is, image frames area-resized, raw "
+                                             "frames 2x2-binned where half still reaches it). Wins over "
+                                             "--binning.")]
     = None,
     holdout: Annotated[int, typer.Option(help="Hold out every K-th frame for rawfield eval where the layout has "
                                          "no test split (LLFF's 8; 0: train on all).")] = 8,

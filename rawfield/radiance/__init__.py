@@ -10,16 +10,17 @@ Conventions: images ``(C, H, W)``, rays / points / directions ``(..., 3)``; EV i
 exposure factor is a ``gain``. Run folders (poses → train → render) are a workflow:
 :mod:`rawfield.workflows.radiance`. Public entry points::
 
-    from rawfield.radiance import volume_render, rawnerf_loss, Trainer, RayBatchSource, get_preset, render_view
+    from rawfield.radiance import build_training, get_preset, render_view, volume_render, rawnerf_loss
 """
 
 from rawfield.radiance.fields import FIELDS, make_field
 from rawfield.radiance.losses import LOSSES, ldr_l2_loss, noise_nll_loss, rawnerf_loss
 from rawfield.radiance.model import PRESETS, RadianceConfig, RadianceModel, get_preset
+from rawfield.radiance.setup import build_training
 from rawfield.radiance.train import RayBatchSource, Trainer
 from rawfield.radiance.views import autofocus, reexpose, render_view
 from rawfield.radiance.volrend import volume_render
 
 __all__ = ["FIELDS", "LOSSES", "PRESETS", "RadianceConfig", "RadianceModel", "RayBatchSource", "Trainer", "autofocus",
-           "get_preset", "ldr_l2_loss", "make_field", "noise_nll_loss", "rawnerf_loss", "reexpose", "render_view",
-           "volume_render"]
+           "build_training", "get_preset", "ldr_l2_loss", "make_field", "noise_nll_loss", "rawnerf_loss", "reexpose",
+           "render_view", "volume_render"]

@@ -75,6 +75,16 @@ def hold_out(ds, every: int) -> list[str]:
     return ds.names("test")
 
 
+def binning_for(ds, size: int) -> int:
+    """The Bayer-aware binning of a raw scene's frames for a longer side of ``size`` px: 2 where half the
+    frame is still at least ``size``, else 1."""
+    from rawfield.capture.raw import read_raw
+
+    first = next(f for f in ds.frames if f.split == "train")
+    h, w = read_raw(first.path).data.shape[-2:]
+    return 2 if max(h, w) // 2 >= size else 1
+
+
 def load_scene(folder: str | Path, *, layout: str | None = None, holdout: int = 8, size: int | None = None):
     """The dataset of ``folder`` with its held-out split (:func:`hold_out`) and, for LLFF, the ``images_N/``
     folder at ``size``."""
@@ -98,6 +108,8 @@ def poses_for(folder: str | Path, run: Run, *, binning: int = 1, poses_from: str
     from rawfield.errors import PoseEstimationError
 
     ds = load_scene(folder, layout=layout, holdout=holdout, size=size)
+    if size and ds.kind == "raw":  # raw frames keep their Bayer samples: 2×2 binning where that still fits
+        binning = binning_for(ds, size)
     burst = ds.burst("train", binning, size)
     if run.poses_path.is_file() and not recompute and poses_from is None:
         return ds, burst, Poses.load(run.poses_path)
@@ -215,9 +227,9 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
 
     ``holdout``: every K-th frame is held out (LLFF's 1 in 8; 0: train on all) where the layout has no test
     split; ``size``: frames at that longer side (an LLFF ``images_N/`` folder at that size as it is, image
-    frames area-resized; raw frames: ``binning``). ``seconds`` with no ``steps``: the step count is set from
-    the rate measured on the first steps so the learning-rate schedule ends with the budget; with both,
-    training stops at the first reached.
+    frames area-resized; raw frames 2×2-binned, Bayer-aware, where half the frame still reaches it).
+    ``seconds`` with no ``steps``: the step count is set from the rate measured as it trains, so the
+    learning-rate schedule ends with the budget; with both, training stops at the first reached.
 
     ``resume`` continues from ``run/checkpoints/last.pt`` with the stored config (``steps`` may
     raise the total). Without it, a run that already has a checkpoint is refused. ``seconds`` stops
@@ -233,7 +245,8 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
     Returns a summary (steps, seconds, last loss/PSNR, paths)."""
     from rawfield.errors import unknown_method
     from rawfield.radiance.model import PRESETS, get_preset, resolve_sdf_render, sized_for
-    from rawfield.radiance.train import RayBatchSource, Trainer, init_distributed
+    from rawfield.radiance.setup import build_training
+    from rawfield.radiance.train import RayBatchSource, init_distributed
 
     rank, world, dev = init_distributed(device)
     run = Run(run_dir)
@@ -273,6 +286,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
         if rank != 0:
             ds, burst, poses = poses_for(folder, run, binning=binning, max_size=max_size, layout=layout,
                                          holdout=holdout, size=size)
+    binning = burst.binning  # --size may have chosen it (raw frames)
     from rawfield.radiance.space import classify_capture
 
     capture, measures = classify_capture(poses.c2w)
@@ -330,7 +344,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
         info["config"] = asdict(cfg)
         run.write_info(info)
     rays = RayBatchSource.from_frames(cams, images, noise_ids)
-    trainer = Trainer(cfg, rays, aabb, noise=noise, device=dev, cues=cues)
+    trainer = build_training(cfg, rays, aabb, noise=noise, device=dev, cues=cues)
     if resume:
         trainer.load(run.checkpoint)
     t0 = time.perf_counter()

@@ -21,6 +21,7 @@ def report(tmp_path_factory):
     """The quick suite, with a spy on what the shutter section's NLL is given as noise."""
     import rawfield.calibration.noise as noise_mod
     import rawfield.radiance as radiance
+    import rawfield.radiance.setup as setup
 
     out = tmp_path_factory.mktemp("bench")
     fits, given = [], []
@@ -38,7 +39,7 @@ def report(tmp_path_factory):
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(noise_mod, "fit_frames", spy_fit)
-        mp.setattr(radiance, "Trainer", SpyTrainer)
+        mp.setattr(setup, "Trainer", SpyTrainer)
         res = CliRunner().invoke(app, ["bench", "--quick", "-o", str(out)])
     assert res.exit_code == 0, res.output
     SPY.update(fits=fits, given=given)
@@ -117,6 +118,7 @@ def test_unknown_section_is_a_clear_error(tmp_path):
 @pytest.mark.slow
 def test_shutter_experiment_on_any_scene_with_its_parameters(shared, tmp_path, monkeypatch):
     import rawfield.radiance as radiance
+    import rawfield.radiance.setup as setup
 
     lego = shared("multiview", "lego")
     weights, real_trainer = [], radiance.Trainer
@@ -126,7 +128,7 @@ def test_shutter_experiment_on_any_scene_with_its_parameters(shared, tmp_path, m
             weights.append((cfg.loss, cfg.depth_weight))
             super().__init__(cfg, *a, **k)
 
-    monkeypatch.setattr(radiance, "Trainer", SpyTrainer)
+    monkeypatch.setattr(setup, "Trainer", SpyTrainer)
     res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "16", "--steps", "20",
                                    "--seeds", "2", "--views", "6,1", "--depth-weight", "0.37", "-o", str(tmp_path)])
     assert res.exit_code == 0, res.output
@@ -148,6 +150,7 @@ def test_shutter_chooses_each_rows_cue_weight_on_its_training_frames(shared, tmp
     train on all 8 with it; the report records the choice."""
     import rawfield.bench.shutter as shutter
     import rawfield.radiance as radiance
+    import rawfield.radiance.setup as setup
 
     beer = shared("multiview", "beer")
     runs, real_trainer = [], radiance.Trainer
@@ -157,7 +160,7 @@ def test_shutter_chooses_each_rows_cue_weight_on_its_training_frames(shared, tmp
             runs.append((cfg.loss, cfg.depth_weight, len(rays), 0 if cues is None else len(cues)))
             super().__init__(cfg, rays, *a, cues=cues, **k)
 
-    monkeypatch.setattr(radiance, "Trainer", SpyTrainer)
+    monkeypatch.setattr(setup, "Trainer", SpyTrainer)
     # LDR NeRF's validation favours the small weight, the raw rows' the large one
     scored = []
 
@@ -189,14 +192,14 @@ def test_shutter_says_when_cue_weight_candidates_have_nothing_to_choose(shared, 
     """Candidates with no training (``--skip-training``) or on a scene without cues (lego) are not
     silently dropped: the log says the preset's weight stands, nothing trains, and the report has no
     seconds a cell (NaN in the data, "no training" in the caption) rather than a measured-looking 0."""
-    import rawfield.radiance as radiance
+    import rawfield.radiance.setup as setup
 
     lego = shared("multiview", "lego")
 
     def no_training(*a, **k):
         raise AssertionError("nothing may train with --skip-training")
 
-    monkeypatch.setattr(radiance, "Trainer", no_training)
+    monkeypatch.setattr(setup, "Trainer", no_training)
     res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "16", "--seeds", "1",
                                    "--views", "6,1", "--columns", "∞,1/240", "--skip-training",
                                    "--depth-weight", "0.03,0.3", "-o", str(tmp_path)])

@@ -74,10 +74,10 @@ def test_validation_mse_is_the_clean_error_plus_the_noise_variance():
 
     from rawfield.bench.data import scene_views
     from rawfield.bench.shutter import validation_mse
-    from rawfield.radiance import RayBatchSource, Trainer, get_preset
+    from rawfield.radiance import RayBatchSource, build_training, get_preset
 
     cams, imgs, tcams, _, aabb, _, _ = scene_views(64, 4, 1, builtin=True)
-    tr = Trainer(get_preset("fast").replace(steps=5, seed=0), RayBatchSource.from_frames(cams, imgs), aabb)
+    tr = build_training(get_preset("fast").replace(steps=5, seed=0), (cams, imgs), aabb)
     tr.train(progress=False)
     cam = dc_replace(tcams[0], cfa="RGGB", gain=0.25)
     rays = RayBatchSource.from_frames([cam], [torch.zeros(1, cam.height, cam.width)])

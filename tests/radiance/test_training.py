@@ -169,3 +169,22 @@ def test_scaled_nll_weighs_like_an_l2_at_any_noise_level(read):
         assert tr.data_scale == pytest.approx(read if scaled else 1.0, rel=1e-6)
         got = torch.autograd.grad(tr._loss(pred, tgt, m, idx), pred)[0]
         torch.testing.assert_close(got, want * factor, rtol=1e-4, atol=1e-9 * factor)
+
+
+def test_an_upsample_step_keeps_the_rendered_image():
+    """TensoRF's coarse-to-fine step (the factor grids re-gridded at a higher resolution, the Adam moments
+    with them) keeps what the field renders: the held-out PSNR drops by at most 0.5 dB across the step."""
+    cams = orbit_cameras(10, size=32, cfa=None)
+    imgs = [render_truth(SCENE, c)[0] for c in cams]
+    cfg = get_preset("fast").replace(**{**CFG, "steps": 150, "grid_start": 16, "grid_resolution": 32,
+                                        "upsample_steps": (10**6,)})
+    tr = Trainer(cfg, RayBatchSource.from_frames(cams[:-1], imgs[:-1]), SCENE.aabb)
+    tr.train(progress=False)
+    before = psnr(render_view(tr.model, cams[-1])["rgb"].clamp(0, 1), imgs[-1])
+    assert tr.model.field.sigma_grid.resolution == 16
+    for f in tr.model.fields():
+        f.upsample(32, tr.opt.state)
+    assert tr.model.field.sigma_grid.resolution == 32
+    after = psnr(render_view(tr.model, cams[-1])["rgb"].clamp(0, 1), imgs[-1])
+    assert after >= before - 0.5, (before, after)
+    assert before > 15  # it learned something to keep

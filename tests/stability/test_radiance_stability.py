@@ -67,14 +67,14 @@ def test_field_under_autocast(dtype):
 
 
 def _train_tabletop(precision: str):
-    from rawfield.radiance import RayBatchSource, Trainer, get_preset
+    from rawfield.radiance import build_training, get_preset
     from rawfield.sim.scenes import Tabletop, arc_cameras, render_truth
 
     scene = Tabletop()
     cams = arc_cameras(4, 24, 18)
     imgs = [render_truth(scene, c)[0] for c in cams]
     cfg = get_preset("fast").replace(steps=80, precision=precision, batch_rays=256, target_samples=0)
-    tr = Trainer(cfg, RayBatchSource.from_frames(cams, imgs), scene.aabb, device="cpu")
+    tr = build_training(cfg, (cams, imgs), scene.aabb, device="cpu")
     return tr, tr.train(progress=False)
 
 
