@@ -39,8 +39,9 @@ def speed_table(path: Path, repeats: int) -> dict[str, float]:
     wb = [*map(float, raw.metadata.as_shot_wb), float(raw.metadata.as_shot_wb[1])]
     develop(raw, demosaic="bilinear"), develop(raw, demosaic="menon2007")  # compile / warm up
     t: dict[str, float] = {}
-    t["rawfield develop, fused bilinear"] = best_of(lambda: develop(raw, demosaic="bilinear"), repeats)
-    t["rawfield develop, fused menon2007"] = best_of(lambda: develop(raw, demosaic="menon2007"), repeats)
+    # the headline row is the default develop (Menon 2007, fused); bilinear is its own labelled row
+    t["rawfield develop (default: fused menon2007)"] = best_of(lambda: develop(raw), repeats)
+    t["rawfield develop --demosaic bilinear (fused)"] = best_of(lambda: develop(raw, demosaic="bilinear"), repeats)
     t["rawfield develop, staged menon2007 (torch)"] = best_of(lambda: develop(raw, demosaic="menon2007", fast=False), 1)
     for alg in ("AHD", "LINEAR"):
         algo = getattr(rawpy.DemosaicAlgorithm, alg)
@@ -52,10 +53,10 @@ def speed_table(path: Path, repeats: int) -> dict[str, float]:
     def rawpy_file():
         rawpy_postprocess(path, "AHD", wb)
 
-    t["file→8-bit: rawfield read_raw + fused bilinear"] = best_of(lambda: develop(read_raw(path), demosaic="bilinear"),
-                                                               repeats)
-    t["file→8-bit: rawfield read_raw + fused menon2007"] = best_of(
-        lambda: develop(read_raw(path), demosaic="menon2007"), repeats)
+    t["file→8-bit: rawfield read_raw + develop (default: fused menon2007)"] = best_of(
+        lambda: develop(read_raw(path)), repeats)
+    t["file→8-bit: rawfield read_raw + develop --demosaic bilinear"] = best_of(
+        lambda: develop(read_raw(path), demosaic="bilinear"), repeats)
     t["file→8-bit: rawpy imread + postprocess AHD"] = best_of(rawpy_file, repeats)
     return {k: v / mp * 1e3 for k, v in t.items()}
 

@@ -38,7 +38,9 @@ def run_case(scene: str, name: str, extra: list[str], out: Path, keep: Path | No
     ev = subprocess.run([str(BIN), "eval", str(run), "--json"], capture_output=True, text=True, check=True)
     doc = json.loads(ev.stdout)
     info = json.loads((run / "run.json").read_text())
-    rec = {"name": name, "scene": scene, "command": " ".join(train_cmd[:3] + ["RUN"] + train_cmd[5:]),
+    shown = ["rawfield", "train", f"../shared/data/multiview/{scene}" if not Path(scene).is_dir() else scene, "-o",
+             "RUN", *extra]
+    rec = {"name": name, "scene": scene, "command": " ".join(shown),
            "eval_command": "rawfield eval RUN --json", "commit": source_commit(),
            "date": time.strftime("%Y-%m-%d %H:%M"), "train_wall_s": round(train_s, 1),
            "steps": info["config"]["steps"], "batch_rays": info["config"]["batch_rays"],

@@ -23,7 +23,9 @@ from pathlib import Path
 
 from _common import ROOT, SHARED, write_results
 
-SCRIPT = '''
+from rawfield.imageio import PNG_FILTER, PNG_LEVEL
+
+SCRIPT_TEMPLATE = '''
 import sys
 import OpenImageIO as oiio
 import rawpy
@@ -32,10 +34,14 @@ for src, dst in zip(sys.argv[1::2], sys.argv[2::2]):
     with rawpy.imread(src) as r:
         rgb = r.postprocess(use_camera_wb=True, output_bps=8)
     out = oiio.ImageOutput.create(dst)
-    out.open(dst, oiio.ImageSpec(rgb.shape[1], rgb.shape[0], 3, "uint8"))
+    spec = oiio.ImageSpec(rgb.shape[1], rgb.shape[0], 3, "uint8")
+    spec.attribute("png:compressionLevel", {level})  # the same zlib level and row filter as rawfield's PNGs
+    spec.attribute("png:filter", {filt})
+    out.open(dst, spec)
     out.write_image(rgb)
     out.close()
 '''
+SCRIPT = SCRIPT_TEMPLATE.replace("{level}", str(PNG_LEVEL)).replace("{filt}", str(PNG_FILTER))
 
 
 def wall(cmd: list[str], repeats: int) -> float:

@@ -87,3 +87,29 @@ def test_build_training_is_the_only_constructor_of_a_trainer_outside_radiance():
             if isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", None)) == "Trainer":
                 offenders.append(f"{rel}:{node.lineno}")
     assert not offenders, offenders
+
+
+def test_isp_modules_import_one_way_without_a_circle():
+    """Inside ``isp``, every import (lazy ones too) between its modules forms no cycle: ``params`` and
+    ``orientation`` below ``pipeline``, ``pipeline`` below ``process``."""
+    graph: dict[str, set[str]] = {}
+    for f in (PKG / "isp").glob("*.py"):
+        mod = f.stem
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("rawfield.isp."):
+                graph.setdefault(mod, set()).add(node.module.split(".")[2])
+    seen: dict[str, int] = {}
+
+    def visit(m: str, path: list[str]) -> None:
+        if seen.get(m) == 1:
+            raise AssertionError(f"import cycle in rawfield.isp: {' → '.join([*path, m])}")
+        if seen.get(m) == 2:
+            return
+        seen[m] = 1
+        for n in graph.get(m, ()):
+            if n != m and (PKG / "isp" / f"{n}.py").is_file():
+                visit(n, [*path, m])
+        seen[m] = 2
+
+    for m in list(graph):
+        visit(m, [])

@@ -23,17 +23,10 @@ from rawfield.isp.defects import repair_defects
 from rawfield.isp.demosaic import demosaic
 from rawfield.isp.encode import encode
 from rawfield.isp.exposure import exposure
-from rawfield.isp.process import DevelopParams, develop, resolve  # noqa: F401 (develop's old home)
+from rawfield.isp.orientation import orient
+from rawfield.isp.params import DevelopParams, resolve
 from rawfield.isp.tonemap import tonemap
 from rawfield.isp.white_balance import apply_white_balance
-
-
-def _orient(x: torch.Tensor, orientation: int) -> torch.Tensor:
-    """Apply EXIF orientation (1–8) to ``(..., C, H, W)``."""
-    ops = {2: lambda t: t.flip(-1), 3: lambda t: t.flip(-1, -2), 4: lambda t: t.flip(-2),
-           5: lambda t: t.transpose(-1, -2), 6: lambda t: torch.rot90(t, -1, (-2, -1)),
-           7: lambda t: torch.rot90(t, 1, (-2, -1)).flip(-2), 8: lambda t: torch.rot90(t, 1, (-2, -1))}
-    return ops.get(int(orientation), lambda t: t)(x)
 
 
 class Pipeline(nn.Module):
@@ -45,7 +38,7 @@ class Pipeline(nn.Module):
 
     def resolve(self, raw, x: torch.Tensor | None = None) -> DevelopParams:
         """White-balance gains, camera→working matrix and EV for ``raw`` (a :class:`RawImage`),
-        see :func:`rawfield.isp.process.resolve`."""
+        see :func:`rawfield.isp.params.resolve`."""
         return resolve(raw, self.config, x)
 
     def render(self, x: torch.Tensor, cfa: str | None, gains, matrix, ev) -> torch.Tensor:
@@ -72,4 +65,4 @@ class Pipeline(nn.Module):
         x = raw.normalised()
         p = self.resolve(raw, x)
         out = self.render(x, raw.cfa, p.wb_gains, p.matrix, p.ev)
-        return _orient(out, raw.metadata.orientation) if self.config.orient else out
+        return orient(out, raw.metadata.orientation) if self.config.orient else out

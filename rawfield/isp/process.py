@@ -9,70 +9,13 @@ Output arrays are ``(H, W, 3)`` numpy, the layout image files take.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from rawfield.isp.colorimetry import camera_to_working_matrix
-from rawfield.isp.config import PipelineConfig, effective_tonemap, get_preset, is_kelvin
-
-
-@dataclass
-class DevelopParams:
-    """Per-image parameters resolved from the metadata (for sidecars/reproduction)."""
-
-    wb_gains: np.ndarray
-    matrix: np.ndarray
-    ev: float
-    colour_managed: bool
-    notes: list[str] = field(default_factory=list)
-
-
-def resolve(raw, config: PipelineConfig, x=None) -> DevelopParams:
-    """White-balance gains ``(3,)`` (G = 1), the white-balanced camera → working-space matrix
-    ``(3, 3)`` and the EV (``config.ev`` plus the DNG BaselineExposure when enabled) for ``raw``
-    (a :class:`~rawfield.capture.RawImage`). ``x``: its normalised data when already computed
-    (image-based white balance: grey-world, white-patch, or as-shot without an as-shot neutral)."""
-    cfg, md = config, raw.metadata
-    notes: list[str] = []
-    if cfg.wb == "as-shot" and md.as_shot_wb is not None:
-        g = np.asarray(md.as_shot_wb, dtype=np.float64)
-        gains = g / g[1]
-    elif cfg.wb == "manual" and cfg.wb_gains is not None:
-        g = np.asarray(cfg.wb_gains, dtype=np.float64)
-        gains = g / g[1]
-    else:
-        from rawfield.isp.white_balance import estimate_white_balance
-
-        if is_kelvin(cfg.wb):
-            gains = estimate_white_balance("kelvin", calibration=md.calibration, kelvin=float(cfg.wb))
-        else:
-            x = raw.normalised() if x is None else x
-            method = cfg.wb
-            if cfg.wb == "as-shot":
-                notes.append("no as-shot white balance in the file: used grey-world")
-                method = "grey-world"
-            gains = estimate_white_balance(method, x, raw.cfa, gains=cfg.wb_gains, valid=~raw.saturated)
-    if cfg.ccm is not None:
-        matrix = camera_to_working_matrix(np.asarray(cfg.ccm, dtype=np.float64), cfg.space, cfg.cat)
-        managed = True
-    elif md.calibration is not None:
-        matrix = camera_to_working_matrix(md.calibration.camera_to_xyz_d50(1.0 / gains), cfg.space, cfg.cat)
-        managed = True
-    else:
-        matrix = np.eye(3)
-        managed = False
-        notes.append("no colour matrix for this camera: output is in camera RGB")
-    ev = cfg.ev + ((md.baseline_exposure or 0.0) if cfg.baseline_exposure else 0.0)
-    return DevelopParams(np.asarray(gains, dtype=np.float64), matrix, float(ev), managed, notes)
-
-
-def orient_array(a: np.ndarray, orientation: int) -> np.ndarray:
-    """EXIF orientation (1–8) on ``(H, W, C)`` numpy (as :func:`rawfield.isp.pipeline._orient` on tensors)."""
-    ops = {2: lambda t: t[:, ::-1], 3: lambda t: t[::-1, ::-1], 4: lambda t: t[::-1], 5: lambda t: t.transpose(1, 0, 2),
-           6: lambda t: np.rot90(t, -1), 7: lambda t: np.rot90(t, 1)[::-1], 8: lambda t: np.rot90(t, 1)}
-    return np.ascontiguousarray(ops.get(int(orientation), lambda t: t)(a))
+from rawfield.isp.config import PipelineConfig, effective_tonemap, get_preset
+from rawfield.isp.orientation import orient, orient_array
+from rawfield.isp.params import DevelopParams, resolve
 
 
 def _dng_noise(raw):
@@ -129,7 +72,7 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, par
     import torch
 
     from rawfield.isp.encode import quantise
-    from rawfield.isp.pipeline import Pipeline, _orient
+    from rawfield.isp.pipeline import Pipeline
 
     pipe = Pipeline(cfg)
     with torch.no_grad():
@@ -140,7 +83,7 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, par
             x = denoise_bm3d(x, raw.cfa, noise if noise is not None else _dng_noise(raw))
         p = params or resolve(raw, cfg, x)
         out = pipe.render(x, raw.cfa, p.wb_gains, p.matrix, p.ev)
-        out = _orient(out, raw.metadata.orientation) if cfg.orient else out
+        out = orient(out, raw.metadata.orientation) if cfg.orient else out
     if cfg.bits == 32:
         return np.ascontiguousarray(out.to(torch.float32).permute(1, 2, 0).cpu().numpy())
     return np.ascontiguousarray(quantise(out, cfg.bits).transpose(1, 2, 0))

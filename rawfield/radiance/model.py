@@ -1,29 +1,9 @@
-"""Configs, the model (field + sampler + exposure gains), and ray rendering.
+"""The radiance config, the model (field + scene space + sampler + per-exposure gains) and ray rendering.
 
-Presets (:data:`PRESETS`): ``paper`` — the paper's MLP with 64 coarse + 128 fine samples (hierarchical, two
-fields as in NeRF); ``fast`` — the ``planes`` field (TensoRF plane/line grids, Chen et al. 2022) with one pass
-of 64 stratified samples, an occupancy grid (instant-ngp, Müller et al. 2022) that skips empty space after a
-short warm-up, the box shrunk to the occupied cells at step 300 (TensoRF), colour evaluated only for samples of
-weight > 1e-4 (TensoRF's appearance mask), the grids' learning rate at TensoRF's 0.02 decaying to 0.1× of it
-(TensoRF's), samples per ray and grid sized to frames larger than 100 px (:func:`sized_for`: 256 samples and
-192³ at 400 px), and small batches while the field is still fog (lego, 100 px, 9000 steps: 30.66 dB with colour
-wherever density is and lr 0.01; 30.64 with the mask, 14% faster; 30.92 with the mask and lr 0.02 → 5e-4; 31.23
-with lr 0.02 → 2e-3 (→ 4e-3: 30.72); lr 0.03 30.14, 16/16 components 30.36, 2048 rays × 4500 steps 29.21, 512 ×
-18000 30.52, 128 samples 31.08 at 1.55× the time; a script run alone, 2026-12-18); ``sdf`` — the ``sdf`` field
-(a signed distance field, for surfaces and mesh export; VolSDF's density, or NeuS's unbiased opacity when
-trained with metric depth cues: :attr:`RadianceConfig.sdf_render`) with 48 stratified + 32 importance samples
-(the surface's density is a step ~β wide: the importance pass puts samples a few β apart there), β held soft for
-40% of the steps then annealed to 0.0003 by 80%, the eikonal regulariser at MonoSDF's 0.1, the MLPs at the
-grids' learning rate, no occupancy skipping or box shrinking (lego, 100 px, 2000 steps: 14.6 dB and a blob with
-the earlier β falling from step 0, the MLPs at 0.1× and eikonal 1.0; 20.1 dB and Chamfer 2.5% to the visual hull
-with these); ``unbounded`` — the planes field for real captures whose walls and floor run past the scene box,
-with ``fast``'s thumbnail sampling (not sized to the frames) but its earlier lr 0.01 and colour wherever
-density is (the shutter table on beer was
-measured with them; the new ``fast`` settings are not yet measured there): scene contraction (mip-NeRF 360,
-:func:`contract`) and a learning rate ending at 3e-3 (on beer, 160 px, 1000 steps, held-out sRGB PSNR: fast 21.0
-dB; fast with lr ending at 3e-3 21.2; contraction with lr ending at 5e-4 20.85 after 600 steps (20.7 after 1000
-with a 192³ grid); ``unbounded`` 23.1; the lr end was chosen on those held-out views).
-Measured accuracy against time: ``benchmarks/results/``.
+:class:`RadianceConfig` holds every setting of a model and its training (a docstring per field); the presets
+are plain data in :mod:`rawfield.radiance.presets`. :class:`RadianceModel` takes the scene space as an object
+(:mod:`rawfield.radiance.space`: box, contraction or NDC) and never branches on its kind. The measurements
+behind the presets' settings: ``docs/radiance_notes.md``; accuracy against time: ``benchmarks/results/``.
 
 Rays: origins and unit directions ``(R, 3)``; ``t`` interval endpoints ``(R, N+1)`` (see
 :mod:`.volrend`). Exposure: the model renders radiance at the reference exposure; a frame's
@@ -34,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from torch import nn
@@ -50,7 +31,7 @@ from rawfield.radiance.volrend import compute_weights, volume_render
 class RadianceConfig:
     """Everything that defines a model and its training; a docstring per field."""
 
-    field: str = "planes"
+    field: Literal["planes", "fast", "hash", "mlp", "sdf"] = "planes"
     """A name of :data:`rawfield.radiance.fields.FIELDS`: ``planes`` (plane/line grids + tiny MLPs),
     ``hash`` (hash grid + tiny MLP), ``mlp`` (the paper's) or ``sdf`` (a signed distance field)."""
     coarse_samples: int = 64
@@ -97,127 +78,80 @@ class RadianceConfig:
     """Learning rate of the MLPs relative to the grid features (TensoRF: 1e-3 vs 2e-2)."""
     warmup: int = 50
     grad_clip: float = 1.0
-    loss: str = "rawnerf"
+    loss: Literal["rawnerf", "nll", "l2"] = "rawnerf"
     """``rawnerf`` (weighted L2), ``nll`` (our noise-aware likelihood) or ``l2``."""
     nll_scale: bool = True
-    """``nll``: multiply the likelihood by the training frames' median noise variance in rendered units
-    (:func:`rawfield.radiance.losses.nll_reference_variance`), so its data term weighs against the regularisers
-    (depth cues, distortion) as an L2 on the frames does, at any noise level: the bare NLL's gradient scales as
-    1/σ², and on noise-free frames (σ² at the quantisation floor, ~4e-6 on beer) it is ~1e5× an L2's and the cues
-    lose their effect. The likelihood's relative weights are unchanged. Runs saved before: ``False``."""
+    """The ``nll`` loss times the training frames' median noise variance in rendered units
+    (:func:`rawfield.radiance.losses.nll_reference_variance`), so it weighs against the regularisers as an L2 does
+    at any noise level (runs saved before: ``False``). (Measurements: docs/radiance_notes.md.)"""
     learn_exposure: bool = True
     """Learned per-exposure, per-channel gains (fixed at 1 for the reference exposure)."""
     seed: int = 0
     checkpoint_every: int = 500
     background: float = 0.0
     eikonal_weight: float = 0.1
-    """SDF fields: weight of the eikonal regulariser ``(‖∇sdf‖ − 1)²`` on ``eikonal_points`` points
-    per step, half uniform in the box, half along the batch's rays (Gropp et al. 2020); MonoSDF's 0.1.
-    At 1.0 the field is too stiff to carve a shape from its start sphere (lego: a blob after 2000 steps);
-    with the soft-β phase (``beta_from``) 0.1 leaves no fog shell (spheres scan: eikonal residual < 0.1)."""
+    """SDF fields: weight of the eikonal regulariser ``(‖∇sdf‖ − 1)²`` on ``eikonal_points`` points a step,
+    half uniform in the box, half along the batch's rays (Gropp et al. 2020; MonoSDF's 0.1). (Measurements:
+    docs/radiance_notes.md.)"""
     eikonal_points: int = 1024
     beta_end: float = 0.0003
     """SDF fields: the Laplace scale β (world units) is capped by a schedule falling geometrically from the
-    field's start (0.05) to ``beta_end`` between ``beta_from`` and ``beta_until`` of the steps (0: no cap, β learned
-    alone); the cap only falls (a run resumed for more steps keeps its sharpness). β is the smaller of the learned
-    value and the cap — and since the learned value does not fall, β follows the cap.
-    Learned alone, β does not fall: on the spheres scene under RawNeRF's relative loss it settled at
-    0.05–0.06 (learned even 10× faster), and the zero level sat ~β inside the true surface (radius 0.41–0.45
-    for 0.5), half the opacity being reached before it; annealing sharpness is also what NeuS-style
-    trainers do. The zero level then sits a few β inside the truth (VolSDF's density reaches half its opacity
-    before the level, and grazing rays gather the Laplace tail: silhouettes widen by ~β): on the spheres scene
-    (46 views at 64 px) the main sphere's zero level was 4.0% of the radius inside with ``beta_end`` 0.005
-    (3000 steps, β falling over 80% of them), 0.9% with 0.001 and +0.3% (median error 0.8%) with 0.0003 (2000
-    steps, ``beta_until`` 0.5; with the soft phase first, ``beta_from`` 0.4 and ``beta_until`` 0.8: median
-    0.86%, signed −0.85%). A β this small needs the importance samples of the ``sdf`` preset (at 0.001 a
-    96-sample uniform sampler's spacing is 35β)."""
+    field's start (0.05) to this between ``beta_from`` and ``beta_until`` of the steps (0: no cap; the cap only
+    falls). (Measurements: docs/radiance_notes.md.)"""
     beta_from: float = 0.4
-    """SDF fields: the fraction of ``steps`` during which the β cap stays at the field's start (the shape
-    forms at a soft β first, where every sample along a ray gets a gradient), before it falls to ``beta_end`` at
-    ``beta_until`` (runs saved before this setting used 0)."""
+    """SDF fields: the fraction of ``steps`` during which the β cap stays at the field's start before it
+    falls (runs saved before this setting used 0). (Measurements: docs/radiance_notes.md.)"""
     beta_until: float = 0.8
     """SDF fields: the fraction of ``steps`` by which the β cap has fallen to ``beta_end`` (the rest trains at
     ``beta_end``: the zero level needs those steps to settle; runs saved before this setting used 0.8)."""
     coarse_loss: bool = True
     """Add the photometric loss of the coarse (stratified) pass to the fine one's (NeRF's two-pass loss)."""
-    sdf_render: str = "auto"
-    """SDF fields: how the distance becomes opacity — ``volsdf`` (Laplace density at the interval midpoints,
-    Yariv et al. 2021), ``neus`` (NeuS's unbiased α from the distances at the interval endpoints, Wang et al.
-    2021: the silhouettes do not widen with β; one more field query per ray), or ``auto``: ``neus`` when the
-    trainer is given metric cues, ``volsdf`` otherwise (:func:`resolve_sdf_render`; a saved run records the
-    choice). Spheres scan, 2000 steps, three seeds (level median % / Chamfer %r): plain VolSDF 0.86 / 1.32,
-    0.42 / 1.11, 0.40 / 1.17, plain NeuS 1.03 / 1.64, 0.77 / 1.51, 0.84 / 1.90; with cues, VolSDF's biased
-    silhouettes fight the cue points (worse than plain for every seed) while NeuS agrees with them (README)."""
+    sdf_render: Literal["auto", "volsdf", "neus"] = "auto"
+    """SDF fields: ``volsdf`` (Laplace density, Yariv et al. 2021), ``neus`` (NeuS's unbiased α, Wang et al.
+    2021) or ``auto`` (``neus`` with metric cues, else ``volsdf``; :func:`resolve_sdf_render`). (Measurements:
+    docs/radiance_notes.md.)"""
     depth_weight: float = 0.1
-    """Weight of the rendered-depth cue loss when the trainer is given cues (:class:`rawfield.radiance.cues.DepthCues`):
-    relative cues (a monocular network's) through MonoSDF's scale-and-shift-invariant depth term (MonoSDF's 0.1),
-    metric cues (SfM points) on a density field through ``depth_loss``. Metric cues on an SDF field
-    use ``point_weight`` instead: the points lie on the surface, while a soft surface's rendered depth lies ~β
-    before its zero level (the depth term made the spheres mesh worse than no cues once β starts soft: Chamfer
-    1.69 against 1.35%r)."""
-    depth_loss: str = "termination"
-    """How metric cues (SfM points) act on a density field: ``inverse`` — the squared inverse-depth error of the
-    rendered (expected) depth, ``(cue / d − 1)²``, whose gradient vanishes as ``cue / d²`` once the weight lies
-    far behind the cue, and which a near floater plus a far backdrop can satisfy on average; ``termination``
-    (default) — that error plus the expected squared distance of the ray's termination from the cue in
-    normalised ray distance (:meth:`rawfield.radiance.cues.DepthCues.termination_loss`: every sample's weight
-    is pulled toward the cue, however far it lies). At 1/240 on beer the raw losses' fields under ``inverse``
-    put their weight far behind the can (median rendered depth 100–380 scene units, the can ~0.4 away);
-    with ``termination`` 0.4–1.2 (README, the shutter section). Runs saved before this setting: ``inverse``."""
+    """Weight of the rendered-depth cue loss when the trainer is given cues
+    (:class:`rawfield.radiance.cues.DepthCues`). (Measurements: docs/radiance_notes.md.)"""
+    depth_loss: Literal["termination", "inverse"] = "termination"
+    """How metric cues (SfM points) act on a density field. (Measurements: docs/radiance_notes.md.)"""
     point_weight: float = 1.0
     """Weight of the metric-cue term on an SDF field, Geo-NeuS's mean ``|sdf|`` at the cue points (SfM points
     or true depth): spheres scan, NeuS rendering, 2000 steps, seed 0: level median 0.60% at 0.1 against 0.29%
     at 1.0 (plain 1.03%)."""
     depth_batch: int = 64
-    """Cue rays (or cue points, on an SDF field) per step. Rendered-depth cues cost a render of each: on beer
-    (160 px, 1000 steps, ``unbounded``, ``depth_loss="inverse"``) 64 cue rays a step gave 22.78 dB held-out in 75 s,
-    256 gave 22.66 in 93 s, none 22.20 in 68 s (``benchmarks/train_cues.py``; 64 with ``termination``: 23.06 in 78 s).
-    The ``sdf`` preset keeps 256 points (an SDF query each)."""
+    """Cue rays (or cue points, on an SDF field) per step. (Measurements: docs/radiance_notes.md.)"""
     contract: bool = False
-    """Unbounded scenes (real captures with walls, sky, a floor running off): the scene box is the inner
-    region, and positions beyond it are contracted into the cube ``[-2, 2]³`` where the field and the
-    occupancy grid live (:func:`contract`: mip-NeRF 360's contraction, Barron et al. 2022 eq. 10, with
-    the L∞ norm so the contracted space is a cube a grid tiles, as MERF does); rays run from the camera
-    to :data:`FAR_RATIO` × the box exit, half their samples uniform in distance inside the box, half
-    uniform in disparity beyond (:func:`contracted_t`). Density is per unit of contracted length (optical
-    depth ``σ · |Δ contract(x)|``): a far cell is as thick as a near one, so the field does not start as an
-    opaque far shell (with world lengths, the transparent start's σ ≈ 0.007 is opaque over a far interval
-    of hundreds of units: measured on beer, every ray's depth ended up > 1.7, the can never formed).
-    No box shrinking; not for SDF fields."""
-    space: str = ""
+    """Runs saved before :attr:`space`: scene contraction (``space="contract"``; see
+    :class:`rawfield.radiance.space.ContractedSpace`). Kept so old run folders load."""
+    space: Literal["", "box", "contract", "ndc"] = ""
     """The scene space (:mod:`rawfield.radiance.space`): ``box``, ``contract`` or ``ndc`` (forward-facing
-    captures, LLFF's NDC with the frame ``ndc_frame``); empty: ``contract`` when ``contract`` is set, else
-    ``box`` (runs saved before this setting)."""
+    captures, LLFF's NDC with the frame ``ndc_frame``); empty: ``contract`` when ``contract`` is set, else ``box``
+    (runs saved before this setting)."""
     ndc_frame: tuple[float, ...] = ()
     """The NDC space's reference frame (:class:`rawfield.radiance.space.NDCSpace`: 15 numbers), set by the
     training setup from the cameras."""
     tv_weight: float = 0.0
-    """Weight of the total-variation regulariser on the plane/line factor grids (TensoRF, Chen et al. 2022:
-    its LLFF setting weighs density and appearance TV); 0: off."""
+    """Weight of the total-variation regulariser on the plane/line factor grids (TensoRF, Chen et al. 2022
+    §4.3; :func:`rawfield.radiance.losses.grid_tv`); 0: off."""
     tv_appearance_ratio: float = 0.1
-    """The appearance grids' TV weight relative to the density grids' (TensoRF's LLFF: 0.1)."""
+    """The appearance grids' TV weight relative to the density grids' (the ``forward`` preset: 1, as TensoRF's
+    LLFF config weighs both alike)."""
     size_reference: int = 0
-    """Sampling and grid sized to the training images (``fast``: 100 px): for images whose longer side is
-    ``s`` px > this, :func:`sized_for` scales ``coarse_samples`` (and ``target_samples``) by ``s / ref`` (at
-    most 512) and ``grid_resolution`` by ``√(s / ref)`` (at most 300, TensoRF's); 0: as given (a run saves the
-    sized values, with 0 here). 64 samples across lego's box are ~5 px apart at 400 px, and thin parts go
-    see-through; lego 400 px, 5000 steps (a script run alone, 2026-12-18): 26.16 dB with 64 samples and the
-    96³ grid, 26.39 with 128, 26.98 with 256, 28.51 with 256 and 192³ (the sizing's choice), 28.25 with
-    256 and 96³ → 192³ coarse-to-fine (at 1.3× the time)."""
+    """Sampling and grid sized to the training images (:func:`sized_for`): for a longer side ``s`` px
+    above this, samples × ``s / ref`` (≤ 512) and grid × ``√(s / ref)`` (≤ 300); 0: as given. (Measurements:
+    docs/radiance_notes.md.)"""
     distortion_weight: float = 0.0
-    """Weight of mip-NeRF 360's distortion loss (:func:`rawfield.radiance.losses.distortion_loss`, Barron
-    et al. 2022: 0.01) on the final pass's weights in normalised ray distance: it gathers each ray's weight
-    and removes fog and floaters; 0: off (every preset). On beer (``unbounded``, 160 px, 40 views, 1000 steps,
-    seed 0, held-out protocol / plain sRGB PSNR; a script, 2026-12-18) it did not help: linear L2 13.21 / 19.66
-    dB at 0, 13.80 / 19.38 at 0.01, 13.28 / 19.71 at 0.001; RawNeRF's loss 15.54 / 20.47, 15.59 / 20.41,
-    15.11 / 20.38 — beer's limit is not fog (README, the shutter section)."""
-    precision: str = "fp32"
+    """Weight of mip-NeRF 360's distortion loss (:func:`rawfield.radiance.losses.distortion_loss`,
+    Barron et al. 2022: 0.01) on the final pass's weights in normalised ray distance; 0: off. (Measurements:
+    docs/radiance_notes.md.)"""
+    precision: Literal["fp32", "bf16", "fp16", "auto"] = "fp32"
     """Autocast of the field queries: ``fp32`` (off), ``bf16``, ``fp16`` (with a gradient scaler), or
     ``auto`` (bf16 on a CUDA device that supports it, fp32 elsewhere: on CPU it does not pay).
     Compositing, losses and optimiser state stay float32."""
 
     @property
-    def space_kind(self) -> str:
+    def space_kind(self) -> Literal["box", "contract", "ndc"]:
         """:attr:`space`, or for runs saved before it, ``contract`` / ``box`` from :attr:`contract`."""
         return self.space or ("contract" if self.contract else "box")
 

@@ -7,7 +7,9 @@ settings (``load_settings``); the run records the resolved config in ``run.json`
 - ``fast``: the planes field (TensoRF VM, Chen et al. 2022) in a bounded box, an occupancy grid, TensoRF's
   appearance mask and learning rate, samples and grid sized to the frames (for objects on a background).
 - ``unbounded``: the same field with scene contraction (mip-NeRF 360) for real captures whose walls and floor
-  run past any box (inward arcs and 360° captures).
+  run past any box (inward arcs and 360° captures), with TensoRF's total variation and mip-NeRF 360's distortion
+  loss against floaters (chosen on a validation split of beer's training frames:
+  ``benchmarks/results/radiance_fit``).
 - ``forward``: the same field in LLFF's NDC for forward-facing captures, with TensoRF's total variation on the
   factor grids (its LLFF recipe), samples uniform in disparity.
 - ``sdf``: a signed distance field (surfaces, mesh export); ``paper``: RawNeRF's MLP, two passes.
@@ -22,7 +24,9 @@ PRESET_SETTINGS: dict[str, dict] = {
     "fast": {"lr": 2e-2, "lr_final": 2e-3, "colour_threshold": 1e-4, "size_reference": 100},
     "sdf": {"field": "sdf", "occupancy": False, "shrink_step": 0, "coarse_samples": 48, "fine_samples": 32,
             "target_samples": 0, "mlp_lr_scale": 1.0, "depth_batch": 256},
-    "unbounded": {"contract": True, "space": "contract", "lr_final": 3e-3},
+    # TV and the distortion loss chosen on a validation split of beer's training frames (radiance_fit report)
+    "unbounded": {"contract": True, "space": "contract", "lr_final": 3e-3, "tv_weight": 0.05,
+                  "tv_appearance_ratio": 1.0, "distortion_weight": 0.01},
     "forward": {"space": "ndc", "lr": 2e-2, "lr_final": 2e-3, "colour_threshold": 1e-4, "coarse_samples": 128,
                 "grid_resolution": 128, "shrink_step": 0, "tv_weight": 0.05, "tv_appearance_ratio": 1.0,
                 "steps": 4000},

@@ -99,12 +99,14 @@ def test_shutter_nll_gets_noise_estimated_from_its_frames_not_the_simulator(repo
         assert not any(np.allclose(model.shot, t, rtol=1e-6) for t in truths)
 
 
-def test_one_quick_section_writes_a_report_that_names_its_commit(tmp_path):
-    """The default tier's bench run: one cheap section through the CLI, its report naming the commit."""
-    res = CliRunner().invoke(app, ["bench", "calibration", "--quick", "-o", str(tmp_path)])
+@pytest.mark.parametrize("section", ["calibration", "merge"])
+def test_one_quick_section_writes_a_report_that_names_its_commit(tmp_path, section):
+    """The default tier's bench runs: the cheap sections through the CLI (seconds each; the whole quick suite
+    is the slow tier's), each report naming the commit it ran from."""
+    res = CliRunner().invoke(app, ["bench", section, "--quick", "-o", str(tmp_path)])
     assert res.exit_code == 0, res.output
     doc = json.loads((tmp_path / "bench.json").read_text())
-    assert [s["name"] for s in doc["sections"]] == ["calibration"]
+    assert [s["name"] for s in doc["sections"]] == [section]
     assert doc["machine"]["commit"] and doc["machine"]["commit"] in (tmp_path / "bench.md").read_text()
     values = [v for t in doc["sections"][0]["tables"] for row in t["rows"] for v in row if isinstance(v, float)]
     assert values and all(math.isfinite(v) for v in values)
