@@ -5,8 +5,9 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
 .PHONY: setup test test-all test-slow coverage demo lint bench docs clean
-# pytest on both cores (pytest-xdist, a file per worker so module fixtures run once; one torch thread a worker)
-PYTEST := $(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=15
+# pytest on both cores (pytest-xdist, a file per worker so module fixtures run once; one torch thread a worker;
+# files in collection order, the heaviest first: tests/conftest.py HEAVY_FIRST)
+PYTEST := $(BIN)/python -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder --durations=15
 
 setup: $(STAMP)
 

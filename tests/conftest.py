@@ -90,8 +90,16 @@ def pytest_configure(config):
         torch.set_num_threads(1)
 
 
+HEAVY_FIRST = ("tests/radiance/test_surfaces.py", "tests/bench/test_bench_quick.py")
+"""The slow tier's two longest files (a module fixture of ~12 min each): collected first, so that under
+``-n 2 --dist loadfile --no-loadscope-reorder`` each worker starts on one of them and the rest fills in."""
+
+
 def pytest_collection_modifyitems(config, items):
-    """kornia's pattern: ``@pytest.mark.slow`` tests are skipped unless ``--runslow`` is given."""
+    """kornia's pattern: ``@pytest.mark.slow`` tests are skipped unless ``--runslow`` is given; the
+    heaviest files are put first (:data:`HEAVY_FIRST`)."""
+    rank = {f: i for i, f in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda it: rank.get(it.nodeid.split("::")[0], len(rank)))  # stable: the rest keep their order
     if config.getoption("--runslow"):
         return
     skip = pytest.mark.skip(reason="slow tier: run with --runslow (make test-all)")

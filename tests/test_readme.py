@@ -76,6 +76,7 @@ def test_recipe_merge_a_burst(in_tmp):
     assert (in_tmp / "merged.dng").is_file() and ns["record"]
 
 
+@pytest.mark.slow  # ~80 s: a tabletop burst simulated, trained, evaluated and rendered twice (CLI and Python)
 def test_recipe_train_render_refocus_reexpose(in_tmp):
     from rawfield.sim.scenes import write_tabletop_burst
 

@@ -171,6 +171,7 @@ def test_scaled_nll_weighs_like_an_l2_at_any_noise_level(read):
         torch.testing.assert_close(got, want * factor, rtol=1e-4, atol=1e-9 * factor)
 
 
+@pytest.mark.slow
 def test_an_upsample_step_keeps_the_rendered_image():
     """TensoRF's coarse-to-fine step (the factor grids re-gridded at a higher resolution, the Adam moments
     with them) keeps what the field renders: the held-out PSNR drops by at most 0.5 dB across the step."""
