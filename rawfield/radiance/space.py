@@ -190,9 +190,16 @@ class NDCSpace(SceneSpace):
         ay = float(np.mean(2 * intrinsics[:, 1] / sizes[:, 1]))
         return cls([*r.reshape(-1).tolist(), *c.tolist(), ax, ay, 0.75 * float(near)])
 
+    def _frame_on(self, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``R^T`` and the centre on ``v``'s device and dtype (moved once per device, not every call)."""
+        key = (v.device, v.dtype)
+        if getattr(self, "_on", None) is None or self._on[0] != key:
+            self._on = (key, self._rt.to(v), self._c.to(v))
+        return self._on[1], self._on[2]
+
     def _local(self, v: torch.Tensor, point: bool = True) -> torch.Tensor:
-        rt = self._rt.to(v)
-        return ((v - self._c.to(v)) if point else v) @ rt.T
+        rt, c = self._frame_on(v)
+        return ((v - c) if point else v) @ rt.T
 
     def field_box(self, box):
         return torch.tensor(NDC_FIELD_BOX, device=box.device, dtype=box.dtype)

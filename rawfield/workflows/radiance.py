@@ -196,7 +196,7 @@ def scene_space(cfg, poses, train_names: list[str], space: str | None = None):
         idx = [poses.index(n) for n in train_names if n in poses.names]
         near = poses.near if poses.near else float(np.percentile(poses.camera_depths(), 5))
         ndc = NDCSpace.for_cameras(poses.c2w[idx], poses.intrinsics[idx], poses.sizes[idx], near)
-        cfg = cfg.replace(ndc_frame=ndc.frame, shrink_step=0)
+        cfg = cfg.replace(ndc_frame=ndc.frame)
         record.update(ndc.describe())
     else:
         record["box"] = aabb.tolist()
