@@ -1,5 +1,8 @@
 """Merge section: simulated handheld bursts, PSNR against the clean image for the reference frame
-alone, BM3D of that one frame, the plain mean of the frames and our align-and-merge, and time."""
+alone, BM3D of that one frame, the plain mean of the frames and our align-and-merge, and time — on the
+path a user takes (:func:`cli_row`: ``rawfield simulate`` DNGs in, ``rawfield merge`` DNG out, read back
+through rawpy, scored against ``simulate --clean``'s noise-free capture of the reference view), per
+image, and on float frames through the library (the timing table)."""
 
 from __future__ import annotations
 
@@ -41,6 +44,41 @@ def _bursts(quick: bool) -> list[tuple[str, list[torch.Tensor]]]:
     if quick:
         groups = [(n, [s[:, :128, :192].contiguous() for s in sc]) for n, sc in groups]
     return groups
+
+
+def _mosaic_psnr(a: np.ndarray, b: np.ndarray, crop: int = 16) -> float:
+    d = (a - b)[crop:-crop, crop:-crop]
+    return 10 * math.log10(1 / max(float((d * d).mean()), 1e-20))
+
+
+def read_mosaic(path: str | Path) -> np.ndarray:
+    """A DNG's normalised mosaic ``(H, W)`` float64 (0 = black, 1 = white), read through rawpy."""
+    from rawfield.capture import read_raw
+
+    return read_raw(path).normalised()[0].numpy().astype(np.float64)
+
+
+def cli_row(source: str | Path, work: str | Path, *, iso: float, shake: float, seed: int = 5, frames: int = 8,
+            shutter: str = "auto", max_size: int | None = None, **merge_kw) -> dict:
+    """One burst through the user's path: :func:`rawfield.workflows.simulate.simulate` of ``source`` (an
+    image; ``--clean``) into ``work/burst``, :func:`rawfield.workflows.merge.merge` into ``work/merged.dng``
+    (``merge_kw`` as the CLI's options; ``reference`` defaults to ``auto``), both read back → PSNR (dB,
+    normalised mosaic, 16 px crop) of the reference frame, the plain mean and the merge against the clean
+    capture of the reference view, the clipped fraction of that view, the merge's seconds and its record."""
+    from rawfield.workflows.merge import merge
+    from rawfield.workflows.simulate import simulate
+
+    work = Path(work)
+    sim = simulate(source, work / "burst", frames=frames, iso=iso, seed=seed, shake=shake, clean=True,
+                   shutter=shutter, max_size=max_size)
+    rec = merge(work / "burst", work / "merged.dng", **{"reference": "auto", **merge_kw})
+    ref = rec["reference_index"]
+    clean = read_mosaic(sim["clean"][ref])
+    shots = [read_mosaic(f) for f in sim["files"]]
+    single = _mosaic_psnr(shots[ref], clean)
+    return {"reference": ref, "single": single, "mean": _mosaic_psnr(np.mean(shots, 0), clean),
+            "merge": _mosaic_psnr(read_mosaic(work / "merged.dng"), clean),
+            "clipped": float((clean >= 0.999).mean()), "seconds": rec["seconds"], "record": rec, "simulate": sim}
 
 
 def merge_section(out: Path, quick: bool) -> Section:

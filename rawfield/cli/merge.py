@@ -16,7 +16,7 @@ def merge_cli(
     output: Annotated[Path, typer.Option("-o", "--output", help="merged.dng (or .exr: developed scene-linear).")],
     reference: Annotated[str, typer.Option(help="auto (sharpest of the first 3) or a frame index.")] = "auto",
     tile: Annotated[int, typer.Option(help="Tile size in 2x2-binned pixels (alignment and merge).")] = 16,
-    robustness: Annotated[float, typer.Option(help="Wiener robustness c: larger averages more, ghosts more.")] = 32.0,
+    robustness: Annotated[float, typer.Option(help="Wiener robustness c: larger averages more, ghosts more.")] = 64.0,
     warp: Annotated[str, typer.Option(help="How frames are moved: demosaic (accurate on fine detail) or planes "
                                            "(HDR+'s per-plane shift, faster).")] = "demosaic",
     spatial: Annotated[float, typer.Option(help="Spatial denoising after the merge (HDR+ §5): strength, 0 = off.")]

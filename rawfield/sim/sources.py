@@ -16,6 +16,7 @@ import torch
 
 from rawfield.errors import InvalidInputError
 from rawfield.imageio import load_linear as load_image
+from rawfield.isp.noise import NoiseModel
 from rawfield.sim.sensor import CaptureSettings, Scene, Sensor, simulate_capture, write_capture
 
 
@@ -78,6 +79,18 @@ def moved(radiance: torch.Tensor, dy: float, dx: float, angle_deg: float = 0.0) 
                                                  padding_mode="border", align_corners=True)[0]
 
 
+def motion_displacement(motion: dict, ys: np.ndarray, xs: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Where the points ``(ys, xs)`` (pixels, any equal shapes) of the reference view appear in a frame
+    :func:`moved` by ``motion`` (``dy, dx, angle_deg``; an ``h × w`` image), as displacements ``(..., 2)``
+    (dy, dx, pixels): the truth an alignment of that frame onto the reference should find."""
+    a = np.radians(motion["angle_deg"])
+    c, s = np.cos(a), np.sin(a)
+    cx, cy = w / 2 - 0.5, h / 2 - 0.5  # kornia's rotation about the centre, counter-clockwise on screen
+    x = c * (xs - cx) + s * (ys - cy) + cx + motion["dx"]
+    y = -s * (xs - cx) + c * (ys - cy) + cy + motion["dy"]
+    return np.stack([y - ys, x - xs], -1)
+
+
 def with_moving_square(radiance: torch.Tensor, frame: int, step: float) -> torch.Tensor:
     """A bright square (a sixth of the height) crossing the scene by ``step`` pixels per frame: a
     moving object the camera motion does not explain (a ghosting test)."""
@@ -91,13 +104,16 @@ def with_moving_square(radiance: torch.Tensor, frame: int, step: float) -> torch
 
 
 def simulate_burst(views: list[SceneView], outdir: str | Path, sensor: Sensor, settings: CaptureSettings, *,
-                   frames: int = 1, motion: list[dict] | None = None, moving_step: float = 0.0) -> list[Path]:
+                   frames: int = 1, motion: list[dict] | None = None, moving_step: float = 0.0,
+                   clean: bool = False) -> list[Path]:
     """Write DNGs of scene ``views``: one frame per view of a multi-view set, or ``frames`` frames
     (new noise each, seeds ``settings.seed + i``) of a single view, each moved by ``motion[i]``
     (:func:`handheld_motion`) and with a square moving ``moving_step`` px per frame when given. Files
     are ``outdir/<view>_<i>.dng`` (one view) or ``outdir/<n>_<view>.dng`` (a set), in capture order.
     A set's true cameras go beside them in ``outdir/transforms.json`` (``file_path``s = the DNGs),
-    so ``rawfield train outdir`` uses them instead of estimating poses."""
+    so ``rawfield train outdir`` uses them instead of estimating poses. ``clean``: each frame's
+    noise-free capture too (the same exposure, motion and quantisation, no noise), as
+    ``outdir/clean/<name>.dng`` — the truth a merge or a denoiser is scored against."""
     outdir = Path(outdir)
     jobs = [(v, i) for v in views for i in range(frames if len(views) == 1 else 1)]
     paths = []
@@ -112,6 +128,9 @@ def simulate_burst(views: list[SceneView], outdir: str | Path, sensor: Sensor, s
         cap = simulate_capture(Scene(radiance), sensor, st)
         name = f"{view.name}_{i:03d}.dng" if len(views) == 1 else f"{n:03d}_{view.name}.dng"
         paths.append(write_capture(outdir / name, cap, sensor))
+        if clean:
+            quiet = dataclasses.replace(sensor, noise=NoiseModel(shot=[0.0] * 3, read=[0.0] * 3))
+            write_capture(outdir / "clean" / name, simulate_capture(Scene(radiance), quiet, st), quiet)
     if len(views) > 1 and all(v.camera is not None for v in views):
         from rawfield.capture.poses import Poses, to_transforms
 

@@ -54,7 +54,7 @@ def _site_noise(raw, profile: str | Path | None) -> tuple[torch.Tensor, torch.Te
 
 
 def merge(folder: str | Path, output: str | Path, *, reference: int | str = "auto", tile: int = 16,
-          robustness: float = 32.0, warp: str = "demosaic", spatial: float = SPATIAL, hdr: bool = False,
+          robustness: float = 64.0, warp: str = "demosaic", spatial: float = SPATIAL, hdr: bool = False,
           fmt: str | None = None, profile: str | Path | None = None,
           device: str | None = None, progress=None) -> dict:
     """Merge the raws of ``folder`` into ``output`` (``.dng``, or ``.exr`` / ``fmt="exr"`` for the

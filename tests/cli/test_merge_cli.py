@@ -108,3 +108,85 @@ def test_bad_bursts_get_typed_errors_naming_the_file(scene_png, tmp_path):
     res = runner.invoke(app, ["merge", str(still), "-o", str(tmp_path / "m2.dng")])
     assert res.exit_code == 1 and "odd.dng" in res.output
     assert not (tmp_path / "m.dng").exists() and not (tmp_path / "m2.dng").exists()  # nothing half-written
+
+
+# -- the user's path: simulate DNGs (and their clean captures) → merge → rawpy, against recorded truth ---------
+def _png(path, linear: torch.Tensor):
+    from rawfield.isp.encode import encode
+
+    srgb = encode(linear.clamp(0, 1), "srgb").permute(1, 2, 0).numpy()
+    return write_image(path, np.round(srgb * 255).astype(np.uint8))
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    """A natural-looking texture and the built-in chart (patches, ramp and a zone plate up to the
+    mosaic's Nyquist: fine detail that aliases in each Bayer plane), 256×384."""
+    from rawfield.sim.charts import reference_chart
+
+    root = tmp_path_factory.mktemp("scenes")
+    g = torch.Generator().manual_seed(3)
+    up = lambda x: torch.nn.functional.interpolate(x, size=(256, 384), mode="bicubic", align_corners=False)[0]  # noqa: E731
+    lum, chroma = up(torch.rand(1, 1, 42, 64, generator=g)), up(torch.rand(1, 3, 5, 8, generator=g))
+    natural = lum.clamp(0, 1) * (0.5 + 0.5 * chroma.clamp(0, 1)) * 0.7 + 0.03
+    chart = _png(root / "chart.png", reference_chart(256, 384))
+    return {"texture": _png(root / "texture.png", natural), "chart": chart}
+
+
+@pytest.mark.parametrize("shake", [2.0, 5.0])
+def test_alignment_follows_the_motion_simulate_recorded(scenes, tmp_path, shake):
+    """Median error ≤ 0.2 full-resolution px per frame against the recorded translation and roll, and no
+    outlier tiles (≤ 5% off by more than 1 px) on the DNGs a user merges (ISO 800)."""
+    from rawfield.bench.merge import read_mosaic
+    from rawfield.isp.merge import _align_all, to_planes
+    from rawfield.sim.sources import motion_displacement
+    from rawfield.workflows.simulate import simulate
+
+    sim = simulate(scenes["texture"], tmp_path / "b", frames=6, iso=800, seed=5, shake=shake)
+    frames = torch.from_numpy(np.stack([read_mosaic(f) for f in sim["files"]])).float()
+    shot = torch.full((4,), sim["profiles"][0]["noise"]["G"]["shot"])
+    read = torch.full((4,), sim["profiles"][0]["noise"]["G"]["read"])
+    disps, _ = _align_all(to_planes(frames), 0, 16, subpixel="lk", noise=(shot, read))
+    h, w = frames.shape[-2:]
+    for z in range(1, 6):
+        d = disps[z].numpy() * 2  # plane px → mosaic px
+        ty, tx = d.shape[:2]
+        ys, xs = np.meshgrid((np.arange(ty) + 0.5) * 32 - 0.5, (np.arange(tx) + 0.5) * 32 - 0.5, indexing="ij")
+        err = np.linalg.norm(d - motion_displacement(sim["motion"][z], ys, xs, h, w), axis=-1)
+        assert np.median(err) <= 0.2 and (err > 1).mean() <= 0.05, (z, sim["motion"][z], np.median(err))
+
+
+@pytest.mark.parametrize("scene, iso, shutter", [("texture", 100, "auto"), ("texture", 3200, "auto"),
+                                                 ("chart", 800, "auto"), ("chart", 3200, "auto"),
+                                                 ("texture", 3200, "1/100")])  # the last: 5 stops over, clipped
+def test_a_shaken_burst_never_ends_below_its_reference(scenes, tmp_path, scene, iso, shutter):
+    from rawfield.bench.merge import cli_row
+
+    row = cli_row(scenes[scene], tmp_path, iso=iso, shake=2.0, shutter=shutter)
+    assert row["merge"] >= row["single"] + (3.0 if iso == 3200 and shutter == "auto" else 0.0), row
+    assert row["mean"] < row["single"]  # the plain mean ghosts: the burst really moves
+
+
+def test_a_tripod_burst_reaches_its_plain_mean(scenes, tmp_path):
+    from rawfield.bench.merge import cli_row
+
+    for iso in (100, 3200):
+        row = cli_row(scenes["texture"], tmp_path / str(iso), iso=iso, shake=0.0, reference=0)
+        assert row["merge"] >= row["mean"] - 0.5, row
+        temporal = cli_row(scenes["texture"], tmp_path / f"{iso}t", iso=iso, shake=0.0, reference=0, spatial=0.0)
+        assert row["merge"] >= temporal["merge"] - 0.15, (row, temporal)  # the spatial step costs nothing here
+
+
+def test_simulate_clean_writes_the_noise_free_capture_of_each_frame(scenes, tmp_path):
+    from rawfield.bench.merge import read_mosaic
+    from rawfield.workflows.simulate import simulate
+
+    sim = simulate(scenes["texture"], tmp_path / "b", frames=3, iso=1600, seed=1, shake=1.0, clean=True)
+    assert len(sim["clean"]) == 3 and sim["shutter"] == pytest.approx(1 / 1600)  # auto: 1/100 × 100/ISO
+    noisy, clean = read_mosaic(sim["files"][0]), read_mosaic(sim["clean"][0])
+    again = read_mosaic(simulate(scenes["texture"], tmp_path / "c", frames=3, iso=1600, seed=9, shake=1.0,
+                                 clean=True)["clean"][0])
+    np.testing.assert_allclose(clean, again, atol=1e-12)  # the reference view has no noise: the seed does not matter
+    resid = noisy - clean
+    assert abs(resid.mean()) < 2e-3 and resid.std() > 0.01  # the frame is the clean capture plus zero-mean noise
+    assert np.abs(read_mosaic(sim["clean"][1]) - clean).max() > 0.05  # and the others are moved

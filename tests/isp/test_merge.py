@@ -57,13 +57,14 @@ NOISE = dict(shot=torch.full((4,), SHOT), read=torch.full((4,), READ))
 @pytest.mark.parametrize("dy, dx", [(4.0, -6.0), (-10.0, 2.0), (1.3, -2.7), (-0.6, 5.4)])
 def test_alignment_recovers_integer_and_subpixel_shifts_at_iso_800(dy, dx):
     """HDR+'s quadratic fit within 0.1 px; the Lucas–Kanade refinement within 0.05 px and clearly
-    finer than the quadratic fit on the same frames (measured 0.71–0.80× its median error)."""
+    finer than the quadratic fit on the same frames (measured 0.71–0.80× its median error); per tile,
+    before the field's regularisation."""
     scene, g = texture(), torch.Generator().manual_seed(1)
     ref, alt = capture(scene, g), capture(shift(scene, dy, dx), g)
     grey = to_planes(torch.stack([ref, alt])).mean(1)
     med = {}
     for subpixel, tol in ((True, 0.1), ("lk", 0.05)):
-        d = align_tiles(grey[0], grey[1], tile=16, subpixel=subpixel)[1:-1, 1:-1] * 2  # plane px → mosaic px
+        d = align_tiles(grey[0], grey[1], tile=16, subpixel=subpixel, regular=False)[1:-1, 1:-1] * 2  # mosaic px
         err = (d - torch.tensor([dy, dx])).norm(dim=-1)
         med[subpixel] = float(err.median())
         assert med[subpixel] <= tol and float((err < 0.25).float().mean()) > 0.9, (subpixel, med)
@@ -257,7 +258,7 @@ def test_bracket_merge_is_unbiased_across_the_exposure_range():
 
 
 def test_bracket_alignment_is_the_robust_affine_fit_of_the_tiles():
-    from rawfield.isp.merge import _robust_affine
+    from rawfield.isp.merge.align import robust_affine
 
     yy, xx = torch.meshgrid(torch.arange(8.0), torch.arange(12.0), indexing="ij")
     true = torch.stack([0.5 + 0.02 * xx, -1.0 - 0.02 * yy], -1)  # a shift and a small roll
@@ -265,7 +266,7 @@ def test_bracket_alignment_is_the_robust_affine_fit_of_the_tiles():
     noisy[2, 3] = torch.tensor([15.0, -9.0])  # tiles won by noise or clipping
     noisy[5, 8] = torch.tensor([-30.0, 4.0])
     noisy[6, 1] = torch.tensor([3.0, 3.0])
-    assert float((_robust_affine(noisy) - true).abs().max()) < 0.06
+    assert float((robust_affine(noisy) - true).abs().max()) < 0.06
 
 
 def test_bracket_merge_falls_back_to_the_reference_where_frames_disagree():

@@ -25,7 +25,7 @@ import math
 import torch
 
 from rawfield.errors import InvalidInputError
-from rawfield.isp.merge.align import align_tiles, from_planes, to_planes
+from rawfield.isp.merge.align import align_tiles, from_planes, robust_affine, to_planes
 from rawfield.isp.merge.hdrplus import SPATIAL, merge_planes, warp_planes
 from rawfield.isp.merge.warp import WARPS, displacement_field, resample_planes, use_kernel
 
@@ -59,40 +59,22 @@ def choose_reference(grey: torch.Tensor, candidates: int = 3) -> int:
     return int(sharp.argmax())
 
 
-def _robust_affine(disp: torch.Tensor, iterations: int = 6) -> torch.Tensor:
-    """The affine motion field ``d = A·(y, x, 1)`` that best explains tile displacements ``disp (ty, tx, 2)``,
-    fitted by least squares with outliers dropped (residual above 2.5 robust σ, at least 0.5 px): a
-    camera's motion between the frames of a bracket, without the tiles whose search was won by
-    noise or clipping."""
-    ty, tx = disp.shape[:2]
-    yy, xx = torch.meshgrid(torch.arange(ty, dtype=torch.float64, device=disp.device),
-                            torch.arange(tx, dtype=torch.float64, device=disp.device), indexing="ij")
-    a = torch.stack([yy.reshape(-1), xx.reshape(-1), torch.ones(ty * tx, dtype=torch.float64, device=disp.device)], 1)
-    d = disp.reshape(-1, 2).double()
-    keep = (d - d.median(0).values).norm(dim=1) <= 3.0  # start near the median move
-    fit = d.median(0).values.expand_as(d)
-    for _ in range(iterations):
-        if int(keep.sum()) < 3:
-            break
-        coef = torch.linalg.lstsq(a[keep], d[keep]).solution
-        fit = a @ coef
-        r = (d - fit).norm(dim=1)
-        keep = r <= max(2.5 * 1.4826 * float(r[keep].median()), 0.5)
-    return fit.reshape(ty, tx, 2).to(disp.dtype)
-
-
 def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tensor | None = None,
-               saturation: float = 0.98, subpixel: bool | str = True):
+               saturation: float = 0.98, subpixel: bool | str = True,
+               noise: tuple[torch.Tensor, torch.Tensor] | None = None):
     """Tile displacements of every frame onto the reference (grey of the planes; a bracket's frames
     divided by their gains and clipped where the reference saturates, so clipped areas agree, and
     their field is the robust affine fit of the tiles: an under-exposed frame's noise or a clipped
-    area would otherwise win a tile's search with a flat match far away)."""
+    area would otherwise win a tile's search with a flat match far away). ``noise``: the planes' ``(shot,
+    read)`` variances ``(4,)``, for a burst's field regularisation (:func:`.align.regularise`)."""
     grey = planes.mean(1)
     if norm is not None:
         grey = (grey / norm[:, None, None]).clamp(max=saturation / float(norm[reference]))
     alts = [z for z in range(planes.shape[0]) if z != reference]
     step = max(1, ALIGN_PIXELS // grey[0].numel())  # alternates aligned together, in groups: bounded memory
-    found = torch.cat([align_tiles(grey[reference], grey[alts[i : i + step]], tile=tile, subpixel=subpixel)
+    grey_noise = None if noise is None else (float(noise[0].mean()) / 4, float(noise[1].mean()) / 4)  # of a mean of 4
+    found = torch.cat([align_tiles(grey[reference], grey[alts[i : i + step]], tile=tile, subpixel=subpixel,
+                                   noise=grey_noise, regular=norm is None)
                        for i in range(0, len(alts), step)])
     disps, stats = [], []
     for z in range(planes.shape[0]):
@@ -102,7 +84,7 @@ def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tens
             continue
         d = found[alts.index(z)]
         if norm is not None:
-            d = _robust_affine(d)
+            d = robust_affine(d)
         disps.append(d)
         flat = d.reshape(-1, 2) * 2  # in mosaic pixels
         stats.append({"frame": z, "median_shift_px": [float(v) for v in flat.median(0).values],
@@ -110,16 +92,39 @@ def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tens
     return disps, stats
 
 
+def fallback(reference: torch.Tensor, alternate: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
+             saturation: float = 0.99, accept: tuple[float, float] = (5.0, 10.0)) -> torch.Tensor:
+    """An alternate's planes ``(4, h, w)``, already on the reference's sites, with the reference put back
+    wherever the two do not match (the robustness of Wronski et al. 2019 §5, from local statistics): per
+    plane pixel the 3×3 means of ``alternate − reference`` in the four planes, each divided by the noise a
+    mean of differences carries (``2 (shot·x + read) / 9`` at the reference's local mean ``x``), summed in
+    squares over the planes → a statistic near 1 where only noise differs; the alternate counts fully
+    below ``accept[0]``, not at all above ``accept[1]`` (linear between), and a mismatch spreads to the 3×3
+    neighbours (a ghost has edges). Where the reference is clipped (``≥ saturation``) it is kept too (the
+    alternate's resampling overshoots there, the reference is exact). Differentiable in both inputs."""
+    box = torch.nn.functional.avg_pool2d
+    diff = box(torch.nn.functional.pad((alternate - reference)[None], (1, 1, 1, 1), mode="replicate"), 3, 1)[0]
+    mu = box(torch.nn.functional.pad(reference[None], (1, 1, 1, 1), mode="replicate"), 3, 1)[0].clamp_min(0)
+    var = 2.0 * (shot[:, None, None] * mu + read[:, None, None]) / 9.0
+    stat = (diff * diff / var.clamp_min(1e-20)).mean(0, keepdim=True)  # (1, h, w), ~1 under noise alone
+    stat = torch.nn.functional.max_pool2d(stat[None], 3, 1, 1)[0]
+    w = ((accept[1] - stat) / (accept[1] - accept[0])).clamp(0.0, 1.0)
+    w = torch.where(reference >= saturation, torch.zeros_like(w), w)  # (4, h, w)
+    return reference + w * (alternate - reference)
+
+
 def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor, reference: int | None = None,
-                tile: int = 16, robustness: float = 32.0, cfa: str | None = None,
-                warp: str = "demosaic", spatial: float = SPATIAL) -> tuple[torch.Tensor, dict]:
+                tile: int = 16, robustness: float = 64.0, cfa: str | None = None,
+                warp: str = "demosaic", spatial: float = SPATIAL, robust: bool = True) -> tuple[torch.Tensor, dict]:
     """Align-and-merge a Bayer burst (module doc). ``shot``/``read``: ``(4,)`` noise variance terms of
     one frame at each 2×2 CFA site (row-major), in normalised units. ``warp``: how an alternate frame
     is moved onto the reference — ``"demosaic"`` (:mod:`.warp`: sub-pixel alignment refined by
     Lucas–Kanade, then demosaic, full-resolution bicubic resampling, re-mosaic; needs ``cfa``, e.g.
     ``"RGGB"``) or ``"planes"`` (each CFA plane shifted on its own inside the merge, as HDR+; a
     little faster, worse on aliased detail). ``spatial``: strength of HDR+'s spatial denoising of the
-    merged tiles (:func:`.hdrplus.merge_planes`; 0 = temporal merge only). Returns the merged mosaic
+    merged tiles (:func:`.hdrplus.merge_planes`; 0 = temporal merge only). ``robust``: with the demosaic
+    warp, each resampled alternate falls back to the reference pixel by pixel where the two do not match
+    (:func:`fallback`), before the merge's own tile-level test. Returns the merged mosaic
     ``(H', W')`` (even size) and ``{"reference", "frames": [per-frame alignment stats]}``."""
     _check(frames)
     if warp not in WARPS:
@@ -134,7 +139,7 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
     if not 0 <= ref < frames.shape[0]:
         raise InvalidInputError(f"reference {ref} is not a frame of this burst", hint=f"use 0..{frames.shape[0] - 1}")
     # the demosaic warp can use a finer sub-pixel estimate than HDR+'s quadratic fit: Lucas–Kanade
-    disps, stats = _align_all(planes, ref, tile, subpixel="lk" if warp == "demosaic" else True)
+    disps, stats = _align_all(planes, ref, tile, subpixel="lk" if warp == "demosaic" else True, noise=(shot, read))
     if warp == "demosaic":  # alternates resampled onto the reference's sites; the merge then moves nothing
         h, w = planes.shape[-2:]
         mos = frames.float()
@@ -142,6 +147,9 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
         some = next(f for f in fields if f is not None)
         jit = use_kernel(mos, some, mos[0].numel() * (len(disps) - 1))  # the whole burst's size decides
         planes = [planes[z] if f is None else resample_planes(mos[z], f, cfa, jit=jit) for z, f in enumerate(fields)]
+        if robust:  # the reference wherever an alternate does not match it (motion, misalignment, aliasing)
+            planes = [p if z == ref else fallback(planes[ref], p, shot=shot.to(p), read=read.to(p))
+                      for z, p in enumerate(planes)]
         disps = [None if d is None else torch.zeros_like(d) for d in disps]
     merged = merge_planes(planes, disps, reference=ref, shot=shot.to(planes[0]), read=read.to(planes[0]), tile=tile,
                           align_tile=tile, robustness=robustness, spatial=spatial)

@@ -172,13 +172,101 @@ def refine_lk(reference: torch.Tensor, alternate: torch.Tensor, disp: torch.Tens
     return d.to(disp.dtype)
 
 
+def robust_affine(disp: torch.Tensor, mask: torch.Tensor | None = None, iterations: int = 6) -> torch.Tensor:
+    """The affine motion field ``d = A·(y, x, 1)`` that best explains tile displacements ``disp (ty, tx, 2)``
+    (over the tiles ``mask (ty, tx)`` marks, all by default), fitted by least squares with outliers dropped
+    (residual above 2.5 robust σ, at least 0.5 px): a camera's motion between two frames without the tiles
+    whose search was won by noise, clipping or a moving object. Returns the field at every tile."""
+    ty, tx = disp.shape[:2]
+    dev = disp.device
+    yy, xx = torch.meshgrid(torch.arange(ty, dtype=torch.float64, device=dev),
+                            torch.arange(tx, dtype=torch.float64, device=dev), indexing="ij")
+    a = torch.stack([yy.reshape(-1), xx.reshape(-1), torch.ones(ty * tx, dtype=torch.float64, device=dev)], 1)
+    d = disp.reshape(-1, 2).double()
+    use = torch.ones(ty * tx, dtype=torch.bool, device=dev) if mask is None else mask.reshape(-1)
+    if int(use.sum()) < 3:  # nothing to fit: the median move of whatever there is
+        return disp.reshape(-1, 2).median(0).values.expand(ty, tx, 2).clone()
+    med = d[use].median(0).values
+    keep = use & ((d - med).norm(dim=1) <= 3.0)  # start near the median move
+    fit = med.expand_as(d)
+    for _ in range(iterations):
+        if int(keep.sum()) < 3:
+            break
+        coef = torch.linalg.lstsq(a[keep], d[keep]).solution
+        fit = a @ coef
+        r = (d - fit).norm(dim=1)
+        keep = use & (r <= max(2.5 * 1.4826 * float(r[keep].median()), 0.5))
+    return fit.reshape(ty, tx, 2).to(disp.dtype)
+
+
+def _neighbour_median(disp: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per tile, the component-wise median of the ``mask``ed tiles among its 3×3 neighbours (itself
+    included) ``(M, ty, tx, 2)`` and how many there were ``(M, ty, tx)``."""
+    m, ty, tx = mask.shape
+    d = torch.where(mask[..., None], disp, torch.full_like(disp, float("nan"))).permute(0, 3, 1, 2)
+    d = F.pad(d, (1, 1, 1, 1), value=float("nan"))
+    nb = d.unfold(2, 3, 1).unfold(3, 3, 1).reshape(m, 2, ty, tx, 9)  # (M, 2, ty, tx, 9)
+    return nb.nanmedian(-1).values.permute(0, 2, 3, 1), (~nb[:, 0].isnan()).sum(-1)
+
+
+def regularise(disp: torch.Tensor, reliable: torch.Tensor, outlier: float = 0.75, snap: float = 0.3) -> torch.Tensor:
+    """A displacement field without outlier tiles: ``disp (M, ty, tx, 2)`` (plane px) and ``reliable (M, ty,
+    tx)`` (tiles with texture in two directions) → the field where each reliable tile that agrees with the
+    median of its reliable 3×3 neighbours (within ``outlier`` plane px) keeps its move; every other tile takes
+    that median when at least 3 reliable neighbours agree on it, else the frame's robust affine fit
+    (:func:`robust_affine`; a camera's motion). Flat, clipped and noise-won tiles so follow the camera
+    instead of staying put, and a local move (parallax, a moving object) seen by several tiles stays. Last,
+    a tile within ``snap`` plane px of the affine fit takes the fit: where the camera's motion explains
+    the tile, the fit over hundreds of tiles is far less noisy than the tile's own estimate."""
+    med, count = _neighbour_median(disp, reliable)
+    agrees = reliable & ((disp - med).norm(dim=-1) <= outlier) & (count >= 2)
+    med2, count2 = _neighbour_median(disp, agrees)
+    out = disp.clone()
+    for z in range(disp.shape[0]):
+        fit = robust_affine(disp[z], agrees[z])
+        fill = torch.where((count2[z] >= 3)[..., None], med2[z], fit)
+        out[z] = torch.where(agrees[z][..., None], disp[z], fill)
+        near = (out[z] - fit).norm(dim=-1) <= snap
+        out[z] = torch.where(near[..., None], fit, out[z])
+    return out
+
+
+FLOOR = 2.0
+"""Structure-tensor floor of :func:`tile_texture`, in units of the noise's own contribution: the signal's
+smaller eigenvalue at least equals the noise's."""
+
+
+def tile_texture(reference: torch.Tensor, tile: int, noise_var: torch.Tensor | float) -> torch.Tensor:
+    """Whether each ``tile``×``tile`` tile of the grey ``reference (H, W)`` can be aligned in two directions:
+    the smaller eigenvalue of its structure tensor (central differences) exceeds :data:`FLOOR`× what noise of variance
+    ``noise_var`` (scalar or per tile ``(ty, tx)``) alone gives (``T² σ²/2``) → ``(ty, tx)`` bool."""
+    ty, tx = reference.shape[0] // tile, reference.shape[1] // tile
+    ref = reference[: ty * tile, : tx * tile].float()
+    gy, gx = torch.zeros_like(ref), torch.zeros_like(ref)
+    gy[1:-1] = (ref[2:] - ref[:-2]) / 2
+    gx[:, 1:-1] = (ref[:, 2:] - ref[:, :-2]) / 2
+
+    def tiles(x: torch.Tensor) -> torch.Tensor:
+        return x.reshape(ty, tile, tx, tile).sum((-3, -1))
+
+    sxx, syy, sxy = tiles(gx * gx), tiles(gy * gy), tiles(gx * gy)
+    tr, det = sxx + syy, sxx * syy - sxy * sxy
+    lam = 0.5 * (tr - torch.sqrt((tr * tr - 4 * det).clamp_min(0)))
+    return lam > FLOOR * tile * tile * torch.as_tensor(noise_var, device=ref.device) / 2
+
+
 def align_tiles(reference: torch.Tensor, alternate: torch.Tensor, *, tile: int = 16, radius: int = 4,
                 factors: tuple[int, ...] = (1, 2, 4, 4), subpixel: bool | str = True,
-                keep_margin: float = 0.02) -> torch.Tensor:
+                keep_margin: float = 0.02, noise: tuple[float, float] | None = None,
+                regular: bool = True) -> torch.Tensor:
     """Displacements ``(H//tile, W//tile, 2)`` (dy, dx, plane pixels) that map each ``tile``×``tile``
     tile of the grey ``reference (H, W)`` onto ``alternate (H, W)`` (module doc); ``alternate (M, H,
     W)`` aligns M frames at once (one pyramid of the reference, batched searches) → ``(M, ty, tx, 2)``.
-    A tile whose best move lowers its L1 cost by less than ``keep_margin`` against no move stays put."""
+    A tile whose best move lowers its L1 cost by less than ``keep_margin`` against no move stays put.
+    ``regular``: the found field then loses its outlier tiles (:func:`regularise`; flat tiles, as
+    :func:`tile_texture` finds them under the grey image's noise ``noise = (shot, read)`` — variance
+    ``shot·x + read`` — or, without it, the noise Immerkær's estimate finds in the reference, follow
+    their neighbours or the camera's affine motion)."""
     single = alternate.ndim == 2
     reference = reference.detach()  # an arg-min: no gradient to carry (and the costs reuse buffers in place)
     alts = (alternate[None] if single else alternate).detach()
@@ -221,4 +309,13 @@ def align_tiles(reference: torch.Tensor, alternate: torch.Tensor, *, tile: int =
         elif level == 0 and subpixel:  # the quadratic fit on L2 costs around the L1 minimum (HDR+ §4.2)
             l2 = _tile_costs(r, a, disp, t, 1, "l2")
             disp = disp + _subpixel(l2, torch.zeros_like(best), 1)
+        if level == 0 and regular:
+            if noise is None:
+                from rawfield.isp.noise import noise_sigma
+
+                var: torch.Tensor | float = noise_sigma(r[None]) ** 2
+            else:
+                mean = r[: ty * t, : tx * t].reshape(ty, t, tx, t).mean((1, 3)).clamp_min(0)
+                var = noise[0] * mean + noise[1]
+            disp = regularise(disp, tile_texture(r, t, var).expand(m, ty, tx))
     return disp[0] if single else disp

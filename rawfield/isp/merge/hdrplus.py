@@ -10,10 +10,12 @@ moved by the alignment: integer part by gathering, sub-pixel part as a Fourier p
 
 (eq. 6–7 of the paper, pairwise robust Wiener), plus a tile-level test (:func:`merge_planes`'s
 ``reject``) that hands a tile with motion back to the reference: ``σ²`` is the noise variance of a DFT coefficient of
-the windowed tile, ``Σ w² · (shot · mean + read)`` from the noise model at the tile's mean signal;
-``c`` is the robustness (larger: more averaging, more ghosting risk; the default 32 — our ``σ²`` is
-one frame's, the difference of two carries ``2σ²`` — keeps 8 static frames within 0.4 dB of their
-plain mean while a moved region falls back to the reference). Where an alternate differs
+the windowed tile, ``Σ w² · (shot · x + read)`` over the reference tile's samples below white (a clipped
+sample has no noise);
+``c`` is the robustness (larger: more averaging, more ghosting risk; the default 64 — our ``σ²`` is
+one frame's, the difference of two carries ``2σ²`` — keeps 8 static frames within 0.35 dB of their
+plain mean; motion is caught before, pixel by pixel, by :func:`rawfield.isp.merge.fallback`, and by the
+tile-level test). Where an alternate differs
 from the reference by much more than the noise (motion, misalignment) ``A → 1`` and the reference
 wins. Real FFTs (half spectra) throughout. Arrays are torch ``(N, 4, h, w)`` planes (see
 :mod:`.align`), device-generic.
@@ -107,8 +109,9 @@ CHUNK = 1 << 19
 
 
 def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, reference: int, shot: torch.Tensor,
-                 read: torch.Tensor, tile: int = 16, align_tile: int = 16, robustness: float = 32.0,
-                 reject: tuple[float, float] = (1.3, 2.0), spatial: float = 0.0) -> torch.Tensor:
+                 read: torch.Tensor, tile: int = 16, align_tile: int = 16, robustness: float = 64.0,
+                 reject: tuple[float, float] = (1.3, 2.0), spatial: float = 0.0,
+                 saturation: float = 0.99) -> torch.Tensor:
     """Robust frequency-domain merge (module doc) of ``planes (N, 4, h, w)`` (normalised, 0 = black; or
     a sequence of N ``(4, h, w)``)
     with per-frame displacements ``disps[n] (ty, tx, 2)`` (None for the reference) → ``(4, h, w)``.
@@ -120,7 +123,8 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
     variance the merge left in it, ``ν = ((1 + Σ A_z)² + Σ (1 − A_z)²) / N²`` — the reference's weight and
     each alternate's in ``T̃`` (``1/N`` where all frames averaged, 1 where the reference stood alone), so
     tiles and frequencies the merge could not average are denoised the most. The DC coefficient (the
-    tile's mean) is not shrunk: the step removes noise, not signal level."""
+    tile's mean) is not shrunk: the step removes noise, not signal level. Samples of the reference at or above
+    ``saturation`` (clipped) count no noise in ``σ²``."""
     n, (c, h, w) = len(planes), planes[0].shape
     dev = planes[0].device
     pad = tile + int(max((d.abs().max().item() for d in disps if d is not None), default=0.0)) + 2
@@ -141,8 +145,12 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
         sl = slice(r0, r0 + rows)
         ref_t = _tiles(padded[reference], len(ys), len(xs), tile, pad)[:, sl] * win  # (C, my', mx, T, T)
         ref_f = torch.fft.rfft2(ref_t)  # real tiles: half the spectrum (Hermitian)
-        mean = ref_t.sum((-1, -2)) / win.sum()  # windowed mean signal per tile and plane
-        sigma2 = ((shot[:, None, None] * mean.clamp_min(0) + read[:, None, None]) * (win * win).sum())[..., None, None]
+        # noise variance of a windowed tile's DFT coefficient, Σ w² (shot·x + read) over the samples under
+        # white: a clipped sample carries no noise (its tile's mean would put the most there)
+        raw_t = _tiles(padded[reference], len(ys), len(xs), tile, pad)[:, sl]
+        live = (raw_t < saturation).to(raw_t.dtype) * (win * win)
+        sigma2 = (shot[:, None, None] * (live * raw_t.clamp_min(0)).sum((-1, -2))
+                  + read[:, None, None] * live.sum((-1, -2)))[..., None, None]
         sigma2 = sigma2.clamp_min(1e-30)  # a noiseless model on a black tile: no 0/0 below
         rs2 = robustness * sigma2
         # T̃ = (1/N)[T_0 + Σ_z (A_z T_0 + B_z T_z)] with B = 1 − A: accumulate Σ B_z T_z, Σ B_z (and Σ B_z²)
