@@ -47,7 +47,7 @@ def _bursts(quick: bool) -> list[tuple[str, list[torch.Tensor]]]:
 
 
 def _mosaic_psnr(a: np.ndarray, b: np.ndarray, crop: int = 16) -> float:
-    d = (a - b)[crop:-crop, crop:-crop]
+    d = (a - b)[..., crop:-crop, crop:-crop]
     return 10 * math.log10(1 / max(float((d * d).mean()), 1e-20))
 
 
@@ -79,6 +79,139 @@ def cli_row(source: str | Path, work: str | Path, *, iso: float, shake: float, s
     return {"reference": ref, "single": single, "mean": _mosaic_psnr(np.mean(shots, 0), clean),
             "merge": _mosaic_psnr(read_mosaic(work / "merged.dng"), clean),
             "clipped": float((clean >= 0.999).mean()), "seconds": rec["seconds"], "record": rec, "simulate": sim}
+
+
+def _sources(quick: bool, work: Path) -> list[Path]:
+    """Image files for the command-line rows: Kodak24 (1 quick), else the built-in chart as a PNG."""
+    from rawfield.bench.data import KODAK
+
+    files = sorted(KODAK.glob("kodim*.png"))[: 1 if quick else 24]
+    if files:
+        return files
+    from rawfield.imageio import write_image
+    from rawfield.isp.encode import encode
+    from rawfield.sim.charts import reference_chart
+
+    work.mkdir(parents=True, exist_ok=True)
+    srgb = encode(reference_chart(256, 384), "srgb").permute(1, 2, 0).numpy()
+    return [write_image(work / "chart.png", np.round(srgb * 255).astype(np.uint8))]
+
+
+def _sr_row(source: Path, work: Path, *, iso: float, frames: int, scale: int, quick: bool) -> dict:
+    """One super-resolution burst through the CLI's functions (``simulate --downsample 2``, ``merge
+    --super-resolution``), scored in linear camera RGB (16 px crop) against the full-size truth (scale 2)
+    or its 2× area-downsample (scale 1), beside Menon 2007 of the reference (+ bicubic) and the merge's
+    mosaic → Menon (+ bicubic)."""
+    from rawfield.imageio import read_image
+    from rawfield.isp.demosaic import menon2007
+    from rawfield.isp.merge.superres import upscale_bicubic
+    from rawfield.workflows.merge import merge
+    from rawfield.workflows.simulate import simulate
+
+    sim = simulate(source, work / "burst", frames=frames, iso=iso, seed=5, shake=2.0, downsample=2,
+                   max_size=256 if quick else None)
+    rec = merge(work / "burst", work / "sr.dng", super_resolution=scale, reference=0)
+    merge(work / "burst", work / "m.dng", reference=0)
+    from rawfield.capture import read_raw
+
+    sr = read_raw(work / "sr.dng").normalised().double()
+    truth = torch.from_numpy(read_image(sim["truth"][0])[0]).permute(2, 0, 1).double()
+    if scale == 1:
+        truth = torch.nn.functional.avg_pool2d(truth[None], 2)[0]
+    ref = torch.from_numpy(read_mosaic(sim["files"][0]))
+    merged = torch.from_numpy(read_mosaic(work / "m.dng"))
+    h, w = sr.shape[-2:]
+    truth = truth[:, :h, :w]
+
+    def score(x: torch.Tensor) -> float:
+        return _mosaic_psnr(x[:, :h, :w].numpy(), truth.numpy())
+
+    frames_mp = ref.numel() / 1e6
+    return {"sr": score(sr), "ref_menon": score(upscale_bicubic(menon2007(ref[None], "RGGB"), scale)),
+            "merge_menon": score(upscale_bicubic(menon2007(merged[None], "RGGB"), scale)),
+            "s_per_mp_frame": rec["seconds"] / frames_mp / frames}
+
+
+def cli_tables(work: Path, quick: bool) -> tuple[list[Table], dict]:
+    """The command-line rows (module doc): every Kodak image at ISO 3200 with shake 2; kodim01–06 × ISO ×
+    shake; the issue's over-exposed setting (1/100 s at ISO 3200: most pixels clipped); 8 consecutive
+    frames of beer's phone video; super-resolution."""
+    from rawfield.bench.data import SHARED_DATA
+
+    sources = _sources(quick, work / "src")
+    tables, data = [], {}
+    head = ["image", "ISO", "shake px", "shutter", "reference frame", "plain mean", "merge", "gain dB", "s"]
+
+    def rows_for(jobs):
+        rows = []
+        for src, iso, shake, shutter in jobs:
+            r = cli_row(src, work / f"{src.stem}_{iso}_{shake}_{shutter.replace('/', '_')}", iso=iso, shake=shake,
+                        shutter=shutter, max_size=192 if quick else None)
+            rows.append([src.stem, iso, shake, shutter, r["single"], r["mean"], r["merge"], r["merge"] - r["single"],
+                         r["seconds"]])
+        return rows
+
+    every = rows_for([(s, 3200, 2.0, "auto") for s in sources])
+    gains = [r[7] for r in every]
+    every.append(["mean", 3200, 2.0, "auto", *(float(np.mean([r[k] for r in every])) for k in (4, 5, 6, 7, 8))])
+    tables.append(Table(f"rawfield simulate → rawfield merge (--reference auto), per image: ISO 3200, shake σ 2 px, "
+                        f"8 frames, seed 5 (target: every image ≥ reference + 3 dB; min {min(gains):+.2f})",
+                        head, every))
+    data["every"] = every
+    if not quick:
+        grid = rows_for([(s, iso, sh, "auto") for s in sources[:6] for iso in (100, 800, 3200, 12800)
+                         for sh in (0.0, 2.0, 5.0)])
+        tables.append(Table("kodim01–06 × ISO × shake (target: merge ≥ reference everywhere; on a tripod, merge ≥ "
+                            f"plain mean − 0.5 dB; min gain {min(r[7] for r in grid):+.2f})", head, grid))
+        clipped = rows_for([(s, 3200, 2.0, "1/100") for s in sources if s.stem in ("kodim01", "kodim02", "kodim03",
+                                                                               "kodim19")])
+        tables.append(Table("The issue's setting: 1/100 s at ISO 3200, 5 stops over (most pixels clipped)", head,
+                            clipped))
+        data.update(grid=grid, clipped=clipped)
+        beer = sorted((SHARED_DATA / "multiview" / "beer" / "images").glob("*.jpg"))[:8]
+        if beer:
+            import shutil
+
+            from rawfield.workflows.merge import merge
+            from rawfield.workflows.simulate import simulate
+
+            bdir = work / "beer" / "burst"
+            (bdir / "clean").mkdir(parents=True, exist_ok=True)
+            for i, im in enumerate(beer):  # one frame per video frame: real parallax and motion
+                sim = simulate(im, work / "beer" / f"f{i}", frames=1, iso=3200, seed=5 + i, clean=True, max_size=768)
+                shutil.copy(sim["files"][0], bdir / f"f{i:02d}.dng")
+                shutil.copy(sim["clean"][0], bdir / "clean" / f"f{i:02d}.dng")
+            brows = []
+            for refsel in ("0", "auto"):
+                rec = merge(bdir, work / "beer" / f"m_{refsel}.dng", reference=refsel)
+                z = rec["reference_index"]
+                files = sorted(bdir.glob("f*.dng"))
+                clean = read_mosaic(bdir / "clean" / files[z].name)
+                shots = [read_mosaic(f) for f in files]
+                single = _mosaic_psnr(shots[z], clean)
+                m = _mosaic_psnr(read_mosaic(work / "beer" / f"m_{refsel}.dng"), clean)
+                brows.append([f"beer frames 1–8 (reference {refsel} → {z})", 3200, "video", "auto", single,
+                              _mosaic_psnr(np.mean(shots, 0), clean), m, m - single, rec["seconds"]])
+            tables.append(Table("A burst with real parallax and motion: 8 consecutive frames of beer's phone video "
+                                "(768 px), each simulated to raw, scored against the reference's own clean capture",
+                                head, brows))
+            data["beer"] = brows
+    sr_rows = []
+    jobs = ([(sources[0], 100, 8, 2)] if quick else
+            [(s, iso, n, sc) for s in sources[:4] for iso in (100, 800) for n in (8, 15) for sc in (2, 1)])
+    for src, iso, n, sc in jobs:
+        r = _sr_row(src, work / f"sr_{src.stem}_{iso}_{n}_{sc}", iso=iso, frames=n, scale=sc, quick=quick)
+        sr_rows.append([src.stem, iso, n, sc, r["ref_menon"], r["merge_menon"], r["sr"], r["sr"] - r["ref_menon"],
+                        r["sr"] - r["merge_menon"], r["s_per_mp_frame"]])
+    tables.append(Table("Multi-frame super-resolution (merge --super-resolution S) of `simulate --downsample 2` "
+                        "bursts, shake σ 2 px: PSNR (dB, linear camera RGB, 16 px crop) against the full-size truth "
+                        "(S = 2) or its 2× area-downsample (S = 1); targets at S = 2: ≥ +1.5 dB over Menon + bicubic "
+                        "of the reference, ≥ +0.5 over merge → Menon → bicubic; at S = 1 ≥ Menon of the merged mosaic",
+                        ["image", "ISO", "frames", "S", "Menon (+ bicubic) of the reference",
+                         "merge → Menon (+ bicubic)", "super-resolution", "vs reference dB", "vs merge dB",
+                         "s/MP/frame"], sr_rows))
+    data["super_resolution"] = sr_rows
+    return tables, data
 
 
 def merge_section(out: Path, quick: bool) -> Section:
@@ -147,8 +280,13 @@ def merge_section(out: Path, quick: bool) -> Section:
             "demosaic warp, temporal only: gain dB"]
     for w in WARPS:
         head += [f"merge, {w} warp", "gain dB", "ms/MP/frame"]
-    sec.tables.append(Table("PSNR (dB, linear raw mosaic, 16 px crop) against the clean capture, and time", head,
-                            rows))
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cli, cli_data = cli_tables(Path(tmp), quick)
+    sec.tables.extend(cli)
+    sec.tables.append(Table("Library path (float frames, the simulator's noise): PSNR (dB, linear raw mosaic, 16 px "
+                            "crop) against the clean capture, and time", head, rows))
     sec.notes.append(f"√{frames} would be +{10 * math.log10(frames):.1f} dB; the plain mean ghosts under shake; "
                      "targets: ≥ +7 dB at ISO 3200, ≤ 100 ms/MP/frame")
     sec.notes.append("warps: demosaic = each alternate frame demosaiced (Malvar 2004), resampled bicubically at full "
@@ -167,5 +305,5 @@ def merge_section(out: Path, quick: bool) -> Section:
                      + ("" if has_bm3d else " — not run: the denoise extra (bm3d) is not installed"))
     sec.notes.append("the merge is given the sensor's noise as the simulated DNG's NoiseProfile states it (the "
                      "simulator's model at that ISO): a calibration, as a camera's own profile would be")
-    sec.data = {"rows": data, "frames": frames, "shake_px": shake}
+    sec.data = {"rows": data, "frames": frames, "shake_px": shake, "cli": cli_data}
     return sec

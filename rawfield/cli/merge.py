@@ -25,13 +25,17 @@ def merge_cli(
     = False,
     fmt: Annotated[str | None, typer.Option("--format", help="dng or exr (default: from the output suffix).")] = None,
     profile: Annotated[Path | None, typer.Option(help="Calibration profile with the camera's noise.")] = None,
+    super_resolution: Annotated[int | None, typer.Option(
+        "--super-resolution", help="Multi-frame super-resolution at this scale (1: demosaic-free, 2: twice the "
+                                   "sensor's size): linear RGB, as a LinearRaw DNG or EXR.")] = None,
     device: Annotated[str, typer.Option(help="auto, cpu, cuda[:N], mps.")] = "auto",
 ) -> None:
     """Merge a burst in the raw domain (HDR+ align-and-merge, or --hdr bracket merge) into one DNG."""
     from rawfield.workflows.merge import merge
 
     rec = merge(burst, output, reference=reference, tile=tile, robustness=robustness, warp=warp, spatial=spatial,
-                hdr=hdr, fmt=fmt, profile=profile, device=device, progress=lambda m: console.print(f"  {m}"))
+                hdr=hdr, fmt=fmt, profile=profile, super_resolution=super_resolution,
+                device=device, progress=lambda m: console.print(f"  {m}"))
     shifts = [f["max_shift_px"] for f in rec["frames"] if "max_shift_px" in f]
     console.print(f"merged {len(rec['frames'])} frames ({rec['mode']}, reference {rec['reference']}) into "
                   f"[bold]{output}[/] in {rec['seconds']:.1f} s"

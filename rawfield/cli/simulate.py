@@ -30,6 +30,9 @@ def simulate_cli(
     moving: Annotated[bool, typer.Option("--moving", help="Add a square that moves between frames.")] = False,
     clean: Annotated[bool, typer.Option("--clean", help="Also write each frame's noise-free capture to OUTPUT/clean/.")]
     = False,
+    downsample: Annotated[int, typer.Option(help="Move each frame at full size, then area-downsample by this before "
+                                                 "the mosaic; writes the full-size truth to OUTPUT/truth/ "
+                                                 "(super-resolution tests).")] = 1,
     json_out: Annotated[bool, typer.Option("--json", help="Print the sensor parameters and files as JSON.")] = False,
 ) -> None:
     """Simulate raw captures (unprocess, exposure, sensor noise, mosaic) and write them as DNGs.
@@ -41,9 +44,10 @@ def simulate_cli(
     from rawfield.workflows.simulate import simulate
 
     record = simulate(source, output, frames=frames, shutter=shutter, iso=iso, seed=seed, cfa=cfa, profile=profile,
-                      max_size=max_size or None, background=background, shake=shake, moving=moving, clean=clean)
+                      max_size=max_size or None, background=background, shake=shake, moving=moving, clean=clean,
+                      downsample=downsample)
     if json_out:
         typer.echo(json.dumps(record, indent=2))
     else:
         console.print(f"wrote {len(record['files'])} DNG(s) to [bold]{output}[/] "
-                      f"(ISO {iso:g}, {shutter} s; effects: {', '.join(record['plan'])})")
+                      f"(ISO {iso:g}, {record['shutter']:.4g} s; effects: {', '.join(record['plan'])})")

@@ -105,7 +105,7 @@ def with_moving_square(radiance: torch.Tensor, frame: int, step: float) -> torch
 
 def simulate_burst(views: list[SceneView], outdir: str | Path, sensor: Sensor, settings: CaptureSettings, *,
                    frames: int = 1, motion: list[dict] | None = None, moving_step: float = 0.0,
-                   clean: bool = False) -> list[Path]:
+                   clean: bool = False, downsample: int = 1) -> list[Path]:
     """Write DNGs of scene ``views``: one frame per view of a multi-view set, or ``frames`` frames
     (new noise each, seeds ``settings.seed + i``) of a single view, each moved by ``motion[i]``
     (:func:`handheld_motion`) and with a square moving ``moving_step`` px per frame when given. Files
@@ -113,7 +113,11 @@ def simulate_burst(views: list[SceneView], outdir: str | Path, sensor: Sensor, s
     A set's true cameras go beside them in ``outdir/transforms.json`` (``file_path``s = the DNGs),
     so ``rawfield train outdir`` uses them instead of estimating poses. ``clean``: each frame's
     noise-free capture too (the same exposure, motion and quantisation, no noise), as
-    ``outdir/clean/<name>.dng`` — the truth a merge or a denoiser is scored against."""
+    ``outdir/clean/<name>.dng`` — the truth a merge or a denoiser is scored against. ``downsample`` k > 1:
+    each frame is moved at the view's full size (its motion × k: ``motion`` is in the burst's pixels), then
+    area-downsampled k× and mosaiced, so detail above the mosaic's Nyquist aliases differently in each
+    frame; its full-size noise-free linear camera RGB (normalised: 1 = white, not clipped) goes to
+    ``outdir/truth/<name>.exr`` — the truth of a super-resolution."""
     outdir = Path(outdir)
     jobs = [(v, i) for v in views for i in range(frames if len(views) == 1 else 1)]
     paths = []
@@ -124,9 +128,19 @@ def simulate_burst(views: list[SceneView], outdir: str | Path, sensor: Sensor, s
             radiance = with_moving_square(radiance, i, moving_step)
         if motion is not None and len(views) == 1:
             mv = motion[i]
-            radiance = moved(radiance, mv["dy"], mv["dx"], mv["angle_deg"])
-        cap = simulate_capture(Scene(radiance), sensor, st)
+            radiance = moved(radiance, mv["dy"] * downsample, mv["dx"] * downsample, mv["angle_deg"])
         name = f"{view.name}_{i:03d}.dng" if len(views) == 1 else f"{n:03d}_{view.name}.dng"
+        if downsample > 1:
+            from rawfield.imageio import write_image
+
+            linear = dataclasses.replace(sensor, cfa=None, noise=NoiseModel(shot=[0.0] * 3, read=[0.0] * 3))
+            truth = simulate_capture(Scene(radiance), linear, st, normalised=True).counts
+            (outdir / "truth").mkdir(parents=True, exist_ok=True)
+            write_image(outdir / "truth" / f"{Path(name).stem}.exr", truth.permute(1, 2, 0).numpy())
+            h, w = radiance.shape[-2] // downsample, radiance.shape[-1] // downsample
+            radiance = torch.nn.functional.avg_pool2d(radiance[None, :, : h * downsample, : w * downsample],
+                                                      downsample)[0]
+        cap = simulate_capture(Scene(radiance), sensor, st)
         paths.append(write_capture(outdir / name, cap, sensor))
         if clean:
             quiet = dataclasses.replace(sensor, noise=NoiseModel(shot=[0.0] * 3, read=[0.0] * 3))

@@ -55,10 +55,13 @@ def _site_noise(raw, profile: str | Path | None) -> tuple[torch.Tensor, torch.Te
 
 def merge(folder: str | Path, output: str | Path, *, reference: int | str = "auto", tile: int = 16,
           robustness: float = 64.0, warp: str = "demosaic", spatial: float = SPATIAL, hdr: bool = False,
-          fmt: str | None = None, profile: str | Path | None = None,
+          fmt: str | None = None, profile: str | Path | None = None, super_resolution: int | None = None,
           device: str | None = None, progress=None) -> dict:
     """Merge the raws of ``folder`` into ``output`` (``.dng``, or ``.exr`` / ``fmt="exr"`` for the
-    scene-linear developed image). Returns the sidecar record (also written beside the output).
+    scene-linear developed image). ``super_resolution`` s (1, 2, ...): the Bayer samples accumulated
+    straight into linear RGB at s× the sensor's size (:mod:`rawfield.isp.merge.superres`), written as a
+    LinearRaw DNG with the reference's metadata or as scene-linear EXR. Returns the sidecar record (also
+    written beside the output).
 
     Raises:
         BurstError: fewer than 2 frames, mixed cameras/sizes/CFAs (naming the file), a bracket without
@@ -95,9 +98,18 @@ def merge(folder: str | Path, output: str | Path, *, reference: int | str = "aut
         raise InvalidInputError(f"--reference {ref}", hint=f"use auto or 0..{len(raws) - 1}")
     noise_raw = raws[ref if ref is not None else 0]
     shot, read, noise_source = _site_noise(noise_raw, profile)
-    say("aligning and merging" + (" the bracket" if hdr else ""))
+    if super_resolution is not None and (hdr or int(super_resolution) != super_resolution or super_resolution < 1):
+        raise InvalidInputError(f"--super-resolution {super_resolution}" + (" with --hdr" if hdr else ""),
+                                hint="use a whole scale of 1 or more, on a burst of one exposure")
+    say("aligning and merging" + (" the bracket" if hdr else "")
+        + (f" at {super_resolution}x (super-resolution)" if super_resolution else ""))
     with torch.no_grad():
-        if hdr:
+        if super_resolution:
+            from rawfield.isp.merge.superres import merge_super_resolution
+
+            merged, stats = merge_super_resolution(frames, shot=shot, read=read, cfa=raws[0].cfa,
+                                                   scale=int(super_resolution), reference=ref, tile=tile)
+        elif hdr:
             merged, stats = merge_bracket(frames, torch.as_tensor(gains), shot=shot, read=read, reference=ref,
                                           tile=tile)
         else:
@@ -116,7 +128,14 @@ def merge(folder: str | Path, output: str | Path, *, reference: int | str = "aut
               "noise_source": noise_source,
               "noise_shot_per_site": shot.tolist(), "noise_read_per_site": read.tolist(),
               "hdr_scale": scale, "baseline_exposure_added": math.log2(scale), "device": str(dev)}
-    if fmt == "dng":
+    record["super_resolution"] = super_resolution
+    if super_resolution:
+        record["size"] = [int(m.shape[-1]), int(m.shape[-2])]
+        if fmt == "dng":
+            _write_linear_dng(output, m, rraw, shot / n, read / n)
+        else:
+            _write_exr(output, m, rraw)
+    elif fmt == "dng":
         _write_dng(output, m / scale, rraw, shot / (n if not hdr else scale), read / (n if not hdr else scale**2),
                    math.log2(scale), hdr)
     else:
@@ -142,16 +161,9 @@ def _write_dng(path: Path, x: np.ndarray, raw, shot: torch.Tensor, read: torch.T
     bmap = np.tile(black, (h // 2, w // 2))
     counts = np.clip(np.round(bmap + x * (white - bmap)), 0, 65535).astype(np.uint16)
     md = raw.metadata
-    cal = md.calibration
     cidx = channel_index_np(raw.cfa).reshape(-1)
     per_channel = [(float(np.mean(shot.numpy()[cidx == c])), float(np.mean(read.numpy()[cidx == c]))) for c in range(3)]
-    kw = {}
-    if cal is not None:
-        kw["color_matrix"] = cal.colour_matrices[0]
-        kw["calibration_illuminant"] = 21 if abs(cal.illuminant_cct[0] - 6504) < 300 else 17
-        if len(cal.colour_matrices) > 1:
-            kw["color_matrix2"] = cal.colour_matrices[1]
-            kw["calibration_illuminant2"] = 21 if abs(cal.illuminant_cct[1] - 6504) < 300 else 17
+    kw = _dng_kw(raw)
     write_dng(path, counts, cfa=raw.cfa, black_level=black, white_level=white,
               as_shot_neutral=None if md.as_shot_wb is None else 1.0 / np.asarray(md.as_shot_wb),
               exposure_time=md.exposure_time, iso=md.iso, f_number=md.f_number, focal_length=md.focal_length,
@@ -159,15 +171,48 @@ def _write_dng(path: Path, x: np.ndarray, raw, shot: torch.Tensor, read: torch.T
               make=md.make or "rawfield", model=md.model or "merged", orientation=md.orientation, **kw)
 
 
+def _dng_kw(raw) -> dict:
+    """The reference's colour calibration as :func:`rawfield.capture.dng.write_dng` keywords."""
+    cal = raw.metadata.calibration
+    kw = {}
+    if cal is not None:
+        kw["color_matrix"] = cal.colour_matrices[0]
+        kw["calibration_illuminant"] = 21 if abs(cal.illuminant_cct[0] - 6504) < 300 else 17
+        if len(cal.colour_matrices) > 1:
+            kw["color_matrix2"] = cal.colour_matrices[1]
+            kw["calibration_illuminant2"] = 21 if abs(cal.illuminant_cct[1] - 6504) < 300 else 17
+    return kw
+
+
+def _write_linear_dng(path: Path, rgb: np.ndarray, raw, shot: torch.Tensor, read: torch.Tensor) -> None:
+    """A super-resolved linear camera RGB ``(3, H, W)`` (normalised) as a 16-bit LinearRaw DNG with the
+    reference's metadata (its black level kept, one value for all channels)."""
+    from rawfield.capture.dng import write_dng
+
+    black = float(np.mean(raw.black_level_2x2()))
+    white = int(round(raw.white_level_max()))
+    counts = np.clip(np.round(black + rgb.transpose(1, 2, 0) * (white - black)), 0, 65535).astype(np.uint16)
+    md = raw.metadata
+    per_site = list(zip(shot.tolist(), read.tolist(), strict=True))
+    per_channel = [per_site[0], per_site[1], per_site[3]]
+    write_dng(path, counts, cfa=None, black_level=black, white_level=white,
+              as_shot_neutral=None if md.as_shot_wb is None else 1.0 / np.asarray(md.as_shot_wb),
+              exposure_time=md.exposure_time, iso=md.iso, f_number=md.f_number, focal_length=md.focal_length,
+              noise_profile=per_channel, baseline_exposure=md.baseline_exposure or 0.0,
+              make=md.make or "rawfield", model=md.model or "merged", orientation=md.orientation, **_dng_kw(raw))
+
+
 def _write_exr(path: Path, x: np.ndarray, raw) -> None:
-    """The merged mosaic developed scene-linear (the reference's white balance and colour) as EXR."""
+    """The merged mosaic ``(H, W)`` — or super-resolved camera RGB ``(3, H, W)`` — developed scene-linear
+    (the reference's white balance and colour) as EXR."""
     from rawfield.capture.raw import RawImage
     from rawfield.isp.config import get_preset
     from rawfield.isp.process import develop
     from rawfield.workflows.develop import _chromaticities
 
-    img = RawImage(x[None].astype(np.float32), np.zeros((1, 1, 1), np.float32), np.ones((1, 1, 1), np.float32),
-                   raw.cfa, raw.metadata, None)
+    linear = x.ndim == 3
+    img = RawImage((x if linear else x[None]).astype(np.float32), np.zeros((1, 1, 1), np.float32),
+                   np.ones((1, 1, 1), np.float32), None if linear else raw.cfa, raw.metadata, None)
     lin = develop(img, get_preset("linear"), baseline_exposure=False)
     from rawfield.imageio import write_image
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 
 import numpy as np
 import pytest
@@ -190,3 +191,54 @@ def test_simulate_clean_writes_the_noise_free_capture_of_each_frame(scenes, tmp_
     resid = noisy - clean
     assert abs(resid.mean()) < 2e-3 and resid.std() > 0.01  # the frame is the clean capture plus zero-mean noise
     assert np.abs(read_mosaic(sim["clean"][1]) - clean).max() > 0.05  # and the others are moved
+
+
+def test_super_resolution_resolves_bars_the_mosaic_aliases_and_writes_a_linear_raw_dng(tmp_path):
+    """Bars of period 3 full-size px (1.5 px in the 2× downsampled burst: beyond its Nyquist, aliased
+    differently in each shaken frame) come back at their true frequency from ``merge --super-resolution 2``,
+    while Menon of the reference + bicubic 2× shows an alias; the LinearRaw DNG reads back through rawpy
+    and ``rawfield develop``."""
+    from rawfield.bench.merge import read_mosaic
+    from rawfield.imageio import read_image
+    from rawfield.isp.demosaic import menon2007
+    from rawfield.isp.merge.superres import upscale_bicubic
+
+    h, w = 256, 384
+    g = torch.Generator().manual_seed(3)
+    lum = torch.nn.functional.interpolate(torch.rand(1, 1, 32, 48, generator=g), size=(h, w), mode="bicubic",
+                                          align_corners=False)[0]
+    lin = (lum.clamp(0, 1) * 0.6 + 0.1).repeat(3, 1, 1)  # texture around the bars: the motion is measurable
+    lin[:, 96:160] = 0.35 + 0.25 * torch.sin(2 * math.pi * torch.arange(w).float() / 3.0)
+    src = _png(tmp_path / "bars.png", lin)
+    res = runner.invoke(app, ["simulate", str(src), "-o", str(tmp_path / "b"), "--frames", "8", "--iso", "100",
+                              "--seed", "5", "--shake", "2", "--downsample", "2", "--json"])
+    assert res.exit_code == 0, res.output
+    sim = json.loads(res.stdout)
+    assert read_mosaic(sim["files"][0]).shape == (128, 192)
+    for out in ("sr.exr", "sr.dng"):
+        res = runner.invoke(app, ["merge", str(tmp_path / "b"), "-o", str(tmp_path / out), "--super-resolution", "2",
+                                  "--reference", "0"])
+        assert res.exit_code == 0, res.output
+    sr, truth = read_image(tmp_path / "sr.exr")[0], read_image(sim["truth"][0])[0]
+    assert sr.shape == truth.shape == (256, 384, 3)
+    ref = torch.from_numpy(read_mosaic(sim["files"][0])).float()
+    bic = upscale_bicubic(menon2007(ref[None], "RGGB"), 2).permute(1, 2, 0).numpy()
+
+    def spectrum(img):
+        band = img[104:152, 32:-32].mean(-1)
+        return np.abs(np.fft.rfft(band - band.mean(1, keepdims=True), axis=1)).mean(0)
+
+    k = int(np.argmax(spectrum(truth)))
+    assert abs(k / (w - 64) - 1 / 3) < 0.01  # the bars' frequency
+    assert int(np.argmax(spectrum(sr))) == k and int(np.argmax(spectrum(bic))) != k
+    assert spectrum(sr)[k] > 3 * spectrum(bic)[k]
+    with rawpy.imread(str(tmp_path / "sr.dng")) as r:
+        assert r.sizes.raw_height == 256 and r.sizes.raw_width == 384
+    from rawfield.capture import read_raw
+
+    raw = read_raw(tmp_path / "sr.dng")
+    assert raw.is_linear and raw.metadata.iso == 100
+    res = runner.invoke(app, ["develop", str(tmp_path / "sr.dng"), "-o", str(tmp_path / "dev")])
+    assert res.exit_code == 0 and (tmp_path / "dev" / "sr.png").is_file()
+    res = runner.invoke(app, ["merge", str(tmp_path / "b"), "-o", str(tmp_path / "x.dng"), "--super-resolution", "0"])
+    assert res.exit_code != 0 and "super-resolution" in res.output and not (tmp_path / "x.dng").exists()

@@ -29,8 +29,8 @@ from rawfield.isp.merge.align import align_tiles, from_planes, robust_affine, to
 from rawfield.isp.merge.hdrplus import SPATIAL, merge_planes, warp_planes
 from rawfield.isp.merge.warp import WARPS, displacement_field, resample_planes, use_kernel
 
-__all__ = ["SPATIAL", "WARPS", "align_tiles", "choose_reference", "from_planes", "merge_bracket", "merge_burst",
-           "to_planes"]
+__all__ = ["SPATIAL", "WARPS", "align_tiles", "choose_reference", "fallback", "from_planes", "match_weight",
+           "merge_bracket", "merge_burst", "to_planes"]
 
 
 ALIGN_PIXELS = 8_000_000
@@ -92,25 +92,37 @@ def _align_all(planes: torch.Tensor, reference: int, tile: int, norm: torch.Tens
     return disps, stats
 
 
-def fallback(reference: torch.Tensor, alternate: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
-             saturation: float = 0.99, accept: tuple[float, float] = (5.0, 10.0)) -> torch.Tensor:
-    """An alternate's planes ``(4, h, w)``, already on the reference's sites, with the reference put back
-    wherever the two do not match (the robustness of Wronski et al. 2019 §5, from local statistics): per
-    plane pixel the 3×3 means of ``alternate − reference`` in the four planes, each divided by the noise a
-    mean of differences carries (``2 (shot·x + read) / 9`` at the reference's local mean ``x``), summed in
-    squares over the planes → a statistic near 1 where only noise differs; the alternate counts fully
-    below ``accept[0]``, not at all above ``accept[1]`` (linear between), and a mismatch spreads to the 3×3
-    neighbours (a ghost has edges). Where the reference is clipped (``≥ saturation``) it is kept too (the
-    alternate's resampling overshoots there, the reference is exact). Differentiable in both inputs."""
+def match_weight(reference: torch.Tensor, alternate: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
+                 saturation: float = 0.99, accept: tuple[float, float] = (5.0, 10.0),
+                 texture: float = 0.0) -> torch.Tensor:
+    """How far an alternate's planes ``(4, h, w)``, already on the reference's sites, may be trusted at each
+    plane pixel → weights ``(4, h, w)`` in [0, 1] (the robustness of Wronski et al. 2019 §5, from local
+    statistics): the 3×3 means of ``alternate − reference`` in the four planes, each divided by the noise a
+    mean of differences carries (``2 (shot·x + read) / 9`` at the reference's local mean ``x``), averaged in
+    squares over the planes → a statistic near 1 where only noise differs; weight 1 below ``accept[0]``,
+    0 above ``accept[1]`` (linear between), a mismatch spreading to the 3×3 neighbours (a ghost has edges);
+    0 where the reference is clipped (``≥ saturation``: the alternate's resampling overshoots there, the
+    reference is exact). ``texture`` κ adds κ × the reference's local 3×3 variance to that noise, so
+    structure the resampling cannot reproduce (aliasing) is tolerated in proportion (Wronski et al.'s
+    local statistics; 0: noise alone decides, the strictest). Differentiable in both inputs."""
     box = torch.nn.functional.avg_pool2d
     diff = box(torch.nn.functional.pad((alternate - reference)[None], (1, 1, 1, 1), mode="replicate"), 3, 1)[0]
     mu = box(torch.nn.functional.pad(reference[None], (1, 1, 1, 1), mode="replicate"), 3, 1)[0].clamp_min(0)
     var = 2.0 * (shot[:, None, None] * mu + read[:, None, None]) / 9.0
+    if texture > 0:
+        sq = box(torch.nn.functional.pad((reference * reference)[None], (1, 1, 1, 1), mode="replicate"), 3, 1)[0]
+        var = var + texture * (sq - mu * mu).clamp_min(0)
     stat = (diff * diff / var.clamp_min(1e-20)).mean(0, keepdim=True)  # (1, h, w), ~1 under noise alone
     stat = torch.nn.functional.max_pool2d(stat[None], 3, 1, 1)[0]
     w = ((accept[1] - stat) / (accept[1] - accept[0])).clamp(0.0, 1.0)
-    w = torch.where(reference >= saturation, torch.zeros_like(w), w)  # (4, h, w)
-    return reference + w * (alternate - reference)
+    return torch.where(reference >= saturation, torch.zeros_like(reference), w.expand_as(reference))
+
+
+def fallback(reference: torch.Tensor, alternate: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
+             **kw) -> torch.Tensor:
+    """The alternate's planes with the reference put back wherever the two do not match
+    (:func:`match_weight`): ``reference + w · (alternate − reference)``."""
+    return reference + match_weight(reference, alternate, shot=shot, read=read, **kw) * (alternate - reference)
 
 
 def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor, reference: int | None = None,

@@ -209,7 +209,7 @@ def _neighbour_median(disp: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Ten
     return nb.nanmedian(-1).values.permute(0, 2, 3, 1), (~nb[:, 0].isnan()).sum(-1)
 
 
-def regularise(disp: torch.Tensor, reliable: torch.Tensor, outlier: float = 0.75, snap: float = 0.3) -> torch.Tensor:
+def regularise(disp: torch.Tensor, reliable: torch.Tensor, outlier: float = 0.75, snap: float = 0.5) -> torch.Tensor:
     """A displacement field without outlier tiles: ``disp (M, ty, tx, 2)`` (plane px) and ``reliable (M, ty,
     tx)`` (tiles with texture in two directions) → the field where each reliable tile that agrees with the
     median of its reliable 3×3 neighbours (within ``outlier`` plane px) keeps its move; every other tile takes
