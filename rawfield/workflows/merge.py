@@ -159,7 +159,8 @@ def _write_dng(path: Path, x: np.ndarray, raw, shot: torch.Tensor, read: torch.T
         black = np.zeros((2, 2))
     h, w = x.shape
     bmap = np.tile(black, (h // 2, w // 2))
-    counts = np.clip(np.round(bmap + x * (white - bmap)), 0, 65535).astype(np.uint16)
+    # clipped at white: a reader takes counts above it for rescaled data (a merge's ringing near white)
+    counts = np.clip(np.round(bmap + x * (white - bmap)), 0, white).astype(np.uint16)
     md = raw.metadata
     cidx = channel_index_np(raw.cfa).reshape(-1)
     per_channel = [(float(np.mean(shot.numpy()[cidx == c])), float(np.mean(read.numpy()[cidx == c]))) for c in range(3)]
@@ -191,7 +192,8 @@ def _write_linear_dng(path: Path, rgb: np.ndarray, raw, shot: torch.Tensor, read
 
     black = float(np.mean(raw.black_level_2x2()))
     white = int(round(raw.white_level_max()))
-    counts = np.clip(np.round(black + rgb.transpose(1, 2, 0) * (white - black)), 0, 65535).astype(np.uint16)
+    # clipped at white: a reader takes counts above it for rescaled data (and they would be highlights)
+    counts = np.clip(np.round(black + rgb.transpose(1, 2, 0) * (white - black)), 0, white).astype(np.uint16)
     md = raw.metadata
     per_site = list(zip(shot.tolist(), read.tolist(), strict=True))
     per_channel = [per_site[0], per_site[1], per_site[3]]

@@ -237,7 +237,7 @@ def test_super_resolution_resolves_bars_the_mosaic_aliases_and_writes_a_linear_r
     from rawfield.capture import read_raw
 
     raw = read_raw(tmp_path / "sr.dng")
-    assert raw.is_linear and raw.metadata.iso == 100
+    assert raw.is_linear and raw.metadata.iso == 100 and raw.white_level_max() == 16383  # overshoot clipped
     res = runner.invoke(app, ["develop", str(tmp_path / "sr.dng"), "-o", str(tmp_path / "dev")])
     assert res.exit_code == 0 and (tmp_path / "dev" / "sr.png").is_file()
     res = runner.invoke(app, ["merge", str(tmp_path / "b"), "-o", str(tmp_path / "x.dng"), "--super-resolution", "0"])

@@ -303,3 +303,38 @@ def test_merges_create_every_tensor_on_the_frames_device():
         bracket = merge_bracket(frames, gains, **noise, reference=0)[0]
     for m in (*out.values(), bracket):
         assert m.device.type == torch.device(dev).type and bool(torch.isfinite(m).all())
+
+
+def test_super_resolution_accumulation_numba_equals_torch_and_is_differentiable():
+    from rawfield.isp.merge import superres
+
+    g = torch.Generator().manual_seed(0)
+    frames = torch.rand(3, 64, 96, generator=g)
+    yy, xx = torch.meshgrid(torch.arange(64.0), torch.arange(96.0), indexing="ij")
+    pos = torch.stack([torch.stack([yy, xx]) + torch.randn(2, 64, 96, generator=g) for _ in range(3)])
+    w = torch.rand(3, 64, 96, generator=g)
+    kern = superres._kernels(torch.rand(32, 48, generator=g), torch.full((32, 48), 1e-4))
+    for scale in (1, 2):
+        fast = superres.accumulate(frames, pos, w, "GRBG", kern, scale, jit=True)
+        ref = superres.accumulate(frames, pos, w, "GRBG", kern, scale, jit=False)
+        assert fast.shape == (3, 64 * scale, 96 * scale)
+        torch.testing.assert_close(fast, ref, atol=2e-5, rtol=1e-4)
+    x = frames.clone().requires_grad_(True)
+    superres.accumulate(x, pos, w, "GRBG", kern, 2).sum().backward()  # the torch path when gradients are wanted
+    assert x.grad is not None and bool(torch.isfinite(x.grad).all()) and float(x.grad.abs().sum()) > 0
+
+
+def test_super_resolution_of_a_still_burst_keeps_a_flat_field_and_rejects_bad_scales():
+    from rawfield.isp.merge.superres import merge_super_resolution
+
+    g = torch.Generator().manual_seed(1)
+    flat = torch.full((3, 96, 128), 0.3)
+    burst = torch.stack([capture(flat, g) for _ in range(4)])
+    rgb, st = merge_super_resolution(burst, cfa="RGGB", scale=2, reference=0, **NOISE)
+    assert rgb.shape == (3, 192, 256) and st["reference"] == 0
+    inner = rgb[:, 16:-16, 16:-16]
+    truth = mosaic(flat, "RGGB")[0, 0, 0]  # the camera value of the flat grey (one per colour: the same here)
+    assert float((inner.mean((1, 2)) - truth).abs().max()) < 3e-3  # unbiased
+    assert float(inner.std((1, 2)).max()) < 0.6 * float(burst[0].std())  # and the frames' noise averaged down
+    with pytest.raises(InvalidInputError, match="scale"):
+        merge_super_resolution(burst, cfa="RGGB", scale=0, **NOISE)

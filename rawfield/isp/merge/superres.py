@@ -34,14 +34,17 @@ import torch.nn.functional as F
 
 from rawfield.isp.cfa import channel_index_np
 
-DETAIL = 0.5
-"""Kernel standard deviation (input px) on structure, before stretching along the edge / shrinking across."""
+DETAIL = 0.2
+"""Kernel standard deviation (input px) on structure, before stretching along the edge / shrinking across.
+The kernel constants were chosen on 8-frame ISO 100 bursts of kodim10/13/20 (not the bench's kodim01–04)."""
 DENOISE = 1.2
 """Kernel standard deviation (input px) where the reference is flat under its noise."""
-STRETCH, SHRINK = 2.0, 2.0
+STRETCH, SHRINK = 1.0, 1.25
 """At full anisotropy the kernel is ``DETAIL·(1 + STRETCH)`` along an edge and ``DETAIL/SHRINK`` across it."""
 FILL = 1e-3
-"""Weight of the wide isotropic accumulation (σ = 1.5 input px) that fills colours the kernels missed."""
+"""Weight of the wide isotropic accumulation that fills colours the kernels missed."""
+FILL_SIGMA = 1.5
+"""Its standard deviation (input px)."""
 TEXTURE = 1.0
 """Robustness tolerance for structure (:func:`rawfield.isp.merge.match_weight`'s κ): an aliased burst's
 resampled alternates differ from the reference by more than noise wherever there is detail."""
@@ -78,13 +81,29 @@ def _kernels(grey: torch.Tensor, noise_var: torch.Tensor) -> torch.Tensor:
 
 
 def accumulate(frames: torch.Tensor, positions: torch.Tensor, weights: torch.Tensor, cfa: str,
-               kernels: torch.Tensor, scale: int) -> torch.Tensor:
+               kernels: torch.Tensor, scale: int, jit: bool | None = None) -> torch.Tensor:
     """Kernel accumulation (module doc, step 4) of the samples of ``frames (N, H, W)`` at reference
     positions ``positions (N, 2, H, W)`` (y, x, input px) with robustness ``weights (N, H, W)`` into RGB
-    ``(3, s·H, s·W)``; ``kernels (3, h, w)`` from :func:`_kernels` (read at each sample's nearest site)."""
+    ``(3, s·H, s·W)``; ``kernels (3, h, w)`` from :func:`_kernels` (read at each sample's nearest site).
+    ``jit``: the numba loop (:mod:`rawfield.isp.kernels.superres`; the default on the CPU without gradients)
+    or torch's scatter (any device, differentiable; the same sums to float rounding)."""
     n, hh, ww = frames.shape
     oh, ow = scale * hh, scale * ww
     dev, dt = frames.device, frames.dtype
+    if jit is None:
+        jit = dev.type == "cpu" and not any(t.requires_grad for t in (frames, positions, weights, kernels))
+    if jit:  # the numba loop (rawfield.isp.kernels.superres): the same sums, no (samples × window) temporaries
+        import numpy as np
+
+        from rawfield.isp.kernels.superres import scatter
+
+        num = np.zeros((2, 3, oh, ow))
+        den = np.zeros((2, 3, oh, ow))
+        f32 = lambda t: np.ascontiguousarray(t.detach().float().numpy())  # noqa: E731
+        scatter(f32(frames), f32(positions), f32(weights), channel_index_np(cfa).astype(np.int64), f32(kernels),
+                int(scale), int(scale), FILL_SIGMA**2, num, den)
+        rgb = (num[0] + FILL * num[1]) / np.maximum(den[0] + FILL * den[1], 1e-12)
+        return torch.from_numpy(rgb).to(dt)
     chan = torch.as_tensor(channel_index_np(cfa), device=dev).repeat(hh // 2, ww // 2)  # (H, W) colour per pixel
     r = scale  # output px either side of a sample
     offs = torch.arange(-r, r + 1, device=dev)
@@ -110,7 +129,7 @@ def accumulate(frames: torch.Tensor, positions: torch.Tensor, weights: torch.Ten
         sx = ((px + 0.5) / 2).long().clamp(0, kw - 1)
         a, b, cc = kernels[0, sy, sx][:, None], kernels[1, sy, sx][:, None], kernels[2, sy, sx][:, None]
         wk = torch.exp(-0.5 * (a * dy * dy + 2 * b * dy * dx + cc * dx * dx)) * w[:, None]
-        wf = torch.exp(-0.5 * (dy * dy + dx * dx) / 1.5**2) * w[:, None]
+        wf = torch.exp(-0.5 * (dy * dy + dx * dx) / FILL_SIGMA**2) * w[:, None]
         inside = (iy >= 0) & (iy < oh) & (ix >= 0) & (ix < ow)
         idx = (c[:, None] * (oh * ow) + iy.clamp(0, oh - 1).long() * ow + ix.clamp(0, ow - 1).long())[inside]
         wk, wf = wk[inside], wf[inside]
