@@ -14,10 +14,11 @@ from numba import njit
 
 
 @njit(nogil=True, cache=True, fastmath=True, error_model="numpy")
-def scatter(frames, positions, weights, cfa, kernels, scale, radius, fill_var, num, den):
+def scatter(frames, positions, weights, cfa, kernels, scale, radius, fill_var, row0, num, den):
     """``frames (N, H, W)`` float32, ``positions (N, 2, H, W)`` float32 (y, x input px in the reference),
     ``weights (N, H, W)`` float32, ``cfa (2, 2)`` int64 colour of each site, ``kernels (3, h, w)`` float32
-    inverse covariances → adds into ``num``, ``den`` ``(2, 3, oh, ow)`` float64 ([kernel, fill] × colour)."""
+    inverse covariances → adds into ``num``, ``den`` ``(2, 3, oh, ow)`` float64 ([kernel, fill] × colour),
+    whose row 0 is output row ``row0`` (a strip of the output; ``frames`` start on an even input row)."""
     n, hh, ww = frames.shape
     oh, ow = num.shape[2], num.shape[3]
     kh, kw = kernels.shape[1], kernels.shape[2]
@@ -36,10 +37,10 @@ def scatter(frames, positions, weights, cfa, kernels, scale, radius, fill_var, n
                 a, b, cc = kernels[0, sy, sx], kernels[1, sy, sx], kernels[2, sy, sx]
                 cy, cx = np.round(qy), np.round(qx)
                 for oy in range(-radius, radius + 1):
-                    iy = int(cy) + oy
+                    iy = int(cy) + oy - row0
                     if iy < 0 or iy >= oh:
                         continue
-                    dy = (iy - qy) / scale
+                    dy = (iy + row0 - qy) / scale
                     for ox in range(-radius, radius + 1):
                         ix = int(cx) + ox
                         if ix < 0 or ix >= ow:

@@ -29,6 +29,8 @@ Torch, device-generic; differentiable in the frames (accumulation and weights), 
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -48,6 +50,8 @@ FILL_SIGMA = 1.5
 TEXTURE = 1.0
 """Robustness tolerance for structure (:func:`rawfield.isp.merge.match_weight`'s κ): an aliased burst's
 resampled alternates differ from the reference by more than noise wherever there is detail."""
+STRIP = 128
+"""Reference rows accumulated at a time (the output is built strip by strip: bounded memory)."""
 CHUNK = 1 << 20
 """Samples scattered at a time (bounded memory: a few × 100 MB on a 24 MP frame)."""
 
@@ -81,14 +85,18 @@ def _kernels(grey: torch.Tensor, noise_var: torch.Tensor) -> torch.Tensor:
 
 
 def accumulate(frames: torch.Tensor, positions: torch.Tensor, weights: torch.Tensor, cfa: str,
-               kernels: torch.Tensor, scale: int, jit: bool | None = None) -> torch.Tensor:
-    """Kernel accumulation (module doc, step 4) of the samples of ``frames (N, H, W)`` at reference
-    positions ``positions (N, 2, H, W)`` (y, x, input px) with robustness ``weights (N, H, W)`` into RGB
-    ``(3, s·H, s·W)``; ``kernels (3, h, w)`` from :func:`_kernels` (read at each sample's nearest site).
-    ``jit``: the numba loop (:mod:`rawfield.isp.kernels.superres`; the default on the CPU without gradients)
-    or torch's scatter (any device, differentiable; the same sums to float rounding)."""
+               kernels: torch.Tensor, scale: int, *, rows: tuple[int, int] | None = None,
+               jit: bool | None = None) -> torch.Tensor:
+    """Kernel accumulation (module doc, step 4) of the samples of ``frames (N, H, W)`` (starting on an even
+    sensor row) at reference positions ``positions (N, 2, H, W)`` (y, x, input px) with robustness ``weights
+    (N, H, W)`` into RGB ``(3, s·H, s·W)``, or only its output rows ``rows = (r0, r1)`` → ``(3, r1 − r0, s·W)``
+    (a strip: the samples that land there must be among those given); ``kernels (3, h, w)`` from
+    :func:`_kernels` (read at each sample's nearest site). ``jit``: the numba loop
+    (:mod:`rawfield.isp.kernels.superres`; the default on the CPU without gradients) or torch's scatter (any
+    device, differentiable; the same sums to float rounding)."""
     n, hh, ww = frames.shape
-    oh, ow = scale * hh, scale * ww
+    r0, r1 = rows if rows is not None else (0, scale * hh)
+    oh, ow = r1 - r0, scale * ww
     dev, dt = frames.device, frames.dtype
     if jit is None:
         jit = dev.type == "cpu" and not any(t.requires_grad for t in (frames, positions, weights, kernels))
@@ -101,10 +109,10 @@ def accumulate(frames: torch.Tensor, positions: torch.Tensor, weights: torch.Ten
         den = np.zeros((2, 3, oh, ow))
         f32 = lambda t: np.ascontiguousarray(t.detach().float().numpy())  # noqa: E731
         scatter(f32(frames), f32(positions), f32(weights), channel_index_np(cfa).astype(np.int64), f32(kernels),
-                int(scale), int(scale), FILL_SIGMA**2, num, den)
+                int(scale), int(scale), FILL_SIGMA**2, int(r0), num, den)
         rgb = (num[0] + FILL * num[1]) / np.maximum(den[0] + FILL * den[1], 1e-12)
         return torch.from_numpy(rgb).to(dt)
-    chan = torch.as_tensor(channel_index_np(cfa), device=dev).repeat(hh // 2, ww // 2)  # (H, W) colour per pixel
+    chan = torch.as_tensor(channel_index_np(cfa), device=dev).repeat(hh // 2 + 1, ww // 2)[:hh]  # colour per pixel
     r = scale  # output px either side of a sample
     offs = torch.arange(-r, r + 1, device=dev)
     oy, ox = torch.meshgrid(offs, offs, indexing="ij")
@@ -130,6 +138,7 @@ def accumulate(frames: torch.Tensor, positions: torch.Tensor, weights: torch.Ten
         a, b, cc = kernels[0, sy, sx][:, None], kernels[1, sy, sx][:, None], kernels[2, sy, sx][:, None]
         wk = torch.exp(-0.5 * (a * dy * dy + 2 * b * dy * dx + cc * dx * dx)) * w[:, None]
         wf = torch.exp(-0.5 * (dy * dy + dx * dx) / FILL_SIGMA**2) * w[:, None]
+        iy = iy - r0
         inside = (iy >= 0) & (iy < oh) & (ix >= 0) & (ix < ow)
         idx = (c[:, None] * (oh * ow) + iy.clamp(0, oh - 1).long() * ow + ix.clamp(0, ow - 1).long())[inside]
         wk, wf = wk[inside], wf[inside]
@@ -164,31 +173,63 @@ def merge_super_resolution(frames: torch.Tensor, *, shot: torch.Tensor, read: to
         raise InvalidInputError(f"reference {ref} is not a frame of this burst", hint=f"use 0..{mos.shape[0] - 1}")
     shot, read = shot.to(mos), read.to(mos)
     disps, stats = _align_all(planes.detach(), ref, tile, subpixel="lk", noise=(shot, read))
-    h, w = hh // 2, ww // 2
-    yy, xx = torch.meshgrid(torch.arange(hh, device=mos.device, dtype=mos.dtype),
-                            torch.arange(ww, device=mos.device, dtype=mos.dtype), indexing="ij")
-    positions, weights = [], []
+    ref_planes = planes[ref].clone()
+    del planes  # bounded memory: only the reference's planes are read from here on
+    n, h, w = mos.shape[0], hh // 2, ww // 2
+    fields: list[torch.Tensor | None] = []
+    match: list[torch.Tensor | None] = []
+    reach: list[tuple[float, float]] = []  # each frame's vertical displacement range (input px)
     for z, d in enumerate(disps):
         if d is None:
-            positions.append(torch.stack([yy, xx]))
-            weights.append(torch.ones_like(yy))
+            fields.append(None)
+            match.append(None)
+            reach.append((0.0, 0.0))
             continue
         field = displacement_field(d, h, w, tile)  # (2, h, w) plane px
-        full = F.interpolate(field[None] * 2, size=(hh, ww), mode="bilinear", align_corners=False)[0]  # input px
-        positions.append(torch.stack([yy - full[0], xx - full[1]]))  # the sample's place in the reference
-        if robust:  # match weights on the reference's sites, read at each sample's nearest site
-            alt = resample_planes(mos[z], field, cfa, jit=False)
-            m = match_weight(planes[ref], alt, shot=shot, read=read, texture=TEXTURE).mean(0)  # (h, w)
-            sy = ((yy - full[0] + 0.5) / 2).long().clamp(0, h - 1)
-            sx = ((xx - full[1] + 0.5) / 2).long().clamp(0, w - 1)
-            weights.append(m[sy, sx])
+        fields.append(field)
+        reach.append((2 * float(field[0].min()), 2 * float(field[0].max())))
+        if robust:  # match weights on the reference's sites (read at each sample's nearest site below)
+            alt = resample_planes(mos[z].detach(), field, cfa)
+            match.append(match_weight(ref_planes, alt, shot=shot, read=read, texture=TEXTURE).mean(0))  # (h, w)
         else:
-            weights.append(torch.ones_like(yy))
-    grey = planes[ref].mean(0)
-    noise_var = (shot.mean() * grey.detach().clamp_min(0) + read.mean()) / 4
-    kern = _kernels(grey.detach(), noise_var)
-    rgb = accumulate(mos, torch.stack(positions), torch.stack(weights), cfa, kern, scale)
-    return rgb, {"reference": ref, "frames": stats, "scale": scale}
+            match.append(None)
+    grey = ref_planes.mean(0).detach()
+    kern = _kernels(grey, (shot.mean() * grey.clamp_min(0) + read.mean()) / 4)
+    out = None  # (3, s·H, s·W), written strip by strip (no concatenation copy)
+    lo_reach, hi_reach = min(r[0] for r in reach), max(r[1] for r in reach)
+    for y0 in range(0, hh, STRIP):  # strips of the reference: bounded memory on any burst
+        y1 = min(hh, y0 + STRIP)
+        lo = max(0, (int(math.floor(y0 + lo_reach)) - 3) // 2 * 2)  # the rows whose samples can land in the strip
+        hi = min(hh, int(math.ceil(y1 + hi_reach)) + 4)
+        yy, xx = torch.meshgrid(torch.arange(lo, hi, device=mos.device, dtype=mos.dtype),
+                                torch.arange(ww, device=mos.device, dtype=mos.dtype), indexing="ij")
+        pos, wts = [], []
+        for z in range(n):
+            if fields[z] is None:
+                pos.append(torch.stack([yy, xx]))
+                wts.append(torch.ones_like(yy))
+                continue
+            pa, pb = max(0, lo // 2 - 1), min(h, (hi + 1) // 2 + 1)  # plane rows, one of margin each side
+            sub = F.interpolate(fields[z][None, :, pa:pb] * 2, size=(2 * (pb - pa), ww), mode="bilinear",
+                                align_corners=False)[0]  # input px (the full field's rows: interior of the slice)
+            full = sub[:, lo - 2 * pa : hi - 2 * pa]
+            py, px = yy - full[0], xx - full[1]  # the sample's place in the reference
+            pos.append(torch.stack([py, px]))
+            if match[z] is None:
+                wts.append(torch.ones_like(yy))
+            else:
+                sy = ((py + 0.5) / 2).long().clamp(0, h - 1)
+                sx = ((px + 0.5) / 2).long().clamp(0, w - 1)
+                wts.append(match[z][sy, sx])
+        strip = accumulate(mos[:, lo:hi], torch.stack(pos), torch.stack(wts), cfa, kern, scale,
+                           rows=(scale * y0, scale * y1))
+        if mos.requires_grad:  # out of place: differentiable
+            out = strip if out is None else torch.cat([out, strip], 1)
+            continue
+        if out is None:
+            out = strip.new_empty(3, scale * hh, scale * ww)
+        out[:, scale * y0 : scale * y1] = strip
+    return out, {"reference": ref, "frames": stats, "scale": scale}
 
 
 def upscale_bicubic(rgb: torch.Tensor, scale: int) -> torch.Tensor:
