@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from _common import ROOT, write_results
 
-from benchmarks._common import ROOT, write_results
 from rawfield.bench.data import KODAK
 
 
