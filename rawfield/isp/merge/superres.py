@@ -39,7 +39,7 @@ from rawfield.isp.cfa import channel_index_np
 DETAIL = 0.2
 """Kernel standard deviation (input px) on structure, before stretching along the edge / shrinking across.
 The kernel constants were chosen on 8-frame ISO 100 bursts of kodim10/13/20 (not the bench's kodim01–04)."""
-DENOISE = 1.2
+DENOISE = 0.5
 """Kernel standard deviation (input px) where the reference is flat under its noise."""
 STRETCH, SHRINK = 1.0, 1.25
 """At full anisotropy the kernel is ``DETAIL·(1 + STRETCH)`` along an edge and ``DETAIL/SHRINK`` across it."""
