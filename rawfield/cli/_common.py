@@ -38,6 +38,10 @@ RunOpt = Annotated[Path, typer.Option("-o", "--run", help="Run folder (poses, ch
 Binning = Annotated[int, typer.Option(help="1 = full resolution, 2 = Bayer-aware 2x2 binning for training.")]
 MaxSize = Annotated[int, typer.Option(help="Longer side of the previews used for structure from motion.")]
 Device = Annotated[str, typer.Option(help="auto (CUDA when present), cpu, cuda, cuda:N or mps.")]
+WhiteBalance = Annotated[float | None, typer.Option("--wb", help="White balance in kelvin, e.g. 5500 (default: the "
+                                                                 "run's as-shot).")]
+View = Annotated[str | None, typer.Option(help='OCIO view instead of --tonemap, e.g. "ACES 2.0 - SDR 100 nits '
+                                               '(Rec.709)" (the display: sRGB).')]
 
 
 

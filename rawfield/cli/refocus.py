@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from rawfield.cli._common import Device, parse_focus, parse_px, report_errors, report_files
+from rawfield.cli._common import Device, View, WhiteBalance, parse_focus, parse_px, report_errors, report_files
 
 
 @report_errors
@@ -20,6 +20,8 @@ def refocus_cli(
     frame: Annotated[int, typer.Option(help="Training view to refocus.")] = 0,
     lens_samples: Annotated[int, typer.Option(help="Rays per pixel through the lens.")] = 16,
     tonemap: Annotated[str, typer.Option(help="Tonemap for the PNG.")] = "agx",
+    wb: WhiteBalance = None,
+    view: View = None,
     device: Device = "auto",
 ) -> None:
     """Post-capture refocus of a view through a thin lens (EXR + PNG)."""
@@ -31,4 +33,4 @@ def refocus_cli(
         raise InvalidInputError("refocus needs an aperture", hint="give --aperture F or --aperture-radius R")
     report_files(render(run, path=f"frame:{frame}", focus=parse_focus(focus), focus_pixel=parse_px(at),
                         aperture_radius=radius, lens_samples=lens_samples, tonemap=tonemap, formats=("exr", "png"),
-                        device=device))
+                        white_balance=wb, view=view, device=device))

@@ -7,13 +7,15 @@ from typing import Annotated
 
 import typer
 
-from rawfield.cli._common import Device, parse_focus, parse_px, report_errors, report_files
+from rawfield.cli._common import Device, View, WhiteBalance, parse_focus, parse_px, report_errors, report_files
 
 
 @report_errors
 def render_cli(
     run: Annotated[Path, typer.Argument(help="A trained run folder.")],
-    path: Annotated[str, typer.Option(help="spiral, interpolate, or frame:I (a training view).")] = "frame:0",
+    path: Annotated[str, typer.Option(help="A path file (RUN/paths/NAME.json: keyframed cameras, EV, focus, "
+                                           "aperture, white balance), or spiral, interpolate, frame:I (written "
+                                           "out as path files).")] = "frame:0",
     frames: Annotated[int, typer.Option(help="Views along spiral/interpolate paths.")] = 30,
     ev: Annotated[list[float] | None, typer.Option(help="Re-exposure in stops (repeatable).")] = None,
     focus: Annotated[str | None, typer.Option(help="Focus distance (scene units) or auto.")] = None,
@@ -24,6 +26,11 @@ def render_cli(
     tonemap: Annotated[str, typer.Option(help="Tonemap for PNG/MP4 (none, reinhard2002, hable, agx ...).")] = "agx",
     fmt: Annotated[list[str] | None, typer.Option("--format", help="exr, png, mp4 (repeatable).")] = None,
     scale: Annotated[float, typer.Option(help="Resolution relative to the training frames.")] = 1.0,
+    fps: Annotated[float | None, typer.Option(help="Frames a second of a path file (default: the file's).")] = None,
+    seconds: Annotated[float | None, typer.Option(help="Length of a path file's render: frames = fps x seconds "
+                                                      "(default: the file's).")] = None,
+    wb: WhiteBalance = None,
+    view: View = None,
     device: Device = "auto",
 ) -> None:
     """Render novel views: linear EXR (with depth), tonemapped PNG, MP4; refocus and re-expose."""
@@ -32,5 +39,5 @@ def render_cli(
     files = render(run, path=path, frames=frames, evs=tuple(ev or [0.0]), focus=parse_focus(focus),
                    focus_pixel=parse_px(at), aperture_radius=aperture_radius_for(run, aperture, aperture_radius),
                    lens_samples=lens_samples, tonemap=tonemap, formats=tuple(fmt or ["exr", "png"]), scale=scale,
-                   device=device)
+                   fps=fps, seconds=seconds, white_balance=wb, view=view, device=device)
     report_files(files)

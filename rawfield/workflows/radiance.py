@@ -435,86 +435,172 @@ def aperture_radius_for(run_dir: str | Path, f_number: float | None, radius: flo
 # --------------------------------------------------------------------------------------- rendering
 
 
+def kelvin_gains(colour: dict, kelvin: float) -> list[float]:
+    """White-balance gains (R, G, B; G as the run's) that neutralise a Planckian light of ``kelvin`` for the
+    run's ``colour`` (as-shot ``wb`` and camera→linear-sRGB ``matrix``): that light's white in linear sRGB,
+    taken back through the matrix to the raw response it gives, inverted. A lower temperature than the
+    scene's light renders it cooler, as in a raw editor."""
+    from rawfield.isp.colorimetry import cct_to_xy, xy_to_xyz, xyz_to_rgb_matrix
+
+    white = xyz_to_rgb_matrix("sRGB") @ xy_to_xyz(cct_to_xy(float(kelvin)))
+    g0 = np.asarray(colour["wb"], dtype=np.float64)
+    raw = np.linalg.solve(np.asarray(colour["matrix"], dtype=np.float64), white) / g0
+    gains = 1.0 / np.maximum(raw, 1e-9)
+    return (gains / gains[1] * g0[1]).tolist()
+
+
 def to_display(rgb_raw: torch.Tensor, colour: dict, *, ev: float = 0.0, tonemap: str = "agx",
-               linear: bool = False) -> torch.Tensor:
-    """Raw-space render ``(3, H, W)`` → ``(3, H, W)``: white balance and camera→sRGB matrix of the
-    run's ``colour``, then (``linear`` False) exposure ``ev`` (stops), ``tonemap`` and sRGB
-    encoding; ``linear`` keeps scene values (for EXR)."""
+               linear: bool = False, white_balance: float | None = None, view: str | None = None,
+               display: str | None = None) -> torch.Tensor:
+    """Raw-space render ``(3, H, W)`` → ``(3, H, W)``: white balance (the run's as-shot, or
+    ``white_balance`` kelvin: :func:`kelvin_gains`) and camera→sRGB matrix of the run's ``colour``, then
+    (``linear`` False) exposure ``ev`` (stops) and either ``tonemap`` with sRGB encoding or the OCIO
+    ``view`` (of ``display``, the built-in studio config; values in [0, 1]); ``linear`` keeps scene values
+    (for EXR) — the same ISP functions ``rawfield develop`` uses."""
     from rawfield.isp.config import get_preset
     from rawfield.isp.pipeline import Pipeline
 
+    gains = colour["wb"] if white_balance is None else kelvin_gains(colour, white_balance)
+    if view is not None and not linear:
+        from rawfield.isp.display import DEFAULT_DISPLAY, apply_view
+
+        lin = to_display(rgb_raw, colour, ev=0.0, linear=True, white_balance=white_balance) * (2.0 ** ev)
+        img = apply_view(lin.permute(1, 2, 0).cpu().numpy().astype(np.float32), view, display or DEFAULT_DISPLAY,
+                         "srgb", bits=32)
+        return torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1).clamp(0, 1)
     cfg = get_preset("linear" if linear else "default").replace(tonemap="none" if linear else tonemap,
                                                                clip_highlights=False)
     with torch.no_grad():
-        return Pipeline(cfg).render(rgb_raw, None, torch.tensor(colour["wb"]), torch.tensor(colour["matrix"]),
-                                    0.0 if linear else ev)
+        return Pipeline(cfg).render(rgb_raw, None, torch.tensor(gains, dtype=torch.float32),
+                                    torch.tensor(colour["matrix"]), 0.0 if linear else ev)
+
+
+def _path_frames(run: Run, cams, path: str, frames: int, *, fps: float | None, seconds: float | None,
+                 focus, aperture_radius: float):
+    """The render's frames (:class:`rawfield.radiance.keyframes.PathFrame`), its name, whether they came from
+    a path file, and the video's frame rate: a path file, or a named path (spiral, interpolate, frame:I,
+    between:I), written out as ``RUN/paths/<name>.json``."""
+    from rawfield.radiance.camera_paths import camera_path
+    from rawfield.radiance.keyframes import frame_times, from_cameras, interpolate, load_path
+
+    if path.endswith(".json") or Path(path).is_file():
+        cp = load_path(path)
+        return interpolate(cp, frame_times(cp, fps, seconds)), Path(path).stem, True, fps or cp.fps
+    views = camera_path(cams, path, frames)
+    look = {"focus": None if focus in (None, "auto") else float(focus), "aperture": float(aperture_radius)}
+    cp = from_cameras(views, fps or 30.0, **look)
+    cp.extra["source"] = path
+    cp.save(run.root / "paths" / f"{path.replace(':', '')}.json")
+    return interpolate(cp, np.array([k.time for k in cp.keyframes])), None, False, fps or 24.0
 
 
 def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs: tuple[float, ...] = (0.0,),
            focus: float | str | None = None, focus_pixel: tuple[int, int] | None = None,
            aperture_radius: float = 0.0, lens_samples: int = 16, tonemap: str = "agx",
            formats: tuple[str, ...] = ("exr",), scale: float = 1.0, name: str | None = None,
+           fps: float | None = None, seconds: float | None = None, white_balance: float | None = None,
+           view: str | None = None, display: str | None = None,
            progress: bool = True, device: str | None = None) -> list[Path]:
     """Render a camera path of a trained run into ``run/renders/<name>/``.
 
-    Each view is rendered once in linear light; every EV of ``evs`` is a re-exposure of that render
-    (``·2^EV``, no re-render). ``focus`` (scene units along the optical axis) or ``"auto"`` (the
-    rendered depth at ``focus_pixel``, default the centre) with ``aperture_radius`` > 0 refocuses
-    through a thin lens with ``lens_samples`` rays per pixel. ``formats``: exr (linear, depth in Z),
-    png (tonemapped sRGB, one per EV), mp4 (one video per EV, needs OpenCV). Returns the files."""
-    from rawfield.imageio import write_image, write_video
+    ``path``: a path file (``RUN/paths/NAME.json``, :mod:`rawfield.radiance.keyframes`: its keyframes'
+    cameras, EV, focus, aperture and white balance interpolated at ``fps`` × ``seconds`` frames, the file's
+    own by default), or ``spiral``, ``interpolate`` (``frames`` views), ``frame:I``, ``between:I`` (written out
+    as path files in ``RUN/paths/``). Each view is rendered once in linear light; every EV of ``evs`` (added
+    to a path file's own) is a re-exposure of that render (``·2^EV``, no re-render). ``focus`` (scene units
+    along the optical axis) or ``"auto"`` (the rendered depth at ``focus_pixel``, default the centre) with
+    ``aperture_radius`` > 0 refocuses through a thin lens with ``lens_samples`` rays per pixel (a path file's
+    keyframes carry their own). ``white_balance`` kelvin, ``view``/``display`` an OCIO view instead of
+    ``tonemap`` (:func:`to_display`). ``formats``: exr (linear, depth in Z), png (one per EV), mp4 (one video
+    per EV, from the PNGs, which are kept). A re-run with the same settings resumes: frames already written
+    are kept. Returns the files."""
+    from rawfield.imageio import read_image, write_image, write_video
     from rawfield.isp.encode import quantise
-    from rawfield.radiance.camera_paths import camera_path
     from rawfield.radiance.views import autofocus, render_view, write_exr
 
     bad = set(formats) - {"exr", "png", "mp4"}
     if bad:
         raise InvalidInputError(f"unknown format(s) {', '.join(sorted(bad))}", hint="use exr, png or mp4")
+    if (fps is not None and not fps > 0) or (seconds is not None and not seconds > 0):
+        raise InvalidInputError("--fps and --seconds must be positive", hint="e.g. --fps 30 --seconds 4")
     run = Run(run_dir)
     model, cams, info = load_model(run, device)
-    views = camera_path(cams, path, frames)
+    views, file_name, from_file, fps_out = _path_frames(run, cams, path, frames, fps=fps, seconds=seconds, focus=focus,
+                                               aperture_radius=aperture_radius)
     if scale != 1.0:
-        views = [v.scaled(scale) for v in views]
-    name = name or _render_name(path, focus, aperture_radius)
+        for v in views:
+            v.camera = v.camera.scaled(scale)
+    name = name or file_name or _render_name(path, focus, aperture_radius)
     out_dir = run.renders / name
     out_dir.mkdir(parents=True, exist_ok=True)
+    settings = {"path": path, "path_file": (Path(path).read_text() if from_file else None), "views": len(views),
+                "evs": list(evs), "focus": focus, "aperture_radius": aperture_radius, "lens_samples": lens_samples,
+                "tonemap": tonemap, "formats": sorted(formats), "scale": scale, "white_balance": white_balance,
+                "view": view, "display": display, "fps": fps, "seconds": seconds}
+    meta_path = out_dir / "render.json"
+    try:
+        resume = json.loads(meta_path.read_text()).get("settings") == settings
+    except (OSError, ValueError):
+        resume = False
+    meta_path.write_text(json.dumps({"settings": settings, "complete": False}, indent=2))
     written: list[Path] = []
     videos: dict[float, list[np.ndarray]] = {ev: [] for ev in evs}
+    pngs = "png" in formats or "mp4" in formats
     from rich.progress import Progress
 
     bar = Progress(transient=True, disable=not progress or len(views) < 2)
     bar.start()
     task = bar.add_task(f"render {name}", total=len(views))
-    for k, cam in enumerate(views):
+    f = None
+    kept = 0
+    for k, fr in enumerate(views):
+        cam = fr.camera
+        stem = (f"{k:04d}" if from_file else f"{k:03d}") if len(views) > 1 else "view"
+        targets = ([out_dir / f"{stem}.exr"] if "exr" in formats else []) + (
+            [out_dir / f"{stem}_ev{ev:+g}.png" for ev in evs] if pngs else [])
+        if resume and targets and all(t.is_file() for t in targets):  # written by an earlier, interrupted run
+            kept += 1
+            for ev in evs:
+                if "mp4" in formats:
+                    videos[ev].append(read_image(out_dir / f"{stem}_ev{ev:+g}.png")[0][..., :3])
+            written += [t for t in targets if t.suffix == ".exr" or "png" in formats]
+            bar.advance(task)
+            continue
+        radius = fr.aperture if from_file else aperture_radius
         f = None
-        if aperture_radius > 0:
-            if focus == "auto" or focus is None:
+        if radius > 0:
+            want = fr.focus if from_file else (None if focus in (None, "auto") else float(focus))
+            if want is None:
                 pin = render_view(model, cam)
                 px = focus_pixel or (cam.width // 2, cam.height // 2)
                 f = autofocus(pin["depth"], cam, px)
             else:
-                f = float(focus)
-        out = render_view(model, cam, aperture_radius=aperture_radius, focus_distance=f, lens_samples=lens_samples)
-        stem = f"{k:03d}" if len(views) > 1 else "view"
+                f = float(want)
+        out = render_view(model, cam, aperture_radius=radius, focus_distance=f, lens_samples=lens_samples)
+        wb = white_balance if white_balance is not None else fr.white_balance
         if "exr" in formats:
-            lin = to_display(out["rgb"], info["colour"], linear=True)
+            lin = to_display(out["rgb"], info["colour"], linear=True, white_balance=wb)
             written.append(write_exr(out_dir / f"{stem}.exr", lin, out["depth"]))
         for ev in evs:
-            if "png" in formats or "mp4" in formats:
-                img = quantise(to_display(out["rgb"], info["colour"], ev=ev, tonemap=tonemap), 8).transpose(1, 2, 0)
+            if pngs:
+                img = quantise(to_display(out["rgb"], info["colour"], ev=ev + (fr.ev if from_file else 0.0),
+                                          tonemap=tonemap, white_balance=wb, view=view, display=display),
+                               8).transpose(1, 2, 0)
+                png = write_image(out_dir / f"{stem}_ev{ev:+g}.png", np.ascontiguousarray(img))
                 if "png" in formats:
-                    written.append(write_image(out_dir / f"{stem}_ev{ev:+g}.png", np.ascontiguousarray(img)))
+                    written.append(png)
                 if "mp4" in formats:
                     videos[ev].append(img)
         bar.advance(task)
     bar.stop()
     for ev, imgs in videos.items():
         if imgs:
-            written.append(write_video(out_dir / f"video_ev{ev:+g}.mp4", imgs))
-    meta = {"path": path, "views": len(views), "evs": list(evs), "focus": focus, "focus_used": f,
-            "aperture_radius": aperture_radius, "lens_samples": lens_samples, "tonemap": tonemap,
-            "formats": list(formats), "files": [p.name for p in written]}
-    (out_dir / "render.json").write_text(json.dumps(meta, indent=2))
+            written.append(write_video(out_dir / f"video_ev{ev:+g}.mp4", imgs, fps=fps_out))
+    meta = {"settings": settings, "complete": True, "path": path, "views": len(views), "evs": list(evs),
+            "focus": focus, "focus_used": f, "aperture_radius": aperture_radius, "lens_samples": lens_samples,
+            "tonemap": tonemap, "formats": list(formats), "kept_from_earlier_run": kept,
+            "files": [p.name for p in written]}
+    meta_path.write_text(json.dumps(meta, indent=2))
     return written
 
 

@@ -113,6 +113,59 @@ def test_resume_render_refocus_reexpose(demo):
     assert {"view.exr", "view_ev+1.png", "view_ev-1.png"} <= {p.name for p in d.iterdir()}
 
 
+def test_a_keyframed_path_renders_to_mp4_with_its_look_and_resumes(demo, monkeypatch):
+    """A hand-written path file (three training views as keyframes, EV 0 → +1 → 0): fps × seconds frames, the
+    middle brighter by about a stop, an MP4; a render killed after two frames keeps them and the re-run
+    renders only the rest; --wb and --view reach the PNGs; named paths are written out as path files."""
+    from rawfield.radiance.keyframes import CameraPath, Keyframe
+    from rawfield.workflows.radiance import load_model
+
+    out, _ = demo
+    run = out / "run"
+    _, cams, _ = load_model(run, "cpu")
+    keys = [Keyframe.from_camera(cams[i].scaled(0.25), time=t, ev=ev)
+            for i, t, ev in ((0, 0.0, 0.0), (3, 0.5, 1.0), (6, 1.0, 0.0))]
+    pfile = CameraPath(keys, fps=8.0).save(run / "paths" / "walk.json")
+    import rawfield.radiance.views as views
+
+    real, calls = views.render_view, {"n": 0}
+
+    def dies_on_the_third(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise RuntimeError("killed")
+        return real(*a, **k)
+
+    monkeypatch.setattr(views, "render_view", dies_on_the_third)
+    args = ["render", str(run), "--path", str(pfile), "--fps", "5", "--seconds", "1", "--format", "png",
+            "--format", "mp4"]
+    res = runner.invoke(app, args)
+    assert res.exit_code != 0
+    walk = run / "renders" / "walk"
+    assert sorted(p.name for p in walk.glob("*.png")) == ["0000_ev+0.png", "0001_ev+0.png"]  # whole frames only
+    monkeypatch.setattr(views, "render_view", real)
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    meta = json.loads((walk / "render.json").read_text())
+    assert meta["complete"] and meta["views"] == 5 and meta["kept_from_earlier_run"] == 2
+    assert (walk / "video_ev+0.mp4").stat().st_size > 0
+    lum = [read_image(walk / f"{k:04d}_ev+0.png")[0][..., :3].astype(float).mean() for k in range(5)]
+    assert lum[2] > 1.3 * lum[0] and lum[2] > 1.3 * lum[4]  # EV +1 at the middle keyframe
+    res = runner.invoke(app, ["reexpose", str(run), "--ev", "0", "--wb", "3000"])
+    assert res.exit_code == 0, res.output
+    warm = read_image(run / "renders" / "frame0_reexpose" / "view_ev+0.png")[0][..., :3].astype(float)
+    res = runner.invoke(app, ["reexpose", str(run), "--ev", "0", "--wb", "9000"])
+    cool = read_image(run / "renders" / "frame0_reexpose" / "view_ev+0.png")[0][..., :3].astype(float)
+    # assuming warmer light (3000 K) renders the scene bluer, as a raw editor's temperature slider does
+    assert (warm[..., 2].mean() / warm[..., 0].mean()) > 1.2 * (cool[..., 2].mean() / cool[..., 0].mean())
+    res = runner.invoke(app, ["render", str(run), "--path", "frame:1", "--scale", "0.25", "--format", "png",
+                              "--view", "ACES 2.0 - SDR 100 nits (Rec.709)"])
+    assert res.exit_code == 0, res.output
+    assert json.loads((run / "paths" / "frame1.json").read_text())["keyframes"][0]["width"] == cams[1].width
+    res = runner.invoke(app, ["render", str(run), "--path", str(run / "paths" / "nope.json")])
+    assert res.exit_code == 1 and "not found" in res.output and "Traceback" not in res.output
+
+
 def test_bad_folders_give_clear_errors(tmp_path):
     from rawfield.capture.dng import write_dng
 
