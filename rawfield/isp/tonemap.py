@@ -15,10 +15,12 @@ Registry :data:`TONEMAPS`:
   :class:`~rawfield.isp.config.PipelineConfig` uses it with ``white = 2^EV`` whenever the exposure
   lifts (a DNG BaselineExposure, ``--ev``), as Adobe's default curve and darktable's scene-referred
   default roll highlights off instead of clipping.
+- ``local``: highlight compression that keeps local contrast (a base/detail split of log luminance with
+  a guided filter, only the base through ``shoulder``; :func:`local`) — not per-pixel.
 - ``agx``: Sobotka's AgX base (Wrensch 2023 minimal fit: inset matrix, log2 in [-12.47, 4.03] EV,
   6th-order contrast polynomial, outset, then display gamma 2.2 removed).
 
-All are per-pixel, differentiable, and guarded for zeros and huge HDR values (no NaN, finite grads).
+All but ``local`` are per-pixel; all are differentiable, and guarded for zeros and huge HDR values (no NaN, finite grads).
 """
 
 from __future__ import annotations
@@ -86,6 +88,67 @@ def shoulder(x: torch.Tensor, white: float = 1.0) -> torch.Tensor:
     return torch.where(xf > k, k * torch.exp2(g), xf).clamp(max=1.0)
 
 
+def _box(x: torch.Tensor, r: int) -> torch.Tensor:
+    """Mean over a ``(2r+1)²`` window of ``x (..., H, W)``, edges replicated (cumulative sums: any ``r``)."""
+    lead, (h, w) = x.shape[:-2], x.shape[-2:]
+    p = torch.nn.functional.pad(x.reshape(-1, 1, h, w), (r + 1, r, r + 1, r), mode="replicate")
+    c = p.cumsum(-1).cumsum(-2)
+    k = 2 * r + 1
+    s = c[..., k:, k:] - c[..., :-k, k:] - c[..., k:, :-k] + c[..., :-k, :-k]
+    return (s / (k * k)).reshape(*lead, h, w)
+
+
+def guided_filter(guide: torch.Tensor, src: torch.Tensor, radius: int, eps: float) -> torch.Tensor:
+    """He et al. 2010, "Guided image filtering": the edge-preserving smoothing of ``src`` by ``guide``
+    (both ``(..., H, W)``), window ``2·radius + 1``, regularisation ``eps`` (in the guide's units²)."""
+    mg, ms = _box(guide, radius), _box(src, radius)
+    cov = _box(guide * src, radius) - mg * ms
+    var = _box(guide * guide, radius) - mg * mg
+    a = cov / (var + eps)
+    b = ms - a * mg
+    return _box(a, radius) * guide + _box(b, radius)
+
+
+LOCAL_EPS = 0.25
+"""Edge threshold of :func:`local`'s base (log2-luminance variance, stops²): structure with less contrast
+than about ±½ stop over the window is detail (kept), more is an edge (the base follows it: no halo)."""
+
+
+def local(x: torch.Tensor, white: float | None = None) -> torch.Tensor:
+    """Highlight compression that keeps local contrast (Durand & Dorsey 2002's base/detail split, with a
+    guided filter for the base): ``log2`` luminance is split into a smooth base (:func:`guided_filter` of
+    itself, window ~1/16 of the image, computed at ¼ resolution and upsampled) and the detail around it;
+    only the base goes through :func:`shoulder` with ``white`` (default: the 99.9th percentile of the
+    luminance; nothing happens when it is ≤ 1), the detail rides on top unchanged, and the RGB ratios are
+    kept (a per-pixel gain ``2^(base' − base)``). A last per-channel shoulder catches what the detail lifts
+    above 1. Clouds in a sky pushed stops over white keep their texture, where a global curve flattens
+    them; below the knee (``min(0.5, white^-½)``) the image is untouched."""
+    xf = _prep(x, "local")
+    lw = torch.tensor(_LUMA, dtype=xf.dtype, device=xf.device)[:, None, None]
+    lum = (xf * lw).sum(-3).clamp_min(1e-8)  # (..., H, W)
+    if white is None:
+        flat = lum.reshape(-1)
+        step = max(1, flat.numel() // 1_000_000)  # a quantile of a subsample: fast on any size
+        white = float(torch.quantile(flat[::step].detach().float(), 0.999))
+    if white <= 1.0:
+        return xf.clamp(max=1.0)
+    h, w = lum.shape[-2:]
+    f = 4 if min(h, w) >= 64 else 1
+    log_l = torch.log2(lum)
+    small = torch.nn.functional.avg_pool2d(log_l.reshape(-1, 1, h, w), f, ceil_mode=True) if f > 1 else \
+        log_l.reshape(-1, 1, h, w)
+    radius = max(1, round(max(small.shape[-2:]) / 32))
+    base = guided_filter(small, small, radius, LOCAL_EPS)
+    if f > 1:
+        base = torch.nn.functional.interpolate(base, size=(h, w), mode="bilinear", align_corners=False)
+    base = base.reshape(log_l.shape)
+    lin_base = torch.exp2(base).unsqueeze(-3).expand(*base.shape[:-2], 3, h, w)
+    squeezed = torch.log2(shoulder(lin_base, white=white)[..., 0, :, :].clamp_min(1e-12))
+    out = xf * torch.exp2(squeezed - base).unsqueeze(-3)
+    top = float(out.amax())
+    return shoulder(out, white=top) if top > 1.0 else out
+
+
 _AGX_INSET = ((0.842479062253094, 0.0784335999999992, 0.0792237451477643),
               (0.0423282422610123, 0.878468636469772, 0.0791661274605434),
               (0.0423756549057051, 0.0784336, 0.879142973793104))
@@ -117,6 +180,7 @@ TONEMAPS: dict[str, Callable[..., torch.Tensor]] = {
     "aces_narkowicz2015": aces_narkowicz2015,
     "agx": agx,
     "shoulder": shoulder,
+    "local": local,
 }
 
 

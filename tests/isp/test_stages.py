@@ -241,3 +241,37 @@ def test_grey_world_ignores_invalid_pixels():
     valid[:, :4] = False
     np.testing.assert_allclose(grey_world(img, valid=valid), [1.0, 1.0, 1.0], rtol=1e-6)
     assert grey_world(img)[0] < 0.5  # without the mask the red region biases the estimate
+
+
+def test_local_tonemap_keeps_texture_in_highlights_a_global_shoulder_flattens():
+    """A sky pushed 3 stops over white: textured (±20% detail) on a gradient. The local operator (base/detail
+    split, guided filter) keeps far more of the sky's texture in display values than the per-pixel shoulder
+    with the same white, leaves the dark part untouched (below the knee), keeps each pixel's RGB ratios and
+    clips nothing."""
+    from rawfield.isp.tonemap import guided_filter
+
+    g = torch.Generator().manual_seed(0)
+    h, w = 128, 192
+    sky = 8.0 * (0.6 + 0.4 * torch.linspace(0, 1, w))[None, :].expand(h // 2, w)
+    sky = sky * (1 + 0.2 * torch.nn.functional.interpolate(torch.randn(1, 1, h // 8, w // 4, generator=g),
+                                                            size=(h // 2, w), mode="bicubic")[0, 0])
+    ground = torch.full((h // 2, w), 0.05)
+    lum = torch.cat([sky, ground]).clamp_min(1e-4)
+    x = lum[None] * torch.tensor([1.0, 0.9, 0.8])[:, None, None]
+    loc, glob = tonemap(x, "local", white=float(lum.max())), tonemap(x, "shoulder", white=float(lum.max()))
+    assert float(loc.max()) <= 1.0 and bool(torch.isfinite(loc).all())
+    def tex(y: torch.Tensor) -> float:  # the sky's texture in display (sRGB-encoded) values: minus a local mean
+        from rawfield.isp.encode import encode
+
+        v = encode(y, "srgb")[1:2, : h // 2]
+        return float((v - torch.nn.functional.avg_pool2d(v[None], 9, 1, 4, count_include_pad=False)[0])[:, 8:-8, 8:-8]
+                     .std())
+
+    assert tex(loc) > 2.0 * tex(glob)
+    torch.testing.assert_close(loc[:, -8:], x[:, -8:], atol=1e-4, rtol=1e-3)  # the ground, far from the sky
+    below = loc.amax(0) < 0.45  # under the last per-channel shoulder's knee, which desaturates the peaks
+    ratio = loc[0] / loc[2].clamp_min(1e-6)
+    assert bool(below[: h // 2].any()) and float((ratio[below] - 1.25).abs().max()) < 0.01  # hue kept
+    step = torch.cat([torch.zeros(16, 16), torch.ones(16, 16)], 1)
+    smooth = guided_filter(step, step, 4, 0.01)
+    assert float((smooth - step).abs().max()) < 0.05  # the guided filter keeps an edge a box blur would spread
