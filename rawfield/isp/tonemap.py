@@ -20,7 +20,8 @@ Registry :data:`TONEMAPS`:
 - ``agx``: Sobotka's AgX base (Wrensch 2023 minimal fit: inset matrix, log2 in [-12.47, 4.03] EV,
   6th-order contrast polynomial, outset, then display gamma 2.2 removed).
 
-All but ``local`` are per-pixel; all are differentiable, and guarded for zeros and huge HDR values (no NaN, finite grads).
+All but ``local`` are per-pixel; all are differentiable, and guarded for zeros and huge HDR values (no NaN,
+finite grads).
 """
 
 from __future__ import annotations
