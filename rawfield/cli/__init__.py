@@ -18,6 +18,7 @@ from rawfield.cli import refocus as _refocus
 from rawfield.cli import render as _render
 from rawfield.cli import simulate as _simulate
 from rawfield.cli import train as _train
+from rawfield.cli import view as _view
 
 app = typer.Typer(
     name="rawfield",
@@ -37,6 +38,7 @@ app.command("eval")(_eval.eval_cli)
 app.command("render")(_render.render_cli)
 app.command("refocus")(_refocus.refocus_cli)
 app.command("reexpose")(_reexpose.reexpose_cli)
+app.command("view")(_view.view_cli)
 app.command("export")(_export.export_cli)
 app.command("demo")(_demo.demo_cli)
 app.command("bench")(_bench.bench_cli)

@@ -166,6 +166,109 @@ def test_a_keyframed_path_renders_to_mp4_with_its_look_and_resumes(demo, monkeyp
     assert res.exit_code == 1 and "not found" in res.output and "Traceback" not in res.output
 
 
+def _browser(width: int = 900, height: int = 600):
+    """Headless Chromium through its driver (Debian's chromium + chromium-driver), or a skip naming them."""
+    import shutil
+
+    webdriver = pytest.importorskip("selenium.webdriver", reason="the viewer test drives a browser with selenium")
+    pytest.importorskip("viser", reason="the viewer extra (viser) is not installed")
+    driver = shutil.which("chromedriver")
+    if driver is None or (shutil.which("chromium") or shutil.which("chromium-browser")) is None:
+        pytest.skip("headless Chromium is not installed (apt-get install chromium chromium-driver)")
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    opts = Options()
+    for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", f"--window-size={width},{height}",
+              "--use-angle=swiftshader", "--enable-unsafe-swiftshader"):
+        opts.add_argument(a)
+    return webdriver.Chrome(service=Service(driver), options=opts)
+
+
+def _shot(browser) -> np.ndarray:
+    import io
+
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(browser.get_screenshot_as_png())).convert("RGB")).astype(np.float64)
+
+
+@pytest.mark.slow
+def test_the_viewer_in_a_real_browser_shows_what_render_writes(demo):
+    """``rawfield view``'s page in headless Chromium: the rendered view (GUI panels masked) equals ``rawfield
+    render`` of the same camera within a few dB; +1 on the EV slider (keyboard) brightens it by about a stop;
+    a keyframe added from the page appears in RUN/paths/viewer.json."""
+    import socket
+    import time
+
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+
+    from rawfield.isp.encode import decode
+    from rawfield.workflows.viewer import Viewer
+
+    out, _ = demo
+    run = out / "run"
+    browser = _browser()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    v = Viewer(run, port=port, device="cpu")
+    try:
+        v.tonemap.value = "none"  # display-linear = scene-linear × 2^EV below white: a stop is a factor of 2
+        browser.get(f"http://127.0.0.1:{port}")
+
+        def settled(timeout: float = 30.0) -> None:
+            t0 = time.time()
+            while time.time() - t0 < timeout:
+                st = next(iter(v._clients.values()), None)
+                if st is not None and st.done == (st.version, 1.0):
+                    time.sleep(1.0)  # the image reaches the page
+                    return
+                time.sleep(0.1)
+            raise AssertionError(f"no full-size render within {timeout} s: {v.status.content}")
+
+        settled()
+        region = (slice(170, 430), slice(80, 540))  # left of the control panel, under the notices, above the axes
+        before = _shot(browser)
+        next(b for b in browser.find_elements(By.TAG_NAME, "button") if b.text.strip() == "Add keyframe").click()
+        path = run / "paths" / "viewer.json"
+        t0 = time.time()
+        while not path.is_file() and time.time() - t0 < 10:
+            time.sleep(0.1)
+        keys = json.loads(path.read_text())["keyframes"]
+        assert len(keys) == 1 and keys[0]["ev"] == 0.0
+        res = runner.invoke(app, ["render", str(run), "--path", str(path), "--format", "png", "--tonemap", "none"])
+        assert res.exit_code == 0, res.output
+        import torch
+
+        ref = read_image(run / "renders" / "viewer" / "view_ev+0.png")[0][..., :3].astype(np.float64)
+        h, w = before.shape[:2]
+        up = torch.nn.functional.interpolate(torch.from_numpy(ref).permute(2, 0, 1)[None], size=(h, w),
+                                             mode="bilinear", align_corners=False)[0].permute(1, 2, 0).numpy()
+        err = ((before[region] - up[region]) / 255.0) ** 2
+        assert 10 * np.log10(1 / err.mean()) > 25, 10 * np.log10(1 / err.mean())  # what render writes
+        slider = browser.find_elements(By.CSS_SELECTOR, '[role="slider"]')[0]  # the first: EV
+        slider.click()
+        slider.send_keys(Keys.HOME)
+        for _ in range(60):  # from -5 up to +1 in steps of 0.1
+            slider.send_keys(Keys.ARROW_RIGHT)
+        t0 = time.time()
+        while abs(v.ev.value - 1.0) > 1e-6 and time.time() - t0 < 10:
+            time.sleep(0.1)
+        assert v.ev.value == pytest.approx(1.0)
+        settled()
+        after = _shot(browser)
+        lin = lambda x: decode(torch.from_numpy(x[region] / 255.0).permute(2, 0, 1), "srgb").numpy()  # noqa: E731
+        a, b = lin(after), lin(before)
+        unclipped = (a < 0.95).all(0) & (b > 0.02).all(0)
+        ratio = float(np.median(a[:, unclipped] / b[:, unclipped]))
+        assert 1.6 < ratio < 2.5, ratio  # about a stop
+    finally:
+        browser.quit()
+        v.stop()
+
+
 def test_bad_folders_give_clear_errors(tmp_path):
     from rawfield.capture.dng import write_dng
 
