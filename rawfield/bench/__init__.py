@@ -76,6 +76,9 @@ def run_suite(out: str | Path, *, quick: bool = True, sections: list[str] | None
         sec = table[s](out, quick, **kw)
         sec.seconds = time.perf_counter() - t
         sec.date = time.strftime("%Y-%m-%d %H:%M")
+        from rawfield.bench.report import source_commit
+
+        sec.commit = source_commit()
         done.append(sec)
         done.sort(key=lambda x: SECTIONS.index(x.name))
         write_report(out, done, mode=mode)  # a partial report survives an interruption

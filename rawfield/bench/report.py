@@ -30,6 +30,8 @@ class Section:
     data: dict = field(default_factory=dict)
     seconds: float = 0.0
     date: str = ""
+    commit: str = ""
+    """The commit the section was measured from (sections of a ``--merge``d report differ)."""
 
     @classmethod
     def from_dict(cls, d: dict) -> Section:
@@ -83,9 +85,11 @@ def write_report(out: Path, sections: list[Section], *, mode: str) -> tuple[Path
              f"torch {info['torch']}" + (" · CUDA" if info["cuda"] else " · CPU only"),
              "", "Versions: " + ", ".join(f"{k} {v}" for k, v in info.items()
                                           if k in ("numpy", "rawpy", "pycolmap", "colour", "kornia", "OpenImageIO")),
-             "", "Every number below was measured in the run of its section (date under each heading).", ""]
+             "", "Every number below was measured in the run of its section (date, and commit where recorded, under "
+             "each heading).", ""]
     for s in sections:
-        lines += [f"## {s.title}", "", f"_measured {s.date or info['date']}, {s.seconds:.0f} s_", ""]
+        at = f", commit {s.commit[:12]}" if s.commit else ""
+        lines += [f"## {s.title}", "", f"_measured {s.date or info['date']}{at}, {s.seconds:.0f} s_", ""]
         for t in s.tables:
             lines += [f"**{t.caption}**", "", "| " + " | ".join(t.header) + " |", "|" + "---|" * len(t.header)]
             lines += ["| " + " | ".join(_fmt(v) for v in row) + " |" for row in t.rows]
