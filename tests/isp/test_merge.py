@@ -301,7 +301,11 @@ def test_merges_create_every_tensor_on_the_frames_device():
     with torch.device("meta"):
         out = {w: merge_burst(frames, **noise, reference=0, cfa="GRBG", warp=w)[0] for w in WARPS}
         bracket = merge_bracket(frames, gains, **noise, reference=0)[0]
-    for m in (*out.values(), bracket):
+        from rawfield.isp.merge.superres import merge_super_resolution
+
+        sr = merge_super_resolution(frames, **noise, cfa="GRBG", scale=2, reference=0)[0]  # torch scatter off the CPU
+    assert sr.shape == (3, 2 * frames.shape[-2], 2 * frames.shape[-1])
+    for m in (*out.values(), bracket, sr):
         assert m.device.type == torch.device(dev).type and bool(torch.isfinite(m).all())
 
 
