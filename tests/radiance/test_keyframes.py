@@ -96,3 +96,22 @@ def test_path_files_round_trip_and_bad_ones_name_the_problem(path, tmp_path):
         assert "bad.json" in str(e.value.path)
     with pytest.raises(InvalidInputError, match="not found"):
         load_path(tmp_path / "missing.json")
+
+
+def test_the_viewers_camera_is_the_runs_opencv_camera(tmp_path):
+    """viser's camera state (wxyz, position, vertical fov) → the render camera: the same c2w and square-pixel
+    intrinsics a keyframe records; and ``rawfield view`` on a folder without a trained run is a typed error."""
+    pytest.importorskip("viser", reason="the viewer extra (viser) is not installed")
+    from typer.testing import CliRunner
+
+    from rawfield.cli import app
+    from rawfield.workflows.viewer import browser_camera
+
+    k = _key(0.0, 25, [0.3, -0.2, 1.0])
+    x, y, z, w = Rotation.from_matrix(k.c2w[:, :3]).as_quat()
+    fov = 2 * np.arctan(0.5 * k.height / k.fy)
+    cam = browser_camera(k.c2w[:, 3], (w, x, y, z), fov, k.width, k.height)
+    np.testing.assert_allclose(cam.c2w, k.c2w, atol=1e-9)
+    assert (cam.fx, cam.fy, cam.cx, cam.cy) == pytest.approx((k.fx, k.fy, k.width / 2, k.height / 2))
+    res = CliRunner().invoke(app, ["view", str(tmp_path), "--port", "0"])
+    assert res.exit_code == 1 and "not a run folder" in res.output and "rawfield train" in res.output
