@@ -146,7 +146,7 @@ def local(x: torch.Tensor, white: float | None = None) -> torch.Tensor:
     lin_base = torch.exp2(base).unsqueeze(-3).expand(*base.shape[:-2], 3, h, w)
     squeezed = torch.log2(shoulder(lin_base, white=white)[..., 0, :, :].clamp_min(1e-12))
     out = xf * torch.exp2(squeezed - base).unsqueeze(-3)
-    top = float(out.amax())
+    top = float(out.detach().amax())
     return shoulder(out, white=top) if top > 1.0 else out
 
 
