@@ -276,6 +276,6 @@ def noise_sigma(img) -> float:
     of a Laplacian-difference mask, × √(π/2) / 6), averaged over channels."""
     import torch.nn.functional as F
 
-    k = torch.tensor([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]]).reshape(1, 1, 3, 3)
-    r = F.conv2d(img[:, None].float(), k)
+    k = torch.tensor([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]], device=img.device).reshape(1, 1, 3, 3)
+    r = F.conv2d(img[:, None].float(), k)  # the mask on the image's device (alignment calls this on CUDA)
     return float(r.abs().mean()) * math.sqrt(math.pi / 2) / 6

@@ -78,8 +78,11 @@ def aces_narkowicz2015(x: torch.Tensor) -> torch.Tensor:
 def shoulder(x: torch.Tensor, white: float = 1.0) -> torch.Tensor:
     """Highlight shoulder (module doc): ``[0, white]`` → ``[0, 1]``, identity below the knee; values at
     or above ``white`` map to 1. ``white`` ≤ 1 is a plain clip at 1."""
-    xf = _prep(x, "shoulder")
-    white = float(white)
+    return _shoulder_curve(_prep(x, "shoulder"), float(white))
+
+
+def _shoulder_curve(xf: torch.Tensor, white: float) -> torch.Tensor:
+    """:func:`shoulder` on prepared values of any shape."""
     if white <= 1.0:
         return xf.clamp(max=1.0)
     k = min(0.5, white**-0.5)
@@ -143,8 +146,7 @@ def local(x: torch.Tensor, white: float | None = None) -> torch.Tensor:
     if f > 1:
         base = torch.nn.functional.interpolate(base, size=(h, w), mode="bilinear", align_corners=False)
     base = base.reshape(log_l.shape)
-    lin_base = torch.exp2(base).unsqueeze(-3).expand(*base.shape[:-2], 3, h, w)
-    squeezed = torch.log2(shoulder(lin_base, white=white)[..., 0, :, :].clamp_min(1e-12))
+    squeezed = torch.log2(_shoulder_curve(torch.exp2(base), white).clamp_min(1e-12))
     out = xf * torch.exp2(squeezed - base).unsqueeze(-3)
     top = float(out.detach().amax())
     return shoulder(out, white=top) if top > 1.0 else out

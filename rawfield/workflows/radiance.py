@@ -566,10 +566,10 @@ def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs:
             written += [t for t in targets if t.suffix == ".exr" or "png" in formats]
             bar.advance(task)
             continue
-        radius = fr.aperture if from_file else aperture_radius
+        radius = fr.aperture  # a named path's keyframes carry the options' focus and aperture
         f = None
         if radius > 0:
-            want = fr.focus if from_file else (None if focus in (None, "auto") else float(focus))
+            want = fr.focus
             if want is None:
                 pin = render_view(model, cam)
                 px = focus_pixel or (cam.width // 2, cam.height // 2)
@@ -583,7 +583,7 @@ def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs:
             written.append(write_exr(out_dir / f"{stem}.exr", lin, out["depth"]))
         for ev in evs:
             if pngs:
-                img = quantise(to_display(out["rgb"], info["colour"], ev=ev + (fr.ev if from_file else 0.0),
+                img = quantise(to_display(out["rgb"], info["colour"], ev=ev + fr.ev,
                                           tonemap=tonemap, white_balance=wb, view=view, display=display),
                                8).transpose(1, 2, 0)
                 png = write_image(out_dir / f"{stem}_ev{ev:+g}.png", np.ascontiguousarray(img))

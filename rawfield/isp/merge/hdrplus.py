@@ -143,11 +143,11 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
     rows = max(1, CHUNK // (c * len(xs) * tile * tile))  # tile rows at a time: the working set stays in cache
     for r0 in range(0, len(ys), rows):
         sl = slice(r0, r0 + rows)
-        ref_t = _tiles(padded[reference], len(ys), len(xs), tile, pad)[:, sl] * win  # (C, my', mx, T, T)
+        raw_t = _tiles(padded[reference], len(ys), len(xs), tile, pad)[:, sl]  # (C, my', mx, T, T)
+        ref_t = raw_t * win
         ref_f = torch.fft.rfft2(ref_t)  # real tiles: half the spectrum (Hermitian)
         # noise variance of a windowed tile's DFT coefficient, Σ w² (shot·x + read) over the samples under
         # white: a clipped sample carries no noise (its tile's mean would put the most there)
-        raw_t = _tiles(padded[reference], len(ys), len(xs), tile, pad)[:, sl]
         live = (raw_t < saturation).to(raw_t.dtype) * (win * win)
         sigma2 = (shot[:, None, None] * (live * raw_t.clamp_min(0)).sum((-1, -2))
                   + read[:, None, None] * live.sum((-1, -2)))[..., None, None]
