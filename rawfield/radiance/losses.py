@@ -61,6 +61,16 @@ def ldr_l2_loss(pred_ldr: torch.Tensor, target_ldr: torch.Tensor, mask: torch.Te
     return _masked_mean((pred_ldr - target_ldr) ** 2, mask)
 
 
+def srgb_l2_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """L2 between the sRGB encodings of the linear render (clipped to [0, 1]) and target (NeRF's loss on
+    8-bit images, Mildenhall et al. 2020: for display-referred inputs it is the error the 8-bit PSNR counts,
+    while the field stays linear, so EV and tonemap still apply)."""
+    from rawfield.isp.encode import ENCODINGS
+
+    enc = ENCODINGS["srgb"][0]
+    return _masked_mean((enc(pred.clamp(0, 1)) - enc(target.clamp(0, 1))) ** 2, mask)
+
+
 def observed_psnr(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """PSNR (dB, peak 1, a 0-dim tensor on the device: no host sync) over the measured channels
     only (``mask``), unclamped — the unmeasured Bayer channels of a ray say nothing about the render."""
@@ -107,6 +117,11 @@ def _l2(pred, target, mask, noise):
     return ldr_l2_loss(pred.clamp(0, 1), target, mask)
 
 
-LOSSES = {"rawnerf": _rawnerf, "nll": _nll, "l2": _l2}
+def _srgb(pred, target, mask, noise):
+    return srgb_l2_loss(pred, target, mask)
+
+
+LOSSES = {"rawnerf": _rawnerf, "nll": _nll, "l2": _l2, "srgb": _srgb}
 """Loss name → ``f(pred (R, 3), target (R, 3), mask (R, 3), noise) -> scalar``; ``nll`` needs the
-noise model (:class:`rawfield.isp.noise.NoiseModel`), ``l2`` clips the render to [0, 1] (LDR)."""
+noise model (:class:`rawfield.isp.noise.NoiseModel`), ``l2`` clips the render to [0, 1] (LDR), ``srgb`` compares
+sRGB encodings (8-bit image inputs)."""

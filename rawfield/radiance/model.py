@@ -54,8 +54,12 @@ class RadianceConfig:
     """Plane/line (or hash) grid resolution (the final one when upsampling)."""
     grid_start: int = 0
     """Initial plane/line resolution, raised geometrically to ``grid_resolution`` at
-    ``upsample_steps`` (TensoRF's coarse-to-fine; 0: start at ``grid_resolution``)."""
+    ``upsample_steps`` or ``upsample_at`` (TensoRF's coarse-to-fine; 0: start at ``grid_resolution``)."""
     upsample_steps: tuple[int, ...] = ()
+    """Steps at which the grid grows one level (with ``grid_start``)."""
+    upsample_at: tuple[float, ...] = ()
+    """The same as fractions of ``steps`` (used when ``upsample_steps`` is empty): they follow a schedule that
+    a seconds budget sets while training (``rawfield train --seconds``)."""
     components: int = 12
     """Appearance plane/line components (per axis pair)."""
     density_components: int = 12
@@ -78,14 +82,19 @@ class RadianceConfig:
     """Learning rate of the MLPs relative to the grid features (TensoRF: 1e-3 vs 2e-2)."""
     warmup: int = 50
     grad_clip: float = 1.0
-    loss: Literal["rawnerf", "nll", "l2"] = "rawnerf"
-    """``rawnerf`` (weighted L2), ``nll`` (our noise-aware likelihood) or ``l2``."""
+    loss: Literal["rawnerf", "nll", "l2", "srgb"] = "rawnerf"
+    """``rawnerf`` (weighted L2), ``nll`` (our noise-aware likelihood), ``l2`` or ``srgb`` (L2 of the sRGB
+    encodings: 8-bit image inputs)."""
     nll_scale: bool = True
     """The ``nll`` loss times the training frames' median noise variance in rendered units
     (:func:`rawfield.radiance.losses.nll_reference_variance`), so it weighs against the regularisers as an L2 does
     at any noise level (runs saved before: ``False``). (Measurements: docs/radiance_notes.md.)"""
     learn_exposure: bool = True
     """Learned per-exposure, per-channel gains (fixed at 1 for the reference exposure)."""
+    frame_gains: bool = False
+    """Per-frame appearance: a learned per-channel gain for every training frame, their log mean fixed at 0, so a
+    new view renders at the frames' mean (exposure and white-balance drift of a phone video; RawNeRF's per-frame
+    scaling, cf. NeRF-W's appearance embedding)."""
     seed: int = 0
     checkpoint_every: int = 500
     background: float = 0.0
@@ -234,10 +243,11 @@ class WorldField(nn.Module):
 
 
 class RadianceModel(nn.Module):
-    """Field(s), optional occupancy grid, and per-exposure gains. ``render_rays`` returns linear
-    HDR colour (scene-referred, before each frame's exposure scaling)."""
+    """Field(s), optional occupancy grid, per-exposure gains and (``frame_gains``) per-frame gains of
+    ``n_frames`` training frames. ``render_rays`` returns linear HDR colour (scene-referred, before each
+    frame's exposure scaling)."""
 
-    def __init__(self, cfg: RadianceConfig, aabb: torch.Tensor, n_exposures: int = 1) -> None:
+    def __init__(self, cfg: RadianceConfig, aabb: torch.Tensor, n_exposures: int = 1, n_frames: int = 1) -> None:
         super().__init__()
         if cfg.sdf_render not in ("auto", "volsdf", "neus"):
             from rawfield.errors import ConfigError
@@ -260,6 +270,15 @@ class RadianceModel(nn.Module):
         self.grid = OccupancyGrid(inner, cfg.occupancy_resolution, cfg.occupancy_threshold) if cfg.occupancy else None
         # log-gains per exposure group and channel; group 0 (the reference) is not learned
         self.log_gain = nn.Parameter(torch.zeros(max(n_exposures, 1), 3), requires_grad=cfg.learn_exposure)
+        if cfg.frame_gains:  # RadianceConfig.frame_gains
+            self.frame_log_gain = nn.Parameter(torch.zeros(max(n_frames, 1), 3))
+
+    def frame_gains(self, frames: torch.Tensor) -> torch.Tensor:
+        """Per-frame gains ``(R, 3)`` of the rays' training frames (ones without :attr:`RadianceConfig.frame_gains`)."""
+        if not self.cfg.frame_gains:
+            return torch.ones((frames.shape[0], 3), device=frames.device)
+        lg = self.frame_log_gain
+        return torch.exp(lg - lg.mean(0))[frames]
 
     def gains(self, groups: torch.Tensor) -> torch.Tensor:
         g = torch.exp(self.log_gain)
@@ -273,14 +292,20 @@ class RadianceModel(nn.Module):
     def fields(self) -> list[nn.Module]:
         return [f for f in (self.field, self.coarse) if f is not None]
 
-    def upsample_resolution(self, step: int) -> int | None:
-        """The plane/line resolution to switch to at ``step`` (None: no change)."""
+    def upsample_resolution(self, step: int, steps: int | None = None) -> int | None:
+        """The plane/line resolution to switch to at ``step`` of a ``steps``-step schedule (default
+        ``cfg.steps``; None: no change): level k of the marks passed is ``r0 · (R/r0)^(k/levels)``, reached
+        once (the grid only grows)."""
         cfg = self.cfg
-        if not cfg.grid_start or step not in cfg.upsample_steps:
+        steps = cfg.steps if steps is None else steps
+        marks = cfg.upsample_steps or tuple(round(f * steps) for f in cfg.upsample_at)
+        grids = [g for f in self.fields() for g in f.grids() if hasattr(g, "resolution")]
+        if not cfg.grid_start or not marks or not grids:
             return None
-        k = sorted(cfg.upsample_steps).index(step) + 1
+        k = sum(step >= m for m in marks)
         r0 = min(cfg.grid_start, cfg.grid_resolution)
-        return round(r0 * (cfg.grid_resolution / r0) ** (k / len(cfg.upsample_steps)))
+        res = round(r0 * (cfg.grid_resolution / r0) ** (k / len(marks)))
+        return res if res > grids[0].resolution else None
 
     def to_field(self, pts: torch.Tensor) -> torch.Tensor:
         """World points → the coordinates the field and occupancy grid take (:meth:`SceneSpace.to_field`)."""

@@ -28,7 +28,8 @@ class RayBatchSource:
     """All training rays: origins/dirs ``(R, 3)``, targets ``(R, 3)`` (measured channel only is
     meaningful), masks ``(R, 3)``, linear exposure ``gain (R,)``, exposure group ``(R,)`` and
     ``noise_id (R,)``, the index of the ray's frame's noise model (:class:`Trainer` ``noise``), and
-    ``image_size``, the frames' longer side in px (0: unknown), for :func:`~rawfield.radiance.model.sized_for`."""
+    ``image_size``, the frames' longer side in px (0: unknown), for :func:`~rawfield.radiance.model.sized_for`,
+    and ``frame (R,)``, the index of the ray's frame (per-frame appearance; None: all frame 0)."""
 
     origins: torch.Tensor
     dirs: torch.Tensor
@@ -38,6 +39,7 @@ class RayBatchSource:
     group: torch.Tensor
     noise_id: torch.Tensor | None = None
     image_size: int = 0
+    frame: torch.Tensor | None = None
 
     @classmethod
     def from_frames(cls, cameras: list[Camera], images: list[torch.Tensor],
@@ -64,9 +66,10 @@ class RayBatchSource:
             nid = 0 if noise_ids is None else int(noise_ids[len(parts)])
             parts.append((o, d, tgt.float(), m, torch.full((n,), float(cam.gain), device=dev),
                           torch.full((n,), gains.index(cam.gain), dtype=torch.long, device=dev),
-                          torch.full((n,), nid, dtype=torch.long, device=dev)))
-        return cls(*(torch.cat([p[i] for p in parts]) for i in range(7)),
-                   image_size=max(max(c.width, c.height) for c in cameras))
+                          torch.full((n,), nid, dtype=torch.long, device=dev),
+                          torch.full((n,), len(parts), dtype=torch.long, device=dev)))
+        cat = [torch.cat([p[i] for p in parts]) for i in range(8)]
+        return cls(*cat[:7], image_size=max(max(c.width, c.height) for c in cameras), frame=cat[7])
 
     def __len__(self) -> int:
         return self.origins.shape[0]
@@ -74,8 +77,10 @@ class RayBatchSource:
     def to(self, device: torch.device | str) -> RayBatchSource:
         """The rays on ``device`` (resident there for the whole training)."""
         nid = self.noise_id if self.noise_id is not None else torch.zeros_like(self.group)
+        frame = self.frame if self.frame is not None else torch.zeros_like(self.group)
         return RayBatchSource(*(t.to(device) for t in (self.origins, self.dirs, self.targets, self.masks, self.gain,
-                                                        self.group, nid)), image_size=self.image_size)
+                                                        self.group, nid)), image_size=self.image_size,
+                              frame=frame.to(device))
 
 
 def lr_at(step: int, cfg: RadianceConfig) -> float:
@@ -193,7 +198,7 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         n_groups = int(rays.group.max()) + 1
         with self.device:  # build on the device: no tensor of the model is ever made elsewhere
-            self.model = RadianceModel(cfg, aabb.to(self.device), n_groups)
+            self.model = RadianceModel(cfg, aabb.to(self.device), n_groups, int(self.rays.frame.max()) + 1)
         grid = [p for f in self.model.fields() for g in f.grids() for p in g.parameters()]
         self.grid_params = grid
         ids = {id(p) for p in grid}
@@ -293,7 +298,7 @@ class Trainer:
             model.grid.update(model.field, generator=self.gen)
         if cfg.shrink_step and self.step == cfg.shrink_step and model.grid is not None:
             model.shrink(opt_state=self.opt.state)
-        res = model.upsample_resolution(self.step)
+        res = model.upsample_resolution(self.step, cfg.steps)
         if res is not None:
             for f in model.fields():
                 f.upsample(res, self.opt.state)
@@ -311,6 +316,8 @@ class Trainer:
             out = model.render_rays(r.origins[idx], r.dirs[idx], randomized=True, generator=self.gen, jitter=jitter)
         out = {k: v.float() if torch.is_tensor(v) and v.is_floating_point() else v for k, v in out.items()}
         scale = r.gain[idx][:, None] * model.gains(r.group[idx])
+        if cfg.frame_gains:
+            scale = scale * model.frame_gains(r.frame[idx])
         pred = out["rgb"] * scale
         tgt, m = r.targets[idx], r.masks[idx]
         loss = self._loss(pred, tgt, m, idx)

@@ -401,7 +401,8 @@ def load_model(run_dir: str | Path | Run, device: str | None = None):
     state = torch.load(run.checkpoint, weights_only=False, map_location=dev)
     cfg = RadianceConfig.from_saved(state["config"])
     with dev:
-        model = RadianceModel(cfg, torch.tensor(info["aabb"], device=dev), state["model"]["log_gain"].shape[0])
+        frames = state["model"].get("frame_log_gain", torch.zeros(1, 3)).shape[0]
+        model = RadianceModel(cfg, torch.tensor(info["aabb"], device=dev), state["model"]["log_gain"].shape[0], frames)
     model.load_checkpoint_state(state["model"], state.get("grid"))
     model.eval()
     poses = Poses.load(run.poses_path)

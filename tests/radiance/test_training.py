@@ -189,3 +189,38 @@ def test_an_upsample_step_keeps_the_rendered_image():
     after = psnr(render_view(tr.model, cams[-1])["rgb"].clamp(0, 1), imgs[-1])
     assert after >= before - 0.5, (before, after)
     assert before > 15  # it learned something to keep
+
+
+def test_upsample_at_follows_the_schedule_it_is_given():
+    """``upsample_at`` marks are fractions of the schedule (a seconds budget sets it while training): the grid
+    grows a level as each mark is passed, geometrically from ``grid_start`` to ``grid_resolution``, and never
+    shrinks back."""
+    from rawfield.radiance.model import RadianceModel
+
+    cfg = get_preset("fast").replace(grid_start=16, grid_resolution=64, upsample_at=(0.25, 0.5), steps=10**9)
+    model = RadianceModel(cfg, SCENE.aabb)
+    assert model.field.sigma_grid.resolution == 16
+    assert model.upsample_resolution(100, 10**9) is None  # the schedule is not set yet
+    assert model.upsample_resolution(100, 1000) is None
+    assert model.upsample_resolution(250, 1000) == 32  # 16 · 4^(1/2)
+    assert model.upsample_resolution(600, 1000) == 64  # a mark skipped (a budget re-fitted): straight to level 2
+    model.field.upsample(64)
+    assert model.upsample_resolution(700, 1000) is None  # reached once
+    assert model.upsample_resolution(300, 400) is None  # the schedule shortened: no shrink
+
+
+def test_frame_gains_learn_each_frames_exposure_and_render_new_views_at_their_mean():
+    """Per-frame appearance: two copies of the same frames, one 1.5× brighter in red, train the field and one
+    gain per frame; the gains' log mean is 0, so the field renders the frames' geometric mean and the red gain
+    ratio of the two copies is 1.5 (RadianceConfig.frame_gains)."""
+    cams = orbit_cameras(6, size=24, cfa=None)
+    imgs = [render_truth(SCENE, c)[0] for c in cams]
+    tint = torch.tensor([1.5, 1.0, 1.0])[:, None, None]
+    cfg = get_preset("fast").replace(**{**CFG, "steps": 300, "frame_gains": True})
+    tr = Trainer(cfg, RayBatchSource.from_frames(cams + cams, imgs + [i * tint for i in imgs]), SCENE.aabb)
+    tr.train(progress=False)
+    g = tr.model.frame_gains(torch.arange(12))
+    torch.testing.assert_close(g.log().mean(0), torch.zeros(3), atol=1e-5, rtol=0)
+    ratio = (g[6:] / g[:6]).detach()
+    assert ((ratio[:, 0] - 1.5).abs() < 0.1).all(), ratio
+    assert ((ratio[:, 1:] - 1.0).abs() < 0.05).all(), ratio
