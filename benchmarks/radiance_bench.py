@@ -24,7 +24,8 @@ from _common import ROOT, write_results
 
 
 def throughput(name: str, points: int = 65536, device: torch.device | None = None) -> dict[str, float]:
-    from rawfield.radiance.model import field_for, get_preset
+    from rawfield.radiance.config import get_preset
+    from rawfield.radiance.model import field_for
 
     dev = device or torch.device("cpu")
     cfg = get_preset("paper" if name == "mlp" else "fast").replace(field=name)

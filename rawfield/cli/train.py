@@ -40,11 +40,13 @@ def train_cli(
     space: Annotated[str | None, typer.Option(help="Scene space, over the preset's and the capture's: ndc "
                                               "(forward-facing), box (an object), contract (unbounded).")]
     = None,
-    config: Annotated[Path | None, typer.Option(help="TOML file of radiance settings over the preset "
-                                                "(saved resolved in run.json).")] = None,
+    config: Annotated[Path | None, typer.Option(help="TOML file of radiance settings over the preset, a table "
+                                                "per component ([field], [sampler], [loss], [optimiser], ...); "
+                                                "the run writes its resolved settings as RUN/config.toml.")] = None,
     resume: Annotated[bool, typer.Option(help="Continue from the run's last checkpoint.")] = False,
-    loss: Annotated[str | None, typer.Option(help="rawnerf (weighted L2), l2, or nll (noise-aware: noise from "
-                                             "--profile, else the DNG NoiseProfile, else estimated).")] = None,
+    loss: Annotated[str | None, typer.Option(help="rawnerf (weighted L2), l2, srgb (L2 of sRGB encodings: 8-bit "
+                                             "images), or nll (noise-aware: noise from --profile, else the DNG "
+                                             "NoiseProfile, else estimated). Default: the preset's.")] = None,
     profile: Annotated[Path | None, typer.Option(help="Calibration profile with the camera's noise (nll).")] = None,
     layout: Annotated[str | None, typer.Option(help="Force a scene layout: rawnerf, transforms, colmap, llff, "
                                                "raws (default: detected in that order).")] = None,

@@ -1,8 +1,9 @@
 """Radiance presets as plain data, and settings files (TOML) over them.
 
 A preset is a dict of :class:`~rawfield.radiance.model.RadianceConfig` settings over its defaults
-(``get_preset`` builds the config). ``rawfield train --config run.toml`` reads a flat TOML table of the same
-settings (``load_settings``); the run records the resolved config in ``run.json``.
+(``get_preset`` builds the config). ``rawfield train --config run.toml`` reads a TOML file of the same settings,
+a table per component (``[field]``, ``[sampler]``, ``[loss]``, ...: ``load_settings``); the run records the
+resolved config in ``run.json`` and as such a file in ``config.toml`` (``to_toml``), which ``--config`` reads back.
 
 - ``fast``: the planes field (TensoRF VM, Chen et al. 2022) in a bounded box, an occupancy grid, TensoRF's
   appearance mask and learning rate, samples and grid sized to the frames (for objects on a background).
@@ -37,22 +38,57 @@ PRESET_SETTINGS: dict[str, dict] = {
 
 
 def load_settings(path: str | Path) -> dict:
-    """A TOML file of config settings (a flat table, or one under ``[radiance]``), checked against the
-    config's fields: a typed error names the file and the unknown setting."""
+    """A TOML file of config settings — tables named after the components (``[sampler]``, ``[loss]``, ...;
+    :data:`~rawfield.radiance.model.COMPONENTS`), or a flat table, or one under ``[radiance]`` — as flat
+    settings, checked against the config's fields: a typed error names the file and the unknown or misplaced
+    setting (and the component it belongs to)."""
     import dataclasses
 
     from rawfield.errors import ConfigError
-    from rawfield.radiance.model import RadianceConfig
+    from rawfield.radiance.config import COMPONENTS, RadianceConfig
 
     path = Path(path)
     try:
         doc = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise ConfigError(f"cannot read the settings file: {e}", path=path,
-                          hint="a TOML table of radiance settings, e.g. steps = 4000") from None
+                          hint="a TOML table of radiance settings, e.g. [optimiser] steps = 4000") from None
     doc = doc.get("radiance", doc)
+    home = {k: c for c, names in COMPONENTS.items() for k in names}
+    flat = {}
+    for key, value in doc.items():
+        if key in COMPONENTS and isinstance(value, dict):
+            wrong = {k: home.get(k) for k in value if home.get(k) != key}
+            if wrong:
+                where = ", ".join(f"{k} (in [{c}])" if c else f"{k} (unknown)" for k, c in wrong.items())
+                raise ConfigError(f"setting(s) not of [{key}]: {where}", path=path,
+                                  hint=f"[{key}] holds {', '.join(COMPONENTS[key])}")
+            flat.update(value)
+        else:
+            flat[key] = value
     valid = {f.name for f in dataclasses.fields(RadianceConfig)}
-    bad = sorted(set(doc) - valid)
+    bad = sorted(set(flat) - valid)
     if bad:
         raise ConfigError(f"unknown setting(s) {', '.join(bad)}", path=path, hint=f"valid: {', '.join(sorted(valid))}")
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in doc.items()}
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in flat.items()}
+
+
+def to_toml(cfg) -> str:
+    """A :class:`~rawfield.radiance.model.RadianceConfig` as a settings file by component (what
+    :func:`load_settings` reads back to the same config; unset ``None`` settings are left out)."""
+
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+
+    out = []
+    for comp, settings in cfg.sections().items():
+        out.append(f"[{comp}]")
+        out += [f"{k} = {value(v)}" for k, v in settings.items() if v is not None]
+        out.append("")
+    return "\n".join(out)

@@ -2,7 +2,7 @@
 
 ``t`` are interval endpoints ``(..., N+1)``; ``w`` weights ``(..., N)`` (see :mod:`.volrend`).
 Fields follow the protocol of :mod:`.fields` (``density(pts) -> (sigma, h)``); the one query path
-that evaluates them at samples is :meth:`rawfield.radiance.model.RadianceModel._query`.
+that evaluates them at samples is the model's renderer (:mod:`rawfield.radiance.renderers`).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 
 from rawfield.radiance.cameras import Camera
-from rawfield.radiance.model import RadianceConfig
+from rawfield.radiance.config import RadianceConfig
 from rawfield.radiance.train import RayBatchSource, Trainer
 
 

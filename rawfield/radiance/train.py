@@ -19,8 +19,9 @@ import torch
 
 from rawfield.errors import ConfigError, InvalidInputError, unknown_method
 from rawfield.radiance.cameras import Camera, bayer_mask, pixel_rays
+from rawfield.radiance.config import RadianceConfig, resolve_sdf_render, sized_for
 from rawfield.radiance.losses import LOSSES, distortion_loss, grid_tv, nll_reference_variance, observed_psnr
-from rawfield.radiance.model import RadianceConfig, RadianceModel, resolve_sdf_render, sized_for
+from rawfield.radiance.model import RadianceModel
 
 
 @dataclass

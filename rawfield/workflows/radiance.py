@@ -244,7 +244,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
     the shutter table). ``run.json`` records the cue count.
     Returns a summary (steps, seconds, last loss/PSNR, paths)."""
     from rawfield.errors import unknown_method
-    from rawfield.radiance.model import PRESETS, get_preset, resolve_sdf_render, sized_for
+    from rawfield.radiance.config import PRESETS, get_preset, resolve_sdf_render, sized_for
     from rawfield.radiance.setup import build_training
     from rawfield.radiance.train import RayBatchSource, init_distributed
 
@@ -258,7 +258,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
                           hint="pass --resume to continue it, or choose a new -o folder")
     if resume:
         info = run.info()
-        from rawfield.radiance.model import RadianceConfig
+        from rawfield.radiance.config import RadianceConfig
 
         cfg = RadianceConfig.from_saved(info["config"])
         if steps is not None:
@@ -340,6 +340,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
                         "far": poses.far, "pose_stats": poses.stats,
                         "noise": noise_record, "depth_cues": 0 if cues is None else len(cues),
                         "created": time.strftime("%Y-%m-%d %H:%M:%S")})
+        _write_config(run, cfg)
     elif rank == 0:
         info["config"] = asdict(cfg)
         run.write_info(info)
@@ -354,6 +355,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
         info = run.info()
         info["config"] = asdict(trainer.cfg)
         run.write_info(info)
+        _write_config(run, trainer.cfg)
     if rank == 0:
         run.log.parent.mkdir(parents=True, exist_ok=True)
         with open(run.log, "a") as f:
@@ -364,6 +366,16 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
             "psnr": last.get("psnr"), "frames": len(cams), "rays": len(rays), "checkpoint": str(run.checkpoint),
             "steps_per_s": (trainer.step - start) / max(time.perf_counter() - t0, 1e-9), "device": str(dev),
             "ranks": world}
+
+
+def _write_config(run: Run, cfg) -> None:
+    """``RUN/config.toml``: the run's resolved settings by component, which ``rawfield train --config`` reads."""
+    from rawfield._fs import atomic_path
+    from rawfield.radiance.presets import to_toml
+
+    with atomic_path(run.root / "config.toml", ".toml") as tmp:
+        Path(tmp).write_text("# the resolved settings of this run (rawfield train --config reads this file)\n"
+                             + to_toml(cfg))
 
 
 def relaunch_under_torchrun(nproc: int, argv: list[str]) -> int:
@@ -389,7 +401,8 @@ def load_model(run_dir: str | Path | Run, device: str | None = None):
     cameras and ``run.json``."""
     from rawfield.capture.poses import Poses
     from rawfield.radiance.cameras import Camera
-    from rawfield.radiance.model import RadianceConfig, RadianceModel
+    from rawfield.radiance.config import RadianceConfig
+    from rawfield.radiance.model import RadianceModel
 
     run = run_dir if isinstance(run_dir, Run) else Run(run_dir)
     info = run.info()

@@ -36,7 +36,7 @@ def _llff_scene(root, frames: int = 9):
 def trained(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("eval")
     scene = _llff_scene(tmp / "scene")
-    (tmp / "run.toml").write_text("[radiance]\ncoarse_samples = 32\ntv_weight = 0.01\n")
+    (tmp / "run.toml").write_text("[sampler]\ncoarse_samples = 32\n[loss]\ntv_weight = 0.01\n")
     res = runner.invoke(app, ["train", str(scene), "-o", str(tmp / "run"), "--steps", "20", "--device", "cpu",
                               "--config", str(tmp / "run.toml")])
     assert res.exit_code == 0, res.output
@@ -49,6 +49,20 @@ def test_holdout_and_config_are_recorded(trained):
     assert "000" not in info["frames"] and len(info["frames"]) == 7
     assert info["config"]["coarse_samples"] == 32 and info["config"]["tv_weight"] == 0.01
     assert info["capture"]["kind"] == "forward" and info["space"]["kind"] == "ndc"
+
+
+def test_the_run_writes_its_settings_by_component_and_reads_them_back(trained):
+    """RUN/config.toml holds the resolved config a table per component; --config of it gives the same config."""
+    import tomllib
+
+    from rawfield.radiance.config import RadianceConfig
+    from rawfield.radiance.presets import load_settings
+
+    doc = tomllib.loads((trained / "run" / "config.toml").read_text())
+    assert doc["sampler"]["coarse_samples"] == 32 and doc["loss"]["tv_weight"] == 0.01
+    assert doc["space"]["space"] == "ndc"
+    info = json.loads((trained / "run" / "run.json").read_text())
+    assert RadianceConfig(**load_settings(trained / "run" / "config.toml")) == RadianceConfig.from_saved(info["config"])
 
 
 def test_eval_psnr_equals_the_metrics_of_a_hand_rendered_view(trained):
@@ -91,3 +105,6 @@ def test_eval_errors_are_clear(tmp_path):
     (tmp_path / "bad.toml").write_text("stepz = 3\n")
     res = runner.invoke(app, ["train", str(scene), "-o", str(tmp_path / "r2"), "--config", str(tmp_path / "bad.toml")])
     assert res.exit_code == 1 and "stepz" in res.output and "bad.toml" in res.output
+    (tmp_path / "bad.toml").write_text("[sampler]\nlr = 0.01\n")  # a setting under another component's table
+    res = runner.invoke(app, ["train", str(scene), "-o", str(tmp_path / "r2"), "--config", str(tmp_path / "bad.toml")])
+    assert res.exit_code == 1 and "lr (in [optimiser])" in res.output and "Traceback" not in res.output

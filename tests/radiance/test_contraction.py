@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from rawfield.errors import ConfigError
-from rawfield.radiance.model import FAR_RATIO, RadianceConfig, RadianceModel, contract, contracted_t, get_preset
+from rawfield.radiance.config import RadianceConfig, get_preset
+from rawfield.radiance.model import FAR_RATIO, RadianceModel, contract, contracted_t
 
 sys.path.insert(0, os.path.dirname(__file__))
 from spheres import Spheres, orbit_cameras  # noqa: E402

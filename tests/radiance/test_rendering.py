@@ -11,9 +11,10 @@ import torch
 from rawfield.errors import UnknownMethodError
 from rawfield.radiance import rawnerf_loss, volume_render
 from rawfield.radiance.cameras import Camera, bayer_mask, concentric_disc, pixel_rays, thin_lens
+from rawfield.radiance.config import get_preset
 from rawfield.radiance.encodings import FourierFeatures, HashGrid, PlaneLineGrid, PositionalEncoding
 from rawfield.radiance.fields import FIELDS, HashField, NeRFMLP, PlanesField, RadianceField, make_field
-from rawfield.radiance.model import RadianceModel, get_preset
+from rawfield.radiance.model import RadianceModel
 from rawfield.radiance.samplers import sample_pdf, stratified
 
 

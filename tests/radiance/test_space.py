@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from rawfield.radiance.config import get_preset
 from rawfield.radiance.losses import distortion_loss, grid_tv
-from rawfield.radiance.model import RadianceModel, get_preset
+from rawfield.radiance.model import RadianceModel
 from rawfield.radiance.space import BoxSpace, ContractedSpace, NDCSpace, classify_capture, make_space
 
 
@@ -103,3 +104,21 @@ def test_total_variation_and_distortion_gradients_match_finite_differences():
     w = torch.rand(4, 8, generator=g, dtype=torch.float64, requires_grad=True)
     s = torch.sort(torch.rand(4, 9, generator=g, dtype=torch.float64), -1).values.requires_grad_(True)
     assert torch.autograd.gradcheck(distortion_loss, (w, s))
+
+
+def test_every_setting_is_in_one_component_and_renderers_are_objects():
+    """COMPONENTS partitions RadianceConfig's fields in the class's order (the sections of a settings file); the
+    model takes its renderer as an object: NeuS for an SDF field with ``sdf_render="neus"``, density otherwise."""
+    import dataclasses
+
+    from rawfield.radiance.config import COMPONENTS, RadianceConfig
+    from rawfield.radiance.renderers import DensityRenderer, NeuSRenderer
+
+    names = [f.name for f in dataclasses.fields(RadianceConfig)]
+    assert [n for comp in COMPONENTS.values() for n in comp] == names
+    cfg = get_preset("fast")
+    assert cfg.sections()["optimiser"]["lr"] == cfg.lr and set(cfg.sections()) == set(COMPONENTS)
+    box = torch.tensor([[-1.0] * 3, [1.0] * 3])
+    assert isinstance(RadianceModel(cfg, box).renderer, DensityRenderer)
+    assert isinstance(RadianceModel(get_preset("sdf").replace(sdf_render="neus"), box).renderer, NeuSRenderer)
+    assert isinstance(RadianceModel(get_preset("sdf").replace(sdf_render="volsdf"), box).renderer, DensityRenderer)

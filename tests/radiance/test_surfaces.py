@@ -257,7 +257,7 @@ def test_the_beta_cap_follows_its_schedule_and_old_runs_load_without_it():
     tr.model.field.beta_cap.fill_(0.003)  # as a finished run resumed for more steps: the cap never rises again
     tr.train(until=7, progress=False)
     assert float(tr.model.field.beta_cap) == pytest.approx(0.003)
-    from rawfield.radiance.model import RadianceConfig
+    from rawfield.radiance.config import RadianceConfig
 
     saved = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "beta_end"}  # a run saved before the cap
     assert RadianceConfig.from_saved(saved).beta_end == 0.0 and RadianceConfig.from_saved(saved).steps == 100

@@ -113,7 +113,7 @@ def test_reexposure_is_linear():
 def test_fast_preset_sizes_samples_and_grid_to_the_frames():
     """``fast`` keeps its thumbnail settings up to 100 px and scales samples ∝ size, grid ∝ √size above
     (capped), once: the trainer sizes it from the rays, and a sized config is not sized again."""
-    from rawfield.radiance.model import sized_for
+    from rawfield.radiance.config import sized_for
 
     fast = get_preset("fast")
     assert fast.size_reference == 100
