@@ -83,8 +83,8 @@ class RadianceConfig:
     warmup: int = 50
     grad_clip: float = 1.0
     loss: Literal["rawnerf", "nll", "l2", "srgb"] = "rawnerf"
-    """``rawnerf`` (weighted L2), ``nll`` (our noise-aware likelihood), ``l2`` or ``srgb`` (L2 of the sRGB
-    encodings: 8-bit image inputs)."""
+    """``rawnerf`` (weighted L2), ``nll`` (our noise-aware likelihood), ``l2`` or ``srgb`` (L2 of the
+    sRGB encodings, for 8-bit image inputs)."""
     nll_scale: bool = True
     """The ``nll`` loss times the training frames' median noise variance in rendered units
     (:func:`rawfield.radiance.losses.nll_reference_variance`), so it weighs against the regularisers as an L2 does
@@ -140,6 +140,11 @@ class RadianceConfig:
     ndc_frame: tuple[float, ...] = ()
     """The NDC space's reference frame (:class:`rawfield.radiance.space.NDCSpace`: 15 numbers), set by the
     training setup from the cameras."""
+    near: float = 0.0
+    """The nearest sample distance from a camera (world units) in a box or contracted space; 0: 0.05. The
+    training setup sets it to 0.75 × the capture's near bound (the 1st percentile of its SfM points' depths,
+    × 0.8), so no fog can grow in front of a camera where the capture saw no scene (``--space ndc`` has its
+    own near plane)."""
     tv_weight: float = 0.0
     """Weight of the total-variation regulariser on the plane/line factor grids (TensoRF, Chen et al. 2022
     §4.3; :func:`rawfield.radiance.losses.grid_tv`); 0: off."""
@@ -256,7 +261,7 @@ class RadianceModel(nn.Module):
         cfg = resolve_sdf_render(cfg, False)  # a model built from an auto config alone: no cues, VolSDF
         self.cfg = cfg
         self.register_buffer("aabb", aabb.float())
-        self.space: SceneSpace = make_space(cfg.space_kind, cfg.ndc_frame)
+        self.space: SceneSpace = make_space(cfg.space_kind, cfg.ndc_frame, cfg.near)
         if self.space.kind != "box" and cfg.field == "sdf":
             from rawfield.errors import ConfigError
 

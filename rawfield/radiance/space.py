@@ -59,11 +59,12 @@ def contracted_t(s: torch.Tensor, near: torch.Tensor, exit: torch.Tensor) -> tor
     return torch.where(s <= 0.5, t_in, t_out)
 
 
-def box_near_far(box: torch.Tensor, o: torch.Tensor, d: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Ray/box intersection (slab method): entry (at least 0.05) and exit distances ``(R,)``."""
+def box_near_far(box: torch.Tensor, o: torch.Tensor, d: torch.Tensor,
+                 near_min: float = 0.05) -> tuple[torch.Tensor, torch.Tensor]:
+    """Ray/box intersection (slab method): entry (at least ``near_min``) and exit distances ``(R,)``."""
     inv = 1.0 / torch.where(d.abs() < 1e-9, torch.full_like(d, 1e-9), d)
     t0, t1 = (box[0] - o) * inv, (box[1] - o) * inv
-    near = torch.minimum(t0, t1).amax(-1).clamp_min(0.05)
+    near = torch.minimum(t0, t1).amax(-1).clamp_min(near_min)
     far = torch.maximum(t0, t1).amin(-1)
     return near, torch.maximum(far, near + 1e-3)
 
@@ -74,6 +75,12 @@ class SceneSpace:
     kind: SpaceKind = "box"
     shrinkable = False
     """Whether the box may shrink to the occupied cells during training (TensoRF)."""
+    near_min: float = 0.05
+    """No sample nearer a camera than this (world units; ``RadianceConfig.near``)."""
+
+    def __init__(self, near: float = 0.0) -> None:
+        if near > 0:
+            self.near_min = float(near)
 
     def field_box(self, box: torch.Tensor) -> torch.Tensor:
         """The box ``(2, 3)`` in field coordinates where the field and its occupancy grid live."""
@@ -85,7 +92,7 @@ class SceneSpace:
 
     def near_far(self, o: torch.Tensor, d: torch.Tensor, box: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Where each ray's samples start and end, world distances ``(R,)``."""
-        return box_near_far(box, o, d)
+        return box_near_far(box, o, d, self.near_min)
 
     def s_to_t(self, s: torch.Tensor, o: torch.Tensor, d: torch.Tensor, box: torch.Tensor) -> torch.Tensor:
         """Normalised ray distance ``s (R, N+1)`` → world distance ``t``."""
@@ -233,12 +240,12 @@ class NDCSpace(SceneSpace):
         return {"kind": self.kind, "near_plane": self.near, "ax": self.ax, "ay": self.ay}
 
 
-def make_space(kind: SpaceKind, ndc_frame: tuple[float, ...] = ()) -> SceneSpace:
-    """The space of a config (``RadianceConfig.space`` and ``ndc_frame``)."""
+def make_space(kind: SpaceKind, ndc_frame: tuple[float, ...] = (), near: float = 0.0) -> SceneSpace:
+    """The space of a config (``RadianceConfig.space``, ``ndc_frame`` and ``near``)."""
     if kind == "box":
-        return BoxSpace()
+        return BoxSpace(near)
     if kind == "contract":
-        return ContractedSpace()
+        return ContractedSpace(near)
     if kind == "ndc":
         return NDCSpace(ndc_frame)
     from rawfield.errors import unknown_method

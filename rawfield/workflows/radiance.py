@@ -200,6 +200,9 @@ def scene_space(cfg, poses, train_names: list[str], space: str | None = None):
         record.update(ndc.describe())
     else:
         record["box"] = aabb.tolist()
+        if not cfg.near and poses.near:  # RadianceConfig.near: no fog nearer the cameras than the scene
+            cfg = cfg.replace(near=0.75 * float(poses.near))
+        record["near"] = cfg.near
     return cfg, aabb, record
 
 
