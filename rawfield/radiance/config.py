@@ -58,6 +58,11 @@ class RadianceConfig:
     ndc_frame: tuple[float, ...] = ()
     """The NDC space's reference frame (:class:`rawfield.radiance.space.NDCSpace`: 15 numbers), set by the
     training setup from the cameras."""
+    near: float = 0.0
+    """The nearest sample distance from a camera (world units) in a box or contracted space; 0: 0.05. The
+    training setup sets it to 0.75 × the capture's near bound (the 1st percentile of its SfM points' depths,
+    × 0.8), so no fog can grow in front of a camera where the capture saw no scene (``--space ndc`` has its
+    own near plane)."""
     # [sampler]: samples along rays (samplers.py)
     coarse_samples: int = 64
     """Stratified samples per ray."""
@@ -190,7 +195,7 @@ class RadianceConfig:
 COMPONENTS: dict[str, tuple[str, ...]] = {
     "field": ("field", "grid_resolution", "grid_start", "upsample_steps", "upsample_at", "components",
               "density_components", "hidden", "density_shift"),
-    "space": ("space", "contract", "ndc_frame"),
+    "space": ("space", "contract", "ndc_frame", "near"),
     "sampler": ("coarse_samples", "fine_samples", "separate_coarse", "occupancy", "occupancy_every",
                 "occupancy_resolution", "occupancy_threshold", "occupancy_warmup", "shrink_step", "size_reference"),
     "renderer": ("sdf_render", "colour_threshold", "background", "beta_end", "beta_from", "beta_until", "precision"),

@@ -70,7 +70,7 @@ class RadianceModel(nn.Module):
         cfg = resolve_sdf_render(cfg, False)  # a model built from an auto config alone: no cues, VolSDF
         self.cfg = cfg
         self.register_buffer("aabb", aabb.float())
-        self.space: SceneSpace = make_space(cfg.space_kind, cfg.ndc_frame)
+        self.space: SceneSpace = make_space(cfg.space_kind, cfg.ndc_frame, cfg.near)
         self.renderer: Renderer = make_renderer(cfg)
         if self.space.kind != "box" and cfg.field == "sdf":
             from rawfield.errors import ConfigError
