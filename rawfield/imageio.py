@@ -99,6 +99,13 @@ def has_alpha(path: str | Path) -> bool:
     return spec.alpha_channel >= 0 or spec.nchannels in (2, 4)
 
 
+def is_display_referred(path: str | Path) -> bool:
+    """Whether an image file holds integer (8/16-bit) pixels, which :func:`load_linear` takes as sRGB-encoded
+    display values, from its header; float files (EXR, float TIFF) are scene-linear."""
+    spec = _header(path)
+    return str(spec.format) not in ("half", "float", "double")
+
+
 def read_image(path: str | Path, float32: bool = False) -> tuple[np.ndarray, dict[str, Any]]:
     """Read an image with OIIO → ``(pixels (H, W, C), attributes)``; native dtype unless ``float32``."""
     oiio = _lazy.oiio()

@@ -59,10 +59,9 @@ class RadianceConfig:
     """The NDC space's reference frame (:class:`rawfield.radiance.space.NDCSpace`: 15 numbers), set by the
     training setup from the cameras."""
     near: float = 0.0
-    """The nearest sample distance from a camera (world units) in a box or contracted space; 0: 0.05. The
-    training setup sets it to 0.75 × the capture's near bound (the 1st percentile of its SfM points' depths,
-    × 0.8), so no fog can grow in front of a camera where the capture saw no scene (``--space ndc`` has its
-    own near plane)."""
+    """The nearest sample distance from a camera (world units) in a box or contracted space; 0: 0.05 (``ndc``
+    has its own near plane). Starting at 0.75 × beer's SfM near bound cost 0.39 and 0.06 dB on a validation
+    split of its training frames (two seeds): not set by default."""
     # [sampler]: samples along rays (samplers.py)
     coarse_samples: int = 64
     """Stratified samples per ray."""

@@ -12,7 +12,10 @@ resolved config in ``run.json`` and as such a file in ``config.toml`` (``to_toml
   loss against floaters (chosen on a validation split of beer's training frames:
   ``benchmarks/results/radiance_fit``).
 - ``forward``: the same field in LLFF's NDC for forward-facing captures, with TensoRF's total variation on the
-  factor grids (its LLFF recipe), samples uniform in disparity.
+  factor grids and its coarse-to-fine growth (its LLFF recipe, 64³ → 256³ here), samples uniform in disparity.
+
+The loss is the preset's for raw frames; ``rawfield train`` trains 8-bit image frames with the ``srgb`` loss
+(:func:`rawfield.workflows.radiance.loss_for`) unless a loss is given.
 - ``sdf``: a signed distance field (surfaces, mesh export); ``paper``: RawNeRF's MLP, two passes.
 """
 
@@ -28,9 +31,11 @@ PRESET_SETTINGS: dict[str, dict] = {
     # TV and the distortion loss chosen on a validation split of beer's training frames (radiance_fit report)
     "unbounded": {"contract": True, "space": "contract", "lr_final": 3e-3, "tv_weight": 0.05,
                   "tv_appearance_ratio": 1.0, "distortion_weight": 0.01},
+    # coarse-to-fine 64³ → 256³ over the first quarter of the schedule, chosen on a validation split of fern's
+    # training frames (radiance_fit report)
     "forward": {"space": "ndc", "lr": 2e-2, "lr_final": 2e-3, "colour_threshold": 1e-4, "coarse_samples": 128,
-                "grid_resolution": 128, "shrink_step": 0, "tv_weight": 0.05, "tv_appearance_ratio": 1.0,
-                "steps": 4000},
+                "grid_resolution": 256, "grid_start": 64, "upsample_at": (0.1, 0.15, 0.2, 0.25), "shrink_step": 0,
+                "tv_weight": 0.05, "tv_appearance_ratio": 1.0, "steps": 4000},
     "paper": {"field": "mlp", "coarse_samples": 64, "fine_samples": 128, "separate_coarse": True, "occupancy": False,
               "lr": 5e-4, "lr_final": 5e-5, "warmup": 100, "batch_rays": 1024, "target_samples": 0},
 }

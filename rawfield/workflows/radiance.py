@@ -173,6 +173,16 @@ def auto_preset(ds, capture: str | None = None) -> tuple[str, str]:
                          "surroundings that run past any box")
 
 
+def loss_for(ds) -> str:
+    """The loss a dataset trains with unless one is given: ``srgb`` (L2 of sRGB encodings, NeRF's loss on 8-bit
+    photographs) for display-referred image frames (8/16-bit files), else ``rawnerf`` (raw and linear EXR frames:
+    RawNeRF's weighted L2)."""
+    from rawfield.imageio import is_display_referred
+
+    train = [f for f in ds.frames if f.split == "train"] or ds.frames
+    return "srgb" if ds.kind == "image" and train and is_display_referred(train[0].path) else "rawnerf"
+
+
 SPACE_FOR_CAPTURE = {"forward": "ndc", "inward": "contract", "360": "contract"}
 """The scene space each kind of capture trains in where the preset does not fix a bounded box."""
 
@@ -200,8 +210,6 @@ def scene_space(cfg, poses, train_names: list[str], space: str | None = None):
         record.update(ndc.describe())
     else:
         record["box"] = aabb.tolist()
-        if not cfg.near and poses.near:  # RadianceConfig.near: no fog nearer the cameras than the scene
-            cfg = cfg.replace(near=0.75 * float(poses.near))
         record["near"] = cfg.near
     return cfg, aabb, record
 
@@ -299,7 +307,11 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
             preset, why = auto_preset(ds, capture)
             chosen = f"auto: {why}"
             say(f"preset {preset} ({why}; --preset chooses another)")
-        cfg = get_preset(preset).replace(**{**file_settings, **(settings or {})})
+        given = {**file_settings, **(settings or {})}
+        cfg = get_preset(preset).replace(**given)
+        if "loss" not in given and (loss := loss_for(ds)) != cfg.loss:
+            cfg = cfg.replace(loss=loss)
+            say(f"loss {loss} (8-bit image frames: the error of their sRGB values; --loss chooses another)")
         if steps is not None:
             cfg = cfg.replace(steps=steps)
         cfg, aabb, space_record = scene_space(cfg, poses, burst.names, space)

@@ -80,6 +80,7 @@ def test_train_auto_preset_follows_the_frames(tmp_path, channels, preset):
     assert info["preset"] == preset and info["config"]["space"] == ("ndc" if preset == "forward" else "box")
     assert info["capture"]["kind"] == "forward"
     assert info["preset_chosen"].startswith("auto: ") and f"preset {preset}" in res.output
+    assert info["config"]["loss"] == "srgb" and "loss srgb" in res.output  # 8-bit frames: their sRGB error
     other = "fast" if preset == "forward" else "unbounded"
     res = runner.invoke(app, ["train", str(tmp_path / "scene"), "-o", str(tmp_path / "run2"), "--steps", "3",
                               "--device", "cpu", "--preset", other])
@@ -130,3 +131,4 @@ def test_train_gives_a_density_field_the_scenes_points_as_depth_cues(tmp_path, m
                               "--device", "cpu"])
     assert res.exit_code == 0, res.output
     assert given[-1] is None  # a resumed run keeps its own choice
+

@@ -114,6 +114,25 @@ def test_rawnerf_loss_reference_and_mask():
     assert float(p.grad[0, 2]) == 0.0 and float(p.grad[0, 1]) == 0.0  # masked, and above white
 
 
+def test_srgb_loss_is_the_squared_error_of_the_srgb_values():
+    """The ``srgb`` loss: the mean squared difference of the sRGB encodings (IEC 61966-2-1) of the render clipped to
+    [0, 1] and the target, over the measured channels — so −10·log10 of it is the PSNR of the sRGB images."""
+    from rawfield.radiance.losses import srgb_l2_loss
+
+    def enc(x):
+        return 12.92 * x if x <= 0.0031308 else 1.055 * x ** (1 / 2.4) - 0.055
+
+    pred = torch.tensor([[0.5, 2.0, 0.001]])
+    tgt = torch.tensor([[0.25, 1.0, 0.3]])
+    mask = torch.tensor([[1.0, 1.0, 0.0]])
+    expect = ((enc(0.5) - enc(0.25)) ** 2 + 0.0) / 2  # 2.0 clipped to 1 = the target; the third masked
+    assert float(srgb_l2_loss(pred, tgt, mask)) == pytest.approx(expect, rel=1e-5)
+    p = torch.tensor([[0.001, 0.5, 0.9]], requires_grad=True)
+    srgb_l2_loss(p, torch.zeros(1, 3)).backward()
+    slope = [2 * 12.92 * 12.92 * 0.001 / 3] + [2 * enc(v) * (1.055 / 2.4) * v ** (1 / 2.4 - 1) / 3 for v in (0.5, 0.9)]
+    np.testing.assert_allclose(p.grad[0].numpy(), slope, rtol=1e-4)
+
+
 def test_encodings_and_fields_shapes(rng):
     x = torch.from_numpy(rng.uniform(-1, 1, (50, 3))).float()
     assert PositionalEncoding(3, 4)(x).shape == (50, 27)

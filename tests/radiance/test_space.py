@@ -122,3 +122,8 @@ def test_every_setting_is_in_one_component_and_renderers_are_objects():
     assert isinstance(RadianceModel(cfg, box).renderer, DensityRenderer)
     assert isinstance(RadianceModel(get_preset("sdf").replace(sdf_render="neus"), box).renderer, NeuSRenderer)
     assert isinstance(RadianceModel(get_preset("sdf").replace(sdf_render="volsdf"), box).renderer, DensityRenderer)
+    o, d = torch.zeros(2, 3), torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    for kind in ("box", "contract"):  # RadianceConfig.near: where samples start (0: 0.05)
+        assert RadianceModel(cfg.replace(space=kind), box).near_far(o, d)[0].tolist() == pytest.approx([0.05] * 2)
+        near = RadianceModel(cfg.replace(space=kind, near=0.3), box).near_far(o, d)[0]
+        assert near.tolist() == pytest.approx([0.3] * 2)

@@ -10,6 +10,7 @@ import torch
 
 from rawfield.radiance import noise_nll_loss, rawnerf_loss, volume_render
 from rawfield.radiance.fields import PlanesField, hdr_activation
+from rawfield.radiance.losses import srgb_l2_loss
 from rawfield.radiance.samplers import sample_pdf
 
 
@@ -47,7 +48,8 @@ def test_losses_on_black_saturated_and_zero_targets(target):
     from rawfield.isp.noise import NoiseModel
 
     pred = torch.cat([torch.zeros(4, 3), torch.full((4, 3), 1e3)]).requires_grad_()
-    for loss in (rawnerf_loss(pred, target), noise_nll_loss(pred, target, NoiseModel(shot=[1e-3] * 3))):
+    for loss in (rawnerf_loss(pred, target), noise_nll_loss(pred, target, NoiseModel(shot=[1e-3] * 3)),
+                 srgb_l2_loss(pred, target)):
         g, = torch.autograd.grad(loss, pred)
         assert bool(torch.isfinite(loss)) and bool(torch.isfinite(g).all())
 
