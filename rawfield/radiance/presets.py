@@ -65,9 +65,9 @@ def load_settings(path: str | Path) -> dict:
         if key in COMPONENTS and isinstance(value, dict):
             wrong = {k: home.get(k) for k in value if home.get(k) != key}
             if wrong:
-                where = ", ".join(f"{k} (in [{c}])" if c else f"{k} (unknown)" for k, c in wrong.items())
-                raise ConfigError(f"setting(s) not of [{key}]: {where}", path=path,
-                                  hint=f"[{key}] holds {', '.join(COMPONENTS[key])}")
+                where = ", ".join(f"{k} (of the {c} table)" if c else f"{k} (unknown)" for k, c in wrong.items())
+                raise ConfigError(f"setting(s) not of the {key} table: {where}", path=path,
+                                  hint=f"the {key} table holds {', '.join(COMPONENTS[key])}")
             flat.update(value)
         else:
             flat[key] = value

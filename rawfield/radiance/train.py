@@ -202,11 +202,14 @@ class Trainer:
             self.model = RadianceModel(cfg, aabb.to(self.device), n_groups, int(self.rays.frame.max()) + 1)
         grid = [p for f in self.model.fields() for g in f.grids() for p in g.parameters()]
         self.grid_params = grid
-        ids = {id(p) for p in grid}
+        frame = [self.model.frame_log_gain] if cfg.frame_gains else []  # a gain learns at the full rate
+        ids = {id(p) for p in grid + frame}
         rest = [p for p in self.model.parameters() if p.requires_grad and id(p) not in ids]
         groups = [{"params": rest, "lr_scale": cfg.mlp_lr_scale if grid else 1.0}]
         if grid:
             groups.append({"params": grid, "lr_scale": 1.0})
+        if frame:
+            groups.append({"params": frame, "lr_scale": 1.0})
         self.opt = torch.optim.Adam(groups, lr=cfg.lr, eps=1e-15)
         self.gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
         self.amp = amp_dtype(cfg.precision, self.device)

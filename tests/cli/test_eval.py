@@ -107,4 +107,4 @@ def test_eval_errors_are_clear(tmp_path):
     assert res.exit_code == 1 and "stepz" in res.output and "bad.toml" in res.output
     (tmp_path / "bad.toml").write_text("[sampler]\nlr = 0.01\n")  # a setting under another component's table
     res = runner.invoke(app, ["train", str(scene), "-o", str(tmp_path / "r2"), "--config", str(tmp_path / "bad.toml")])
-    assert res.exit_code == 1 and "lr (in [optimiser])" in res.output and "Traceback" not in res.output
+    assert res.exit_code == 1 and "lr (of the optimiser table)" in res.output and "Traceback" not in res.output
