@@ -136,7 +136,8 @@ class DarkSensor:
 
 
 class Scorer:
-    """Step 4 of the module doc for one held-out view: ``score(est_raw) -> (psnr, ssim)``."""
+    """Step 4 of the module doc for one held-out view: ``score(est_raw) -> (psnr, ssim, plain psnr)``, the last
+    without the affine fit (the 8-bit image as rendered, what NeRF papers report)."""
 
     def __init__(self, space: RawSpace, clean_raw: torch.Tensor, crop: int) -> None:
         from rawfield.metrics import quantise_srgb8
@@ -151,11 +152,11 @@ class Scorer:
         c = self.crop
         return x[:, c:-c, c:-c] if c else x
 
-    def score(self, est_raw: torch.Tensor) -> tuple[float, float]:
+    def score(self, est_raw: torch.Tensor) -> tuple[float, float, float]:
         from rawfield.metrics import psnr, ssim
 
         img = self._crop(self.q8(align_affine(est_raw, self.clean)))
-        return psnr(img, self.ref), ssim(img, self.ref)
+        return psnr(img, self.ref), ssim(img, self.ref), psnr(self._crop(self.q8(est_raw)), self.ref)
 
 
 def _develop(mosaic2x: torch.Tensor) -> torch.Tensor:
@@ -429,6 +430,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
     sensor = _calibrate(sc, crop, target_db)
     rows = {m: [] for m in METHODS}
     ssims = {m: [] for m in METHODS}
+    plain = {m: [] for m in METHODS}
     secs: list[float] = []
     noise, selection, trainings = [], [], 0
     select = isinstance(depth_weight, tuple | list) and train and sc["cues"] is not None
@@ -459,6 +461,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
             vals = [c["scores"][m] for c in cells]
             rows[m].append([v if isinstance(v, float) else v[0] for v in vals])
             ssims[m].append([v if isinstance(v, float) else v[1] for v in vals])
+            plain[m].append([v if isinstance(v, float) else v[2] for v in vals])
         secs += [s for c in cells for s in c["seconds"].values()]
         noise.append(cells[0]["noise_estimate"])
     truth = {"shot": 1 / sensor.electrons, "read": (sensor.read_e / sensor.electrons) ** 2,  # per sensor pixel
@@ -467,7 +470,8 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
     return {"name": sc["name"], "size": list(sc["size"]), "train_views": len(sc["cams"]),
             "test_views": len(sc["tcams"]), "crop": crop, "columns": [lbl for lbl, _ in shutters],
             "sensor": {"electrons_at_white": sensor.electrons, "read_e": sensor.read_e, **truth},
-            "rows": rows, "ssim": ssims, "seconds_per_cell": float(np.mean(secs)) if secs else float("nan"),
+            "rows": rows, "ssim": ssims, "plain_psnr": plain, "batch_rays": get_preset(sc["preset"]).batch_rays,
+            "seconds_per_cell": float(np.mean(secs)) if secs else float("nan"),
             "steps": steps, "seeds": seeds, "trainings": trainings,
             "noise_estimates": noise, "depth_cues": 0 if sc["cues"] is None else len(sc["cues"]),
             "depth_loss": get_preset(sc["preset"]).depth_loss,
@@ -551,6 +555,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         header = ["method"] + r["columns"]
         caption = (f"{r['name']}: held-out PSNR (dB, mean ± std over {r['seeds']} seeds; {r['test_views']} views "
                    f"at {r['size'][0]}x{r['size'][1]}, border crop {r['crop']} px) after {r['steps']} steps per cell "
+                   f"of ≤ {r.get('batch_rays', '?')} rays "
                    + (f"({r['seconds_per_cell']:.0f} s a cell), " if math.isfinite(r["seconds_per_cell"])
                       else "(no training), ")
                    + f"{r['train_views']} training views; sensor (a calibration "
@@ -563,6 +568,10 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
         sec.tables.append(Table(f"{r['name']}: held-out SSIM (mean over seeds)", header,
                                 [[m] + [("—" if not any(map(math.isfinite, v)) else round(float(np.mean(v)), 3))
                                         for v in vals] for m, vals in r["ssim"].items()]))
+        if "plain_psnr" in r:
+            sec.tables.append(Table(f"{r['name']}: held-out plain PSNR (dB, no affine fit: the 8-bit images as "
+                                    "rendered, what NeRF papers report; mean over seeds)", header,
+                                    [[m] + [_fmt(v) for v in vals] for m, vals in r["plain_psnr"].items()]))
         if r["cue_selection"]:
             cands = list(r["cue_selection"][0][TRAINED[0]]["validation_mse"])
             sec.tables.append(Table(

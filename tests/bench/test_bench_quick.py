@@ -79,6 +79,9 @@ def test_measured_relations_hold(report):
     assert all(a > b for a, b in zip(noisy[1:], noisy[2:], strict=False))  # less light, more noise
     # at the darkest setting both raw methods beat their input under the same scoring
     assert rows["RawNeRF"][-1] > noisy[-1] + 1 and rows["ours (noise-aware NLL)"][-1] > noisy[-1] + 1
+    scene = doc["shutter"]["data"]["scenes"][0]  # plain PSNR (no affine fit) beside the protocol's, every cell
+    assert set(scene["plain_psnr"]) == set(rows) and all(
+        math.isfinite(v) and 5 < v < 60 for col in scene["plain_psnr"]["RawNeRF"] for v in col)
     assert doc["fourier"]["data"]["rows"][0][0] == "none"
     shot_err = doc["calibration"]["data"]["noise"]["shot_err_pct"]
     assert max(shot_err) < 10
