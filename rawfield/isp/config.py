@@ -20,7 +20,7 @@ from rawfield.isp.colorimetry import CAT_METHODS, WORKING_SPACES
 
 DEMOSAIC_METHODS = ("bilinear", "malvar2004", "menon2007", "mlri2016", "ari2017", "gharbi2016")
 """Names of :data:`rawfield.isp.demosaic.DEMOSAIC_METHODS`."""
-TONEMAPS = ("none", "reinhard2002", "hable", "aces_narkowicz2015", "agx", "shoulder", "local", "fusion")
+TONEMAPS = ("none", "reinhard2002", "hable", "aces_narkowicz2015", "agx", "shoulder", "local")
 """Names of :data:`rawfield.isp.tonemap.TONEMAPS`; settings also take ``auto`` (:func:`effective_tonemap`)."""
 ENCODINGS = ("srgb", "rec709", "linear")
 """Names of :data:`rawfield.isp.encode.ENCODINGS`."""

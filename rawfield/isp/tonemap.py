@@ -17,14 +17,11 @@ Registry :data:`TONEMAPS`:
   default roll highlights off instead of clipping.
 - ``local``: highlight compression that keeps local contrast (a base/detail split of log luminance with
   a guided filter, only the base through ``shoulder``; :func:`local`) — not per-pixel.
-- ``fusion``: exposure fusion of synthetic exposures toward the shoulder curve (after Mertens et al. 2007 and
-  HDR+'s tone mapping): flat regions get the curve, detail comes from the exposure that holds it at its full
-  contrast (:func:`fusion`) — not per-pixel.
 - ``agx``: Sobotka's AgX base (Wrensch 2023 minimal fit: inset matrix, log2 in [-12.47, 4.03] EV,
   6th-order contrast polynomial, outset, then display gamma 2.2 removed).
 
-All but ``local`` and ``fusion`` are per-pixel; all are differentiable, and guarded for zeros and huge HDR
-values (no NaN, finite grads).
+All but ``local`` are per-pixel; all are differentiable, and guarded for zeros and huge HDR values (no NaN,
+finite grads).
 """
 
 from __future__ import annotations
@@ -155,81 +152,6 @@ def local(x: torch.Tensor, white: float | None = None) -> torch.Tensor:
     return shoulder(out, white=top) if top > 1.0 else out
 
 
-FUSION_WHITE = 2.0
-""":func:`fusion`'s curve maps this × the image's white to 1 (headroom for the detail the exposures keep)."""
-
-
-def _blur5(x: torch.Tensor) -> torch.Tensor:
-    """The 5-tap binomial blur (1 4 6 4 1)/16 of ``x (N, C, H, W)`` along both axes, edges replicated."""
-    k = torch.tensor([1.0, 4.0, 6.0, 4.0, 1.0], dtype=x.dtype, device=x.device) / 16
-    c = x.shape[1]
-    x = torch.nn.functional.pad(x, (2, 2, 0, 0), mode="replicate")
-    x = torch.nn.functional.conv2d(x, k.view(1, 1, 1, 5).expand(c, 1, 1, 5), groups=c)
-    x = torch.nn.functional.pad(x, (0, 0, 2, 2), mode="replicate")
-    return torch.nn.functional.conv2d(x, k.view(1, 1, 5, 1).expand(c, 1, 5, 1), groups=c)
-
-
-def _down(x: torch.Tensor) -> torch.Tensor:
-    return _blur5(x)[..., ::2, ::2]
-
-
-def _up(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-    return _blur5(torch.nn.functional.interpolate(x, size=size, mode="bilinear", align_corners=False))
-
-
-def fusion(x: torch.Tensor, white: float | None = None) -> torch.Tensor:
-    """Exposure fusion of synthetic exposures toward a global curve (after Mertens et al. 2007 and HDR+'s tone
-    mapping, Hasinoff et al. 2016 §7): the luminance is exposed at 0, −1, −2 … stops until ``white`` (default
-    the 99.9th percentile of the luminance; nothing happens when it is ≤ 1) fits under 1, each exposure clipped
-    and sRGB-encoded. Each pixel weighs the two exposures that bracket the global curve :func:`shoulder` (white
-    at :data:`FUSION_WHITE` × ``white``) at its luminance, so that their blend *is* the curve there; the
-    exposures are blended with a Laplacian pyramid under those weights' Gaussian pyramid. A flat region gets
-    the curve (monotone, the midtones below its knee untouched), while detail — clouds in a sky stops over
-    white — comes from the exposure that holds it, at that exposure's full contrast, where a global curve
-    flattens it. The blended luminance sets a per-pixel gain on RGB (ratios kept); a last per-channel shoulder
-    catches saturated colours."""
-    from rawfield.isp.encode import decode, encode
-
-    xf = _prep(x, "fusion")
-    lw = torch.tensor(_LUMA, dtype=xf.dtype, device=xf.device)[:, None, None]
-    lum = (xf * lw).sum(-3).clamp_min(1e-8)  # (..., H, W)
-    if white is None:
-        flat = lum.reshape(-1)
-        step = max(1, flat.numel() // 1_000_000)
-        white = float(torch.quantile(flat[::step].detach().float(), 0.999))
-    if white <= 1.0:
-        return xf.clamp(max=1.0)
-    lead, (h, w) = lum.shape[:-2], lum.shape[-2:]
-    top = FUSION_WHITE * white
-    n = math.ceil(math.log2(top)) + 1  # exposures 0 … n−1 stops down: the last holds the curve's white
-    gains = torch.exp2(-torch.arange(n, dtype=xf.dtype, device=xf.device))
-    lum4 = lum.reshape(-1, 1, h, w)
-    v = encode((lum4 * gains[:, None, None]).clamp(0.0, 1.0), "srgb")  # (B, n, H, W), falling with k
-    c = encode(_shoulder_curve(lum4, top), "srgb")  # (B, 1, H, W): the curve, between v_0 and v_{n-1}
-    hi, lo = v[:, :-1], v[:, 1:]  # each bracket (k, k+1)
-    inside = (c <= hi) & (c >= lo)
-    alpha = ((hi - c) / (hi - lo).clamp_min(1e-12)).clamp(0.0, 1.0)  # the weight of the darker one
-    first = inside & (inside.cumsum(1) == 1)  # one bracket a pixel
-    wts = torch.zeros_like(v)
-    wts[:, :-1] += first * (1 - alpha)
-    wts[:, 1:] += first * alpha
-    wts[:, :1] += (~first.any(1, keepdim=True)).to(wts.dtype)  # no bracket (at the ends): the metered exposure
-    levels = max(1, int(math.log2(max(min(h, w), 2))) - 3)
-    gi, gw, lap, wl = v, wts, [], []
-    for _ in range(levels - 1):  # Laplacian pyramid of the exposures, Gaussian pyramid of the weights
-        di, dw = _down(gi), _down(gw)
-        lap.append(gi - _up(di, gi.shape[-2:]))
-        wl.append(gw)
-        gi, gw = di, dw
-    fused = (gi * gw).sum(1, keepdim=True)
-    for band, wk in zip(reversed(lap), reversed(wl), strict=True):
-        fused = _up(fused, band.shape[-2:]) + (band * wk).sum(1, keepdim=True)
-    target = decode(fused.clamp(0.0, 1.0), "srgb").reshape(*lead, h, w)
-    out = xf * (target / lum).unsqueeze(-3)
-    peak = float(out.detach().amax())
-    return shoulder(out, white=peak) if peak > 1.0 else out
-
-
 _AGX_INSET = ((0.842479062253094, 0.0784335999999992, 0.0792237451477643),
               (0.0423282422610123, 0.878468636469772, 0.0791661274605434),
               (0.0423756549057051, 0.0784336, 0.879142973793104))
@@ -262,7 +184,6 @@ TONEMAPS: dict[str, Callable[..., torch.Tensor]] = {
     "agx": agx,
     "shoulder": shoulder,
     "local": local,
-    "fusion": fusion,
 }
 
 

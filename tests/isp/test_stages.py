@@ -276,35 +276,3 @@ def test_local_tonemap_keeps_texture_in_highlights_a_global_shoulder_flattens():
     smooth = guided_filter(step, step, 4, 0.01)
     assert float((smooth - step).abs().max()) < 0.05  # the guided filter keeps an edge a box blur would spread
 
-
-def test_fusion_tonemap_keeps_the_sky_and_leaves_the_midtones():
-    """Exposure fusion of synthetic exposures (Mertens 2007, HDR+): a textured sky 3 stops over white over ground
-    at mid-grey. The sky keeps more texture in display values than the local operator (twice as much here), its
-    gradient keeps its direction, the ground (well below the knee) is the metered exposure's own to 0.5%, RGB
-    ratios are kept where nothing saturates, and an image under white is untouched."""
-    from rawfield.isp.encode import encode
-
-    g = torch.Generator().manual_seed(0)
-    h, w = 128, 192
-    sky = 8.0 * (0.6 + 0.4 * torch.linspace(0, 1, w))[None, :].expand(h // 2, w)
-    sky = sky * (1 + 0.2 * torch.nn.functional.interpolate(torch.randn(1, 1, h // 8, w // 4, generator=g),
-                                                            size=(h // 2, w), mode="bicubic")[0, 0])
-    ground = 0.18 * (1 + 0.3 * torch.rand(h // 2, w, generator=g))
-    lum = torch.cat([sky, ground]).clamp_min(1e-4)
-    x = lum[None] * torch.tensor([1.0, 0.9, 0.8])[:, None, None]
-    fus, loc = tonemap(x, "fusion"), tonemap(x, "local")
-    assert float(fus.max()) <= 1.0 and bool(torch.isfinite(fus).all())
-
-    def tex(y: torch.Tensor) -> float:
-        v = encode(y, "srgb")[1:2, : h // 2]
-        return float((v - torch.nn.functional.avg_pool2d(v[None], 9, 1, 4, count_include_pad=False)[0])[:, 8:-8, 8:-8]
-                     .std())
-
-    assert tex(fus) > 2.0 * tex(loc)
-    sky_g = encode(fus, "srgb")[1, 8 : h // 2 - 8].mean(0)
-    assert float(sky_g[-16:].mean()) > float(sky_g[:16].mean())  # brighter to the right, as the scene
-    torch.testing.assert_close(fus[:, -32:], x[:, -32:], rtol=5e-3, atol=1e-4)  # the ground, the metered exposure
-    ratio = fus[0] / fus[2].clamp_min(1e-6)
-    assert float((ratio[h // 2 :] - 1.25).abs().max()) < 0.01
-    dim = x * 0.1  # everything under white
-    torch.testing.assert_close(tonemap(dim, "fusion"), dim.clamp(max=1.0))
