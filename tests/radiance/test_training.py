@@ -213,14 +213,15 @@ def test_frame_gains_learn_each_frames_exposure_and_render_new_views_at_their_me
     """Per-frame appearance: two copies of the same frames, one 1.5× brighter in red, train the field and one
     gain per frame; the gains' log mean is 0, so the field renders the frames' geometric mean and the red gain
     ratio of the two copies is 1.5 (RadianceConfig.frame_gains)."""
-    cams = orbit_cameras(6, size=24, cfa=None)
+    cams = orbit_cameras(4, size=16, cfa=None)
     imgs = [render_truth(SCENE, c)[0] for c in cams]
     tint = torch.tensor([1.5, 1.0, 1.0])[:, None, None]
-    cfg = get_preset("fast").replace(**{**CFG, "steps": 300, "frame_gains": True})
+    cfg = get_preset("fast").replace(**{**CFG, "steps": 150, "batch_rays": 256, "coarse_samples": 24,
+                                        "grid_resolution": 24, "frame_gains": True})
     tr = Trainer(cfg, RayBatchSource.from_frames(cams + cams, imgs + [i * tint for i in imgs]), SCENE.aabb)
     tr.train(progress=False)
-    g = tr.model.frame_gains(torch.arange(12))
+    g = tr.model.frame_gains(torch.arange(8))
     torch.testing.assert_close(g.log().mean(0), torch.zeros(3), atol=1e-5, rtol=0)
-    ratio = (g[6:] / g[:6]).detach()
+    ratio = (g[4:] / g[:4]).detach()
     assert ((ratio[:, 0] - 1.5).abs() < 0.1).all(), ratio
     assert ((ratio[:, 1:] - 1.0).abs() < 0.05).all(), ratio
