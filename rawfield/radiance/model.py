@@ -112,10 +112,12 @@ class RadianceModel(nn.Module):
         ``cfg.steps``; None: no change): level k of the marks passed is ``r0 · (R/r0)^(k/levels)``, reached
         once (the grid only grows)."""
         cfg = self.cfg
+        if not cfg.grid_start:  # every step calls this: nothing to do for a fixed grid
+            return None
         steps = cfg.steps if steps is None else steps
         marks = cfg.upsample_steps or tuple(round(f * steps) for f in cfg.upsample_at)
         grids = [g for f in self.fields() for g in f.grids() if hasattr(g, "resolution")]
-        if not cfg.grid_start or not marks or not grids:
+        if not marks or not grids:
             return None
         k = sum(step >= m for m in marks)
         r0 = min(cfg.grid_start, cfg.grid_resolution)
