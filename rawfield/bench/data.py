@@ -83,6 +83,42 @@ def scene_preset(scene: Path | None) -> str:
     return auto_preset(load_dataset(scene))[0]
 
 
+def posed_views(folder: Path, size: int, *, holdout: int = 8, views: tuple[int, int] | None = None) -> dict:
+    """A posed scene folder as ``rawfield train`` sees it: its split (the layout's test frames, else every
+    ``holdout``-th frame held out, LLFF's 1 in 8), normalised poses, and the config, scene box and space
+    record :func:`~rawfield.workflows.radiance.resolve_config` chooses for it (preset ``auto``). ``views``
+    ``(TRAIN, TEST)``: at most that many of each, spread evenly over the split (None: all). Images
+    ``(3, H, W)`` linear at longer side ``size``, over black. Returns ``{"cams", "imgs", "tcams", "timgs",
+    "cfg", "aabb", "record", "poses", "name"}``."""
+    from rawfield.imageio import load_linear
+    from rawfield.radiance.cameras import Camera
+    from rawfield.workflows.radiance import load_scene, resolve_config
+
+    ds = load_scene(folder, holdout=holdout, size=size)
+    if ds.poses is None or ds.kind != "image":
+        raise InvalidInputError("a benchmark scene needs image frames with poses", path=folder,
+                                hint="give a transforms, COLMAP or LLFF scene of images")
+    poses = ds.poses.normalised()
+    train, held = ds.names("train"), ds.names("test")
+
+    def spread(names: list[str], n: int | None) -> list[str]:
+        if n is None or n >= len(names):
+            return names
+        return [names[i] for i in np.linspace(0, len(names) - 1, n).round().astype(int)]
+
+    train, held = spread(train, views and views[0]), spread(held, views and views[1])
+    cfg, aabb, record = resolve_config(ds, poses, train)
+
+    def view(n: str):
+        im = load_linear(ds.frame(n).path, background=0.0, max_size=size)
+        return Camera.from_dict(poses.camera(poses.index(n), im.shape[-1], im.shape[-2])), im
+
+    tr, te = [view(n) for n in train], [view(n) for n in held]
+    return {"cams": [c for c, _ in tr], "imgs": [i for _, i in tr], "tcams": [c for c, _ in te],
+            "timgs": [i for _, i in te], "cfg": cfg, "aabb": aabb, "record": record, "poses": poses,
+            "name": Path(folder).name}
+
+
 def scene_views(size: int, n_train: int, n_test: int, scene: Path | None = None, *, builtin: bool = False):
     """``(train_cams, train_imgs, test_cams, test_imgs, aabb, name, background)``: a scene folder of
     any posed layout of :mod:`rawfield.capture.datasets` (poses normalised, the scene box from them;

@@ -3,7 +3,9 @@ camera makes dark captures and scored as the paper's code scores them.
 
 1. **Scene.** Clean linear sRGB views of a posed scene (any layout of
    :mod:`rawfield.capture.datasets`; ``beer``, a real phone capture, by default, lego as the
-   synthetic control) at twice the training size, unprocessed to camera raw (the default camera's
+   synthetic control), held out as ``rawfield train`` holds them out (the layout's test split, else
+   every 8th frame, LLFF's convention; :func:`~rawfield.bench.data.posed_views`), at twice the training
+   size, unprocessed to camera raw (the default camera's
    colour matrix and white balance) so the brightest value reaches 0.9 of white at 1/7 s.
 2. **Dark captures.** Fixed ISO; the light is the scene's × shutter / (1/7 s), so 1/240 s is 34×
    darker and never reaches white. Each frame: exact Poisson photo-electrons + Gaussian read noise,
@@ -26,9 +28,12 @@ camera makes dark captures and scored as the paper's code scores them.
    many captures at the held-out pose as there are training views (the same total light), noise
    fitted from that burst, HDR+ align-and-merge (:func:`rawfield.isp.merge.merge_burst`),
    developed and scored like the noisy input.
-6. **Methods**, equal fixed step budgets with the learning rate decaying to its end value, the same
-   preset for every method on a scene (:func:`rawfield.bench.data.scene_preset`: ``unbounded``, with
-   scene contraction, on a real capture; ``fast`` on lego): LDR NeRF
+6. **Methods**, equal budgets with the learning rate decaying to its end value — fixed steps, or
+   (``--seconds``) a wall-clock budget that sets each training's steps from its measured rate, as
+   ``rawfield train --seconds`` does (the steps reached are reported) — and the config ``rawfield train``
+   chooses on a scene folder for every method (:func:`rawfield.workflows.radiance.resolve_config`: the
+   capture classified, preset ``auto``, its scene space: NDC for a forward-facing capture, contraction
+   around the fitted inner box otherwise; lego ``fast``): LDR NeRF
    (L2 on the 8-bit images), RawNeRF (its weighted L2), and the noise-aware NLL with noise
    **estimated from the training frames** (:func:`rawfield.calibration.noise.fit_frames`), never
    taken from the simulator, weighed against the regularisers as an L2 on the frames is
@@ -39,8 +44,8 @@ camera makes dark captures and scored as the paper's code scores them.
    termination-distribution form with the inverse-depth error, ``RadianceConfig.depth_loss``; DS-NeRF, Deng
    et al. 2022). Without them, on beer a contracted field puts
    its weight far behind the can (median depth 9–113 scene units where the can is ~0.4 away) and
-   renders blur; ``depth_cues=False`` (``--no-depth-cues``) trains without. 256 cue rays a step
-   (``depth_batch``), as every committed table was measured (``rawfield train``'s default is 64). The
+   renders blur; ``depth_cues=False`` (``--no-depth-cues``) trains without. The preset's cue rays a step
+   (``depth_batch``, ``rawfield train``'s; the tables before 2026-12-24 used 256). The
    committed tables: ``shutter_cues`` (∞, 1/60, 1/240) with ``depth_loss="inverse"``, the form then;
    ``shutter_termination`` (1/240) and ``shutter_termination_inf`` (∞) with ``termination``, the NLL unscaled;
    ``shutter_full`` (∞, 1/7, 1/60, 1/240), the current code's (README), with ``shutter_full_1_120`` (1/120),
@@ -68,7 +73,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rawfield.bench.data import SHARED_DATA, scene_preset, scene_views
+from rawfield.bench.data import SHARED_DATA, posed_views, scene_preset, scene_views
 from rawfield.bench.report import Section, Table, plot_lines
 from rawfield.metrics import align_affine  # the protocol's fit, shared with rawfield eval
 
@@ -186,14 +191,26 @@ def _merged(sensor: DarkSensor, mosaic2x: torch.Tensor, n: int, g: torch.Generat
     return _develop(m)
 
 
-def _scene(scene: Path | None, size: int, n_train: int, n_test: int, depth_cues: bool = True) -> dict:
-    """Cameras at the training size, clean raw at 2× (training) and 1× (held out), and ``cues`` (the
-    scene's sparse points seen from the training cameras, or None: module doc, step 7); ``scene``
-    None: the built-in tabletop."""
+def _scene(scene: Path | None, size: int, views: tuple[int, int] | None, depth_cues: bool = True) -> dict:
+    """Cameras at the training size, clean raw at 2× (training) and 1× (held out), the base config
+    ``cfg`` with its scene box ``aabb``, and ``cues`` (the scene's sparse points seen from the training
+    cameras, or None: module doc, step 7). A posed scene folder: ``rawfield train``'s split and config
+    (:func:`~rawfield.bench.data.posed_views`; ``views`` caps the counts); lego and ``scene`` None (the
+    built-in tabletop): ``views`` frames (default 40 + 5) and :func:`scene_preset`."""
     from rawfield.isp.cfa import mosaic
+    from rawfield.radiance import get_preset
 
-    cams2, imgs2, tcams2, timgs2, aabb, name, bg = scene_views(2 * size, n_train, n_test, scene,
-                                                               builtin=scene is None)
+    record = None
+    if scene is not None and Path(scene).resolve() != LEGO.resolve():
+        v = posed_views(Path(scene), 2 * size, views=views)
+        cams2, imgs2, tcams2, timgs2, aabb, name, bg = (v["cams"], v["imgs"], v["tcams"], v["timgs"], v["aabb"],
+                                                        v["name"], 0.0)
+        cfg, record = v["cfg"], v["record"]
+    else:
+        cams2, imgs2, tcams2, timgs2, aabb, name, bg = scene_views(2 * size, *(views or (40, 5)), scene,
+                                                                   builtin=scene is None)
+        record = {"preset": scene_preset(scene)}
+        cfg = get_preset(record["preset"])
     h4, w4 = (imgs2[0].shape[-2] // 4) * 4, (imgs2[0].shape[-1] // 4) * 4  # binnable, even at 1×
 
     def crop(x: torch.Tensor) -> torch.Tensor:
@@ -209,7 +226,7 @@ def _scene(scene: Path | None, size: int, n_train: int, n_test: int, depth_cues:
     clean2 = [space.srgb_to_raw(crop(x)) for x in imgs2]
     test2 = [space.srgb_to_raw(crop(x)) for x in timgs2]
     cams = [cam1(c) for c in cams2]
-    return {"name": name, "scene": scene, "preset": scene_preset(scene), "space": space, "aabb": aabb, "bg": bg,
+    return {"name": name, "scene": scene, "cfg": cfg, "record": record, "space": space, "aabb": aabb, "bg": bg,
             "cues": _depth_cues(scene, cams) if depth_cues else None,
             "cams": cams, "tcams": [cam1(c) for c in tcams2],
             "train_mosaics2": [mosaic(x, "RGGB") for x in clean2],
@@ -273,7 +290,6 @@ def _training_data(sc: dict, sensor: DarkSensor, shutter: float | None, seed: in
     from rawfield.capture.burst import bin2x2
     from rawfield.isp.noise import NoiseModel
     from rawfield.metrics import quantise_srgb8
-    from rawfield.radiance import get_preset
 
     space, scale = sc["space"], (1.0 if shutter is None else shutter / T_REF)
     g = torch.Generator().manual_seed(10_000 * seed + int(round(1e4 * scale)))  # its own noise per column and seed
@@ -292,7 +308,7 @@ def _training_data(sc: dict, sensor: DarkSensor, shutter: float | None, seed: in
     q = 1.0 / (sensor.white - sensor.black) / 2  # binned 14-bit quantisation: variance floor (step/2)² / 12·4
     est = NoiseModel(shot=fit.shot, read=[max(r, q * q / 12) for r in fit.read])
     raw_bg = tuple(space.srgb_to_raw(torch.full((3,), float(sc["bg"]))).tolist())
-    base = get_preset(sc["preset"]).replace(steps=steps, seed=seed, background=raw_bg, depth_batch=256)
+    base = sc["cfg"].replace(steps=steps, seed=seed, background=raw_bg)
     runs = {"LDR NeRF": (base.replace(loss="l2", background=min(sc["bg"] * ldr_gain, 1.0)), sc["cams"], ldr, None),
             "RawNeRF": (base.replace(loss="rawnerf"), bayer, mosaics, None),
             "ours (noise-aware NLL)": (base.replace(loss="nll"), bayer, mosaics, est)}
@@ -368,11 +384,13 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
 
 
 def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps: int,
-          train: bool = True, depth_weight: float | dict[str, float] | None = None) -> dict:
+          train: bool = True, depth_weight: float | dict[str, float] | None = None,
+          seconds: float | None = None, fit_steps: bool = False) -> dict:
     """One column and seed: every method trained and scored (``train`` False: only the rows that
-    need no training, with the same captures); returns ``{method: (psnr, ssim)}``, seconds per
-    method and the NLL's estimated noise. ``depth_weight``: the cues' weight, one for every trained
-    row or ``{method: weight}`` (None: the preset's)."""
+    need no training, with the same captures); returns ``{method: (psnr, ssim)}``, seconds and steps
+    per method and the NLL's estimated noise. ``depth_weight``: the cues' weight, one for every trained
+    row or ``{method: weight}`` (None: the preset's). ``seconds``: each training's wall-clock budget
+    (``fit_steps``: the budget sets the steps, as ``rawfield train --seconds``; else the first reached)."""
     from rawfield.isp.encode import decode
     from rawfield.radiance import build_training, render_view
 
@@ -391,12 +409,14 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
                                    for m, s in zip(sc["test_mosaics2"], scorers, strict=True)], 0))
     if not train:
         out.update({m: float("nan") for m in TRAINED})
-        return {"scores": out, "seconds": {}, "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
-    seconds = {}
+        return {"scores": out, "seconds": {}, "steps": {},
+                "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
+    took, reached = {}, {}
     for method, (cfg, cams, ims, noise) in d["runs"].items():
         t0 = time.perf_counter()
         tr = build_training(cfg, (cams, ims), sc["aabb"], noise=noise, cues=sc["cues"])
-        tr.train(progress=False)
+        tr.train(progress=False, seconds=seconds, fit_steps=fit_steps)
+        reached[method] = tr.step
         scores = []
         for cam, s in zip(sc["tcams"], scorers, strict=True):
             pred = render_view(tr.model, cam)["rgb"]
@@ -404,8 +424,9 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
                 pred = space.srgb_to_raw(decode(pred.clamp(0, 1), "srgb") / d["ldr_gain"])
             scores.append(s.score(pred))
         out[method] = tuple(float(v) for v in np.mean(scores, 0))
-        seconds[method] = time.perf_counter() - t0
-    return {"scores": out, "seconds": seconds, "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
+        took[method] = time.perf_counter() - t0
+    return {"scores": out, "seconds": took, "steps": reached,
+            "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
 
 
 def _fmt(vals: list[float]) -> str:
@@ -415,22 +436,23 @@ def _fmt(vals: list[float]) -> str:
     return f"{np.mean(vals):.2f} ± {np.std(vals):.2f}" if len(vals) > 1 else f"{vals[0]:.2f}"
 
 
-def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: int, seeds: int,
+def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, steps: int, seeds: int,
               shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None, train: bool = True,
-              depth_cues: bool = True, depth_weight: float | tuple[float, ...] | None = None) -> dict:
+              depth_cues: bool = True, depth_weight: float | tuple[float, ...] | None = None,
+              seconds: float | None = None, fit_steps: bool = False) -> dict:
     """The experiment on one scene: ``{"name", "sensor", "columns", "rows": {method: [[psnr per seed]
     per column]}, "ssim", "seconds", "noise", "depth_cues", "depth_loss", "depth_weight", "cue_selection"}``.
     ``depth_weight``: one weight for every trained row; a tuple of candidates: each row's weight chosen
     per column on its training frames (:func:`select_cue_weights`; recorded in ``cue_selection``, one
-    ``{method: {"weight", "validation_mse"}}`` per column); None: the preset's."""
-    from rawfield.radiance import get_preset
-
-    sc = _scene(scene, size, *views, depth_cues=depth_cues)
+    ``{method: {"weight", "validation_mse"}}`` per column); None: the preset's. ``seconds``/``fit_steps``:
+    each training's budget (:func:`_cell`); ``steps_reached``: ``{method: [[steps per seed] per column]}``."""
+    sc = _scene(scene, size, views, depth_cues=depth_cues)
     sc["crop"] = crop = max(2, min(sc["size"]) // 32)
     sensor = _calibrate(sc, crop, target_db)
     rows = {m: [] for m in METHODS}
     ssims = {m: [] for m in METHODS}
     plain = {m: [] for m in METHODS}
+    reached: dict[str, list] = {m: [] for m in TRAINED}
     secs: list[float] = []
     noise, selection, trainings = [], [], 0
     select = isinstance(depth_weight, tuple | list) and train and sc["cues"] is not None
@@ -452,7 +474,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
                     + "; the preset's weight stands")
         cells = []
         for seed in range(seeds):
-            cells.append(_cell(sc, sensor, shutter, seed, steps, train, weight))
+            cells.append(_cell(sc, sensor, shutter, seed, steps, train, weight, seconds, fit_steps))
             trainings += len(TRAINED) if train else 0
             if log:
                 log(f"shutter {sc['name']} {label} seed {seed}: " + ", ".join(
@@ -462,19 +484,22 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int], steps: i
             rows[m].append([v if isinstance(v, float) else v[0] for v in vals])
             ssims[m].append([v if isinstance(v, float) else v[1] for v in vals])
             plain[m].append([v if isinstance(v, float) else v[2] for v in vals])
+        for m in TRAINED:
+            reached[m].append([c["steps"].get(m) for c in cells])
         secs += [s for c in cells for s in c["seconds"].values()]
         noise.append(cells[0]["noise_estimate"])
     truth = {"shot": 1 / sensor.electrons, "read": (sensor.read_e / sensor.electrons) ** 2,  # per sensor pixel
              "binned_shot": 0.25 / sensor.electrons, "binned_read": 0.25 * (sensor.read_e / sensor.electrons) ** 2}
-    preset_w = get_preset(sc["preset"]).depth_weight
+    preset_w = sc["cfg"].depth_weight
     return {"name": sc["name"], "size": list(sc["size"]), "train_views": len(sc["cams"]),
             "test_views": len(sc["tcams"]), "crop": crop, "columns": [lbl for lbl, _ in shutters],
             "sensor": {"electrons_at_white": sensor.electrons, "read_e": sensor.read_e, **truth},
-            "rows": rows, "ssim": ssims, "plain_psnr": plain, "batch_rays": get_preset(sc["preset"]).batch_rays,
+            "rows": rows, "ssim": ssims, "plain_psnr": plain, "batch_rays": sc["cfg"].batch_rays,
             "seconds_per_cell": float(np.mean(secs)) if secs else float("nan"),
-            "steps": steps, "seeds": seeds, "trainings": trainings,
+            "steps": steps, "seconds_budget": seconds, "steps_reached": reached, "seeds": seeds,
+            "trainings": trainings, "preset": sc["record"],
             "noise_estimates": noise, "depth_cues": 0 if sc["cues"] is None else len(sc["cues"]),
-            "depth_loss": get_preset(sc["preset"]).depth_loss,
+            "depth_loss": sc["cfg"].depth_loss,
             "depth_weight": ("chosen per row and column" if select else
                              preset_w if depth_weight is None or isinstance(depth_weight, tuple | list)
                              else depth_weight),
@@ -510,6 +535,11 @@ def _targets(res: dict) -> list[str]:
         for m in ("RawNeRF", "ours (noise-aware NLL)"):
             d = mean(m, c) - mean("LDR NeRF", c)
             notes.append(f"target {m} ≥ LDR NeRF + 3 dB at {c}: {d:+.2f} dB — " + ("hit" if d >= 3 else "missed"))
+    if "∞" in cols and "1/240" in cols:
+        for m in ("RawNeRF", "ours (noise-aware NLL)"):
+            d = mean(m, "1/240") - mean(m, "∞")
+            notes.append(f"target {m} at 1/240 within 4.5 dB of its own ∞ score (paper −4.4 for RawNeRF): "
+                         f"{d:+.2f} dB — " + ("hit" if d >= -4.5 else "missed"))
     if "∞" in cols:
         for m in ("RawNeRF", "ours (noise-aware NLL)"):
             d = mean(m, "∞") - mean("LDR NeRF", "∞")
@@ -521,17 +551,21 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                     steps: int | None = None, views: tuple[int, int] | None = None, seeds: int | None = None,
                     target_db: float = 23.33, log=None, train: bool = True,
                     columns: list[str] | None = None, depth_cues: bool = True,
-                    depth_weight: float | tuple[float, ...] | None = None) -> Section:
+                    depth_weight: float | tuple[float, ...] | None = None,
+                    seconds: float | None = None) -> Section:
     """The experiment of the module doc: on ``scene`` (else beer, with lego as the synthetic
     control; the built-in tabletop without shared data). Quick mode: the built-in tabletop (unless
     ``scene``) at 64 px, 3 columns, 1 seed. ``columns``: shutter labels to run (default all);
     ``depth_cues``: the module doc's step 7; ``depth_weight``: its weight, the same for every
     trained row, or candidates each row chooses among per column on its training frames (module doc,
-    step 8); None: the preset's."""
+    step 8); None: the preset's. ``views``: at most that many training and held-out views (default: a
+    scene folder's whole split, ``rawfield train``'s; lego 40 + 5; quick 10 + 2). ``seconds``: each training's
+    budget; without ``steps`` it sets the steps (``rawfield train --seconds``), with them the first reached."""
     size = size or (64 if quick else 160)
+    fit_steps = seconds is not None and steps is None
     steps = steps or (300 if quick else 1000)
     seeds = seeds or (1 if quick else 3)
-    n_train, n_test = views or ((10, 2) if quick else (40, 5))
+    views = views or ((10, 2) if quick else None)
     shutters = [SHUTTERS[0], SHUTTERS[1], SHUTTERS[-1]] if quick else SHUTTERS
     if columns:  # a chosen subset, in the table's order
         shutters = [s for s in SHUTTERS if s[0] in columns]
@@ -545,17 +579,21 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
     else:
         scenes = [(None, shutters)]
     t_all = time.perf_counter()
-    results = [run_scene(s, size=size, views=(n_train, n_test), steps=steps, seeds=seeds, shutters=cols,
+    results = [run_scene(s, size=size, views=views, steps=steps, seeds=seeds, shutters=cols,
                          target_db=target_db, log=log, train=train, depth_cues=depth_cues,
-                         depth_weight=depth_weight) for s, cols in scenes]
+                         depth_weight=depth_weight, seconds=seconds, fit_steps=fit_steps) for s, cols in scenes]
     main = results[0]
     sec = Section("shutter", f"RawNeRF shutter-speed experiment on {main['name']}"
                   + (f" (control: {', '.join(r['name'] for r in results[1:])})" if len(results) > 1 else ""))
     for r in results:
         header = ["method"] + r["columns"]
         caption = (f"{r['name']}: held-out PSNR (dB, mean ± std over {r['seeds']} seeds; {r['test_views']} views "
-                   f"at {r['size'][0]}x{r['size'][1]}, border crop {r['crop']} px) after {r['steps']} steps per cell "
-                   f"of ≤ {r.get('batch_rays', '?')} rays "
+                   f"at {r['size'][0]}x{r['size'][1]}, border crop {r['crop']} px) after "
+                   + (f"{r['seconds_budget']:.0f} s of training per cell (steps reached: below) "
+                      if r.get("seconds_budget") else f"{r['steps']} steps per cell ")
+                   + f"of ≤ {r.get('batch_rays', '?')} rays, preset {(r.get('preset') or {}).get('preset', '?')}"
+                   + (f", space {r['preset']['space']['kind']}" if (r.get("preset") or {}).get("space") else "")
+                   + " "
                    + (f"({r['seconds_per_cell']:.0f} s a cell), " if math.isfinite(r["seconds_per_cell"])
                       else "(no training), ")
                    + f"{r['train_views']} training views; sensor (a calibration "
@@ -572,6 +610,10 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
             sec.tables.append(Table(f"{r['name']}: held-out plain PSNR (dB, no affine fit: the 8-bit images as "
                                     "rendered, what NeRF papers report; mean over seeds)", header,
                                     [[m] + [_fmt(v) for v in vals] for m, vals in r["plain_psnr"].items()]))
+        if r.get("steps_reached") and any(v for vals in r["steps_reached"].values() for v in vals):
+            sec.tables.append(Table(f"{r['name']}: training steps reached per cell (mean over seeds)", header[:1]
+                                    + r["columns"], [[m] + [("—" if None in v else f"{np.mean(v):.0f}") for v in vals]
+                                                     for m, vals in r["steps_reached"].items()]))
         if r["cue_selection"]:
             cands = list(r["cue_selection"][0][TRAINED[0]]["validation_mse"])
             sec.tables.append(Table(

@@ -24,8 +24,13 @@ def bench_cli(
     size: Annotated[int | None, typer.Option(help="shutter: image size (longer side, px).")] = None,
     steps: Annotated[int | None, typer.Option(help="shutter: training steps per cell (the same for every method).")]
     = None,
+    seconds: Annotated[float | None, typer.Option(help="shutter: each training's wall-clock budget, the same for "
+                                                "every method; without --steps it sets the steps (as rawfield "
+                                                "train --seconds), with them the first reached wins.")] = None,
     seeds: Annotated[int | None, typer.Option(help="shutter: seeds per cell (noise and training).")] = None,
-    views: Annotated[str | None, typer.Option(help="shutter: TRAIN,TEST view counts (e.g. 40,4).")] = None,
+    views: Annotated[str | None, typer.Option(help="shutter: at most TRAIN,TEST views (e.g. 40,4; default: a "
+                                              "scene's whole split as rawfield train holds it out, 1 in 8; lego "
+                                              "40,5).")] = None,
     columns: Annotated[str | None, typer.Option(help="shutter: the shutter columns to run, e.g. '∞,1/60,1/240' "
                                                 "(default: all seven; lego's control keeps ∞, 1/7, 1/240).")] = None,
     skip_training: Annotated[bool, typer.Option(help="shutter: score only the rows that need no training (noisy "
@@ -41,7 +46,10 @@ def bench_cli(
     from rawfield.bench import run_suite
     from rawfield.errors import InvalidInputError
 
-    shutter: dict = {"size": size, "steps": steps, "seeds": seeds, "train": False if skip_training else None,
+    if seconds is not None and not seconds > 0:
+        raise InvalidInputError(f"--seconds {seconds}", hint="give a positive number of seconds per training")
+    shutter: dict = {"size": size, "steps": steps, "seconds": seconds, "seeds": seeds,
+                     "train": False if skip_training else None,
                      "depth_cues": None if depth_cues else False}
     if depth_weight is not None:
         try:

@@ -214,6 +214,37 @@ def scene_space(cfg, poses, train_names: list[str], space: str | None = None):
     return cfg, aabb, record
 
 
+def resolve_config(ds, poses, train_names: list[str], *, preset: str = "auto", settings: dict | None = None,
+                   steps: int | None = None, space: str | None = None, log=None):
+    """What ``rawfield train`` trains on a scene, before sizing: ``(cfg, aabb, record)``. The capture
+    classified from its cameras (:func:`~rawfield.radiance.space.classify_capture`), the preset
+    (``auto``: :func:`auto_preset`), ``settings`` over it, the loss for the frames unless ``settings``
+    names one (:func:`loss_for`), ``steps``, and the scene space (:func:`scene_space`; ``space``
+    overrides). ``record``: ``{"preset", "preset_chosen", "capture", "space"}`` for ``run.json``. The
+    benchmarks call this too, so what they train is what a user trains."""
+    from rawfield.radiance.config import get_preset
+    from rawfield.radiance.space import classify_capture
+
+    say = log or (lambda msg: None)
+    capture, measures = classify_capture(poses.c2w)
+    chosen = None
+    if preset == "auto":
+        preset, why = auto_preset(ds, capture)
+        chosen = f"auto: {why}"
+        say(f"preset {preset} ({why}; --preset chooses another)")
+    given = dict(settings or {})
+    cfg = get_preset(preset).replace(**given)
+    if "loss" not in given and (loss := loss_for(ds)) != cfg.loss:
+        cfg = cfg.replace(loss=loss)
+        say(f"loss {loss} (8-bit image frames: the error of their sRGB values; --loss chooses another)")
+    if steps is not None:
+        cfg = cfg.replace(steps=steps)
+    cfg, aabb, space_record = scene_space(cfg, poses, train_names, space)
+    say(f"capture {capture} ({measures['axis_spread_deg']:.0f}° between optical axes); space {cfg.space_kind}")
+    return cfg, aabb, {"preset": preset, "preset_chosen": chosen, "capture": {"kind": capture, **measures},
+                       "space": space_record}
+
+
 def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", steps: int | None = None,
           resume: bool = False, binning: int = 1, poses_from: str | Path | None = None, max_size: int = 1000,
           settings: dict | None = None, seconds: float | None = None, progress: bool = True, log=None,
@@ -255,7 +286,7 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
     the shutter table). ``run.json`` records the cue count.
     Returns a summary (steps, seconds, last loss/PSNR, paths)."""
     from rawfield.errors import unknown_method
-    from rawfield.radiance.config import PRESETS, get_preset, resolve_sdf_render, sized_for
+    from rawfield.radiance.config import PRESETS, resolve_sdf_render, sized_for
     from rawfield.radiance.setup import build_training
     from rawfield.radiance.train import RayBatchSource, init_distributed
 
@@ -298,24 +329,11 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
             ds, burst, poses = poses_for(folder, run, binning=binning, max_size=max_size, layout=layout,
                                          holdout=holdout, size=size)
     binning = burst.binning  # --size may have chosen it (raw frames)
-    from rawfield.radiance.space import classify_capture
-
-    capture, measures = classify_capture(poses.c2w)
-    chosen = None
     if not resume:
-        if preset == "auto":
-            preset, why = auto_preset(ds, capture)
-            chosen = f"auto: {why}"
-            say(f"preset {preset} ({why}; --preset chooses another)")
-        given = {**file_settings, **(settings or {})}
-        cfg = get_preset(preset).replace(**given)
-        if "loss" not in given and (loss := loss_for(ds)) != cfg.loss:
-            cfg = cfg.replace(loss=loss)
-            say(f"loss {loss} (8-bit image frames: the error of their sRGB values; --loss chooses another)")
-        if steps is not None:
-            cfg = cfg.replace(steps=steps)
-        cfg, aabb, space_record = scene_space(cfg, poses, burst.names, space)
-        say(f"capture {capture} ({measures['axis_spread_deg']:.0f}° between optical axes); space {cfg.space_kind}")
+        cfg, aabb, chosen_record = resolve_config(ds, poses, burst.names, preset=preset,
+                                                  settings={**file_settings, **(settings or {})}, steps=steps,
+                                                  space=space, log=say)
+        preset = chosen_record["preset"]
     else:
         aabb = torch.tensor(info["aabb"], dtype=torch.float32)
     from rawfield.radiance.dataset import burst_frames
@@ -342,9 +360,8 @@ def train(folder: str | Path, run_dir: str | Path, *, preset: str = "auto", step
     cfg = sized_for(cfg, max(max(c.width, c.height) for c in cams))
     budget_steps = steps is None and seconds is not None and not resume
     if rank == 0 and not resume:
-        run.write_info({"input": str(Path(folder).resolve()), "layout": ds.layout, "binning": binning, "preset": preset,
-                        "preset_chosen": chosen, "holdout": holdout, "size": size,
-                        "capture": {"kind": capture, **measures}, "space": space_record,
+        run.write_info({"input": str(Path(folder).resolve()), "layout": ds.layout, "binning": binning,
+                        **chosen_record, "holdout": holdout, "size": size,
                         "budget": {"steps": steps, "seconds": seconds},
                         "test_frames": ds.names("test"),
                         "ground_truth": None if ds.ground_truth is None else str(ds.ground_truth),

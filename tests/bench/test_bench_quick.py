@@ -214,3 +214,36 @@ def test_shutter_says_when_cue_weight_candidates_have_nothing_to_choose(shared, 
     scene = sec["data"]["scenes"][0]
     assert math.isnan(scene["seconds_per_cell"]) and scene["trainings"] == 0 and scene["cue_selection"] == []
     assert "(no training)" in sec["tables"][0]["caption"] and "s a cell" not in sec["tables"][0]["caption"]
+
+
+def test_shutter_on_a_scene_folder_trains_what_rawfield_train_trains(tmp_path, monkeypatch):
+    """On a posed scene folder the bench holds out what ``rawfield train`` holds out (LLFF's 1 in 8) and
+    trains each row with the preset, scene space and NDC frame ``rawfield train`` chooses (a forward-facing
+    LLFF rig: ``forward``, NDC); ``--seconds`` alone sets each row's steps from its budget, recorded per cell."""
+    import rawfield.radiance as radiance
+    import rawfield.radiance.setup as setup
+    from tests.cli.test_eval import _llff_scene
+
+    scene = _llff_scene(tmp_path / "scene", frames=17)
+    res = CliRunner().invoke(app, ["train", str(scene), "-o", str(tmp_path / "run"), "--steps", "2", "--device", "cpu"])
+    assert res.exit_code == 0, res.output
+    info = json.loads((tmp_path / "run" / "run.json").read_text())
+    seen, real_trainer = [], radiance.Trainer
+
+    class SpyTrainer(real_trainer):
+        def __init__(self, cfg, *a, **k):
+            seen.append(cfg)
+            super().__init__(cfg, *a, **k)
+
+    monkeypatch.setattr(setup, "Trainer", SpyTrainer)
+    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(scene), "--size", "16", "--seconds", "1.5",
+                                   "--seeds", "1", "--columns", "∞", "--full", "-o", str(tmp_path / "b")])
+    assert res.exit_code == 0, res.output
+    r = json.loads((tmp_path / "b" / "bench.json").read_text())["sections"][0]["data"]["scenes"][0]
+    held = len(info["test_frames"])
+    assert held == 3 and r["test_views"] == held and r["train_views"] == 17 - held
+    assert r["preset"]["preset"] == info["preset"] == "forward" and r["preset"]["capture"] == info["capture"]
+    assert [c.space for c in seen] == ["ndc"] * 3 and {c.loss for c in seen} == {"l2", "rawnerf", "nll"}
+    assert all(np.allclose(c.ndc_frame, info["config"]["ndc_frame"]) for c in seen)
+    steps = [v[0][0] for v in r["steps_reached"].values()]
+    assert all(s > 2 for s in steps) and r["seconds_budget"] == 1.5
