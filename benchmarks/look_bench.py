@@ -9,14 +9,16 @@ FOLDER -o OUT`` (the default look; ``--tonemap T`` for the others) and by rawpy'
 in the image's top 10% (the sky and the brightest clouds): the standard deviation of the output's 8-bit luma
 (Rec. 709 weights on the encoded values), ours against rawpy's, and the fraction of clipped pixels (a channel at
 255). Targets: ≥ 0.8× rawpy's standard deviation, ≤ 1.5% clipped. The median luma of the shared raws developed
-by default is recorded beside (the regression check of ``tests/isp/test_look.py`` reads it). Run alone.
+by default is recorded beside, with the medians of the look before the change (``baseline_median_luma``, carried
+from the first recorded run; the regression check of ``tests/isp/test_look.py`` reads it). Run alone.
 
-    python benchmarks/look_bench.py [--tonemap auto,agx,local]
+    python benchmarks/look_bench.py [--tonemap auto,agx,none]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import tempfile
@@ -123,14 +125,21 @@ def main() -> None:
             subprocess.run([str(BIN), "develop", str(f), "-o", str(o), "--overwrite"], check=True, capture_output=True)
             medians[rel] = float(np.median(luma8(read_image(o / f"{f.stem}.png")[0])))
     results["shared_raw_median_luma"] = medians
+    prev = args.out / "look_bench" / "look_bench.json"  # the first recorded medians: the look before issue 49's
+    old = json.loads(prev.read_text()) if prev.is_file() else {}
+    results["baseline_median_luma"] = base = old.get("baseline_median_luma") or {
+        "commit": old.get("commit", "this run"), "values": old.get("shared_raw_median_luma", medians)}
     head = [f"# The default look on skies pushed over white ({time.strftime('%Y-%m-%d %H:%M')})", "",
             f"Kodak {', '.join(IMAGES)} unprocessed to DNGs (99.5th percentile at 0.9 of white) with BaselineExposure "
             f"{', '.join(f'{b:+g}' for b in BASELINES)}; `rawfield develop` against rawpy's default `postprocess()` "
             "over each image's top 10% of scene-linear luminance. rawpy (ignores BaselineExposure, auto-brightens): "
             "clipped " + ", ".join(f"{b:+g}: {max(ref[n, b][1] for n in IMAGES) * 100:.2f}%" for b in BASELINES)
             + " (max).", ""]
-    tail = ["Median 8-bit luma of the shared raws, default develop: "
-            + ", ".join(f"{k} {v:.4f}" for k, v in medians.items())]
+    tail = [f"Median 8-bit luma of the shared raws, default develop, against the look before (commit "
+            f"{base['commit'][:7]}; target within ±5%, `tests/isp/test_look.py`):", "",
+            "| raw | median luma | before | change |", "|---|---|---|---|",
+            *[f"| {k} | {v:.4f} | {base['values'].get(k, float('nan')):.4f} | "
+              f"{(v / base['values'][k] - 1) * 100:+.1f}% |" for k, v in medians.items() if k in base["values"]]]
     write_results(args.out / "look_bench", "look_bench", results, head + lines + tail)
 
 

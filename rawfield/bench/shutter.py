@@ -45,21 +45,16 @@ camera makes dark captures and scored as the paper's code scores them.
    et al. 2022). Without them, on beer a contracted field puts
    its weight far behind the can (median depth 9–113 scene units where the can is ~0.4 away) and
    renders blur; ``depth_cues=False`` (``--no-depth-cues``) trains without. The preset's cue rays a step
-   (``depth_batch``, ``rawfield train``'s; the tables before 2026-12-24 used 256). The
-   committed tables: ``shutter_cues`` (∞, 1/60, 1/240) with ``depth_loss="inverse"``, the form then;
-   ``shutter_termination`` (1/240) and ``shutter_termination_inf`` (∞) with ``termination``, the NLL unscaled;
-   ``shutter_full`` (∞, 1/7, 1/60, 1/240), the current code's (README), with ``shutter_full_1_120`` (1/120),
-   ``shutter_full_1_15_1_30`` (1/15, 1/30) and the lego control ``shutter_lego`` (∞, 1/7, 1/60, 1/240);
-   ``shutter_cue0.03`` and ``shutter_cue0.3`` (∞, 1/240): the same at ``depth_weight`` 0.03 / 0.3 for every
-   row (the cue-weight study).
+   (``depth_batch``, ``rawfield train``'s; the tables before 2026-12-24 used 256). The committed tables
+   (``benchmarks/results/README.md``): beer in the suite report and fern in ``shutter_fern`` (∞, 1/60, 1/240,
+   one seed, 300 s a training); the tables of earlier code are in git's history.
 8. **The cue weight, chosen on training data** (``depth_weight`` a tuple of candidates, ``--depth-weight
    0.03,0.1,0.3``): per column, each trained row trains every candidate on 35 of its 40 training frames
    (seed 0's captures; cues from those cameras) and keeps the one with the smallest error on the other 5
    against their own noisy data (:func:`validation_mse`: unbiased for the ranking by the clean error,
    Noise2Noise), then trains its seeds on all 40 with it. The held-out views and their clean images are
-   not used: the weight is tuned as a user could tune it, the same way for every row. Committed:
-   ``shutter_cue_chosen`` (∞, 1/240), ``shutter_cue_chosen_1_60``, ``shutter_cue_chosen_1_7`` and
-   ``shutter_cue_chosen_1_120``.
+   not used: the weight is tuned as a user could tune it, the same way for every row (its tables, of
+   earlier code, are in git's history).
 """
 
 from __future__ import annotations

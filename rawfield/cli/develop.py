@@ -27,8 +27,8 @@ def develop_cli(
     wb: Annotated[str | None, typer.Option(help="as-shot, grey-world, white-patch, or kelvin (e.g. 5500).")] = None,
     ev: Annotated[float | None, typer.Option(help="Exposure change in stops.")] = None,
     tonemap: Annotated[str | None, typer.Option(
-        help="auto (default: a highlight shoulder when the exposure lifts), none, shoulder, reinhard2002, hable, "
-             "aces_narkowicz2015, agx, local (keeps highlight texture).")] = None,
+        help="auto (default: local, highlights compressed with their texture kept, nothing clipped), none "
+             "(clip at white), shoulder, reinhard2002, hable, aces_narkowicz2015, agx, local.")] = None,
     space: Annotated[str | None, typer.Option(help="srgb, rec2020, display-p3, acescg, ...")] = None,
     view: Annotated[str | None, typer.Option(help='OCIO view, e.g. "ACES 2.0 - SDR 100 nits (Rec.709)".')] = None,
     display: Annotated[str, typer.Option(help="OCIO display for --view.")] = "sRGB - Display",

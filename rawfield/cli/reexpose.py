@@ -15,7 +15,8 @@ def reexpose_cli(
     run: Annotated[Path, typer.Argument(help="A trained run folder.")],
     ev: Annotated[list[float], typer.Option(help="Exposure change in stops (repeatable).")],
     frame: Annotated[int, typer.Option(help="Training view to re-expose.")] = 0,
-    tonemap: Annotated[str, typer.Option(help="Tonemap for the PNGs.")] = "agx",
+    tonemap: Annotated[str, typer.Option(help="Tonemap for the PNGs (auto: the default look, as rawfield "
+                                         "develop).")] = "auto",
     wb: WhiteBalance = None,
     view: View = None,
     device: Device = "auto",

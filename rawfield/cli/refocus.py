@@ -19,7 +19,8 @@ def refocus_cli(
     aperture_radius: Annotated[float | None, typer.Option(help="Aperture radius in scene units.")] = None,
     frame: Annotated[int, typer.Option(help="Training view to refocus.")] = 0,
     lens_samples: Annotated[int, typer.Option(help="Rays per pixel through the lens.")] = 16,
-    tonemap: Annotated[str, typer.Option(help="Tonemap for the PNG.")] = "agx",
+    tonemap: Annotated[str, typer.Option(help="Tonemap for the PNG (auto: the default look, as rawfield "
+                                         "develop).")] = "auto",
     wb: WhiteBalance = None,
     view: View = None,
     device: Device = "auto",

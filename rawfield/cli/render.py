@@ -23,7 +23,8 @@ def render_cli(
     aperture: Annotated[float | None, typer.Option(help="f-number (needs the focal length in the raws).")] = None,
     aperture_radius: Annotated[float | None, typer.Option(help="Thin-lens aperture radius in scene units.")] = None,
     lens_samples: Annotated[int, typer.Option(help="Rays per pixel through the lens when refocusing.")] = 16,
-    tonemap: Annotated[str, typer.Option(help="Tonemap for PNG/MP4 (none, reinhard2002, hable, agx ...).")] = "agx",
+    tonemap: Annotated[str, typer.Option(help="Tonemap for PNG/MP4: auto (the default look, as rawfield develop: "
+                                         "local highlight compression), none, agx, hable, ...")] = "auto",
     fmt: Annotated[list[str] | None, typer.Option("--format", help="exr, png, mp4 (repeatable).")] = None,
     scale: Annotated[float, typer.Option(help="Resolution relative to the training frames.")] = 1.0,
     fps: Annotated[float | None, typer.Option(help="Frames a second of a path file (default: the file's).")] = None,

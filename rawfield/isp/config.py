@@ -63,8 +63,9 @@ class PipelineConfig:
     """Add the DNG BaselineExposure to ``ev``."""
     tonemap: str = "auto"
     """Tone curve (``auto``, ``none``, ``reinhard2002``, ``hable``, ``aces_narkowicz2015``, ``agx``,
-    ``shoulder``). ``auto`` (default): none, or a highlight shoulder when the exposure lifts (a large
-    DNG BaselineExposure would otherwise blow highlights out); ``none`` always clips at white."""
+    ``shoulder``, ``local``). ``auto`` (default): ``local`` for display output (highlights compressed with
+    their local contrast kept, so a DNG BaselineExposure does not blow skies out), none for linear output;
+    ``none`` always clips at white."""
     encoding: str = "srgb"
     """Display encoding (``srgb``, ``rec709``, ``linear``)."""
     bits: int = 8
@@ -137,13 +138,14 @@ class PipelineConfig:
 
 
 def effective_tonemap(config: PipelineConfig, ev: float) -> tuple[str, dict]:
-    """The tone curve a develop runs and its settings: ``auto`` is ``shoulder`` with
-    ``white = 2^ev`` when the exposure lifts (``ev`` > 0: a DNG BaselineExposure or ``--ev``) and the
-    output is display-encoded, else ``none``; any other name is itself."""
+    """The tone curve a develop runs and its settings: ``auto`` (the default look) is ``local``
+    (:func:`rawfield.isp.tonemap.local`: highlights compressed with their local contrast kept, nothing
+    clipped) for display-encoded output, ``none`` for linear or float output; any other name is itself.
+    ``ev`` (the exposure, BaselineExposure included) is applied before it either way."""
     if config.tonemap != "auto":
         return config.tonemap, {}
-    if ev > 0 and config.encoding != "linear" and config.bits != 32:
-        return "shoulder", {"white": float(2.0**ev)}
+    if config.encoding != "linear" and config.bits != 32:
+        return "local", {}
     return "none", {}
 
 

@@ -29,6 +29,17 @@ def _dng_noise(raw):
     return NoiseModel.from_dng(raw.metadata.noise_profile)
 
 
+def _tone_and_encode(lin: np.ndarray, tone: str, tone_kw: dict, cfg: PipelineConfig, jit: bool) -> np.ndarray:
+    """A fused kernel's linear ``(H, W, 3)`` float32 output through a tone operator that is not per-pixel
+    (``local``: :func:`rawfield.isp.kernels.local.local_encode`, numba or numpy), then ``cfg``'s encoding and
+    quantisation."""
+    from rawfield.isp.kernels.local import local_encode
+
+    if tone != "local" or tone_kw:
+        raise ValueError(f"no fused second pass for tone operator {tone!r}")
+    return local_encode(lin, cfg.encoding, cfg.bits, jit)
+
+
 def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, params: DevelopParams | None = None,
             noise=None, jit: bool | None = None, **settings: Any) -> np.ndarray:
     """Develop a :class:`~rawfield.capture.RawImage` to an image array.
@@ -62,12 +73,16 @@ def develop(raw, config: PipelineConfig | None = None, *, fast: bool = True, par
         if kernels.can_fuse(cfg):
             p = params or resolve(raw, cfg)
             tone, tone_kw = effective_tonemap(cfg, p.ev)
+            two_pass = tone not in kernels.FAST_TONEMAPS  # local: the fused demosaic to linear, then the operator
+            jit = kernels.use_jit(raw.height * raw.width) if jit is None else jit
             out = kernels.KERNELS[cfg.demosaic](raw.array[0], raw.cfa, np.reshape(raw.black_level_2x2(), (2, 2)),
                                                 np.reshape(raw.white_level_2x2(), (2, 2)), p.wb_gains, p.matrix, p.ev,
-                                                cfg.clip_highlights, tonemap_name=tone,
-                                                tonemap_white=tone_kw.get("white"), encoding=cfg.encoding,
-                                                bits=cfg.bits,
-                                                jit=kernels.use_jit(raw.height * raw.width) if jit is None else jit)
+                                                cfg.clip_highlights, tonemap_name="none" if two_pass else tone,
+                                                tonemap_white=tone_kw.get("white"),
+                                                encoding="linear" if two_pass else cfg.encoding,
+                                                bits=32 if two_pass else cfg.bits, jit=jit)
+            if two_pass:
+                out = _tone_and_encode(out, tone, tone_kw, cfg, jit)
             return orient_array(out, raw.metadata.orientation) if cfg.orient else out
     import torch
 

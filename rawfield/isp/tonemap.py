@@ -12,11 +12,11 @@ Registry :data:`TONEMAPS`:
   that maps ``white`` (the scene value of the sensor's saturation) exactly to 1: in ``u = log2(x/k)``,
   ``g(u) = u / (1 + u (1/V − 1/U))`` with ``U = log2(white/k)``, ``V = log2(1/k)`` (slope 1 at the
   knee, so the midtones are untouched). Per channel. The ``auto`` setting of
-  :class:`~rawfield.isp.config.PipelineConfig` uses it with ``white = 2^EV`` whenever the exposure
-  lifts (a DNG BaselineExposure, ``--ev``), as Adobe's default curve and darktable's scene-referred
-  default roll highlights off instead of clipping.
-- ``local``: highlight compression that keeps local contrast (a base/detail split of log luminance with
-  a guided filter, only the base through ``shoulder``; :func:`local`) — not per-pixel.
+  :class:`~rawfield.isp.config.PipelineConfig` used it before ``local`` (a global curve flattens a sky
+  pushed over white: ``benchmarks/results/look_bench``).
+- ``local``: highlight compression that keeps local contrast (a base/detail split of the log max-channel
+  with a guided filter, only the base compressed, then a hue-preserving roll-off; :func:`local`) — not
+  per-pixel. The default look (``auto``) of ``develop``, ``render`` and the viewer.
 - ``agx``: Sobotka's AgX base (Wrensch 2023 minimal fit: inset matrix, log2 in [-12.47, 4.03] EV,
   6th-order contrast polynomial, outset, then display gamma 2.2 removed).
 
@@ -114,42 +114,65 @@ def guided_filter(guide: torch.Tensor, src: torch.Tensor, radius: int, eps: floa
 
 
 LOCAL_EPS = 0.25
-"""Edge threshold of :func:`local`'s base (log2-luminance variance, stops²): structure with less contrast
-than about ±½ stop over the window is detail (kept), more is an edge (the base follows it: no halo)."""
+"""Edge threshold of :func:`local`'s base (log2 variance, stops²): structure with less contrast than about
+±½ stop over the window is detail (kept), more is an edge (the base follows it: no halo)."""
+LOCAL_TARGET = 0.5
+"""Display-linear level :func:`local` maps the brightest base (its 99.5th percentile) to: headroom above it
+for the detail riding on top (chosen on Kodak 08, 09, 10 and 12, not the look benchmark's images)."""
+LOCAL_DETAIL = 1.0
+"""Detail boost of :func:`local` where the base is compressed: the detail is scaled by
+``1 + LOCAL_DETAIL · (1 − slope)``, ``slope`` the base curve's local slope (1 where nothing is compressed)."""
+ROLLOFF_KNEE, ROLLOFF_TOP = 0.8, 0.995
+""":func:`local`'s last step: the largest channel above ``ROLLOFF_KNEE`` rolls off (tanh) towards
+``ROLLOFF_TOP``, all channels scaled alike (hue kept): nothing reaches white, nothing clips."""
 
 
-def local(x: torch.Tensor, white: float | None = None) -> torch.Tensor:
-    """Highlight compression that keeps local contrast (Durand & Dorsey 2002's base/detail split, with a
-    guided filter for the base): ``log2`` luminance is split into a smooth base (:func:`guided_filter` of
-    itself, window ~1/16 of the image, computed at ¼ resolution and upsampled) and the detail around it;
-    only the base goes through :func:`shoulder` with ``white`` (default: the 99.9th percentile of the
-    luminance; nothing happens when it is ≤ 1), the detail rides on top unchanged, and the RGB ratios are
-    kept (a per-pixel gain ``2^(base' − base)``). A last per-channel shoulder catches what the detail lifts
-    above 1. Clouds in a sky pushed stops over white keep their texture, where a global curve flattens
-    them; below the knee (``min(0.5, white^-½)``) the image is untouched."""
+def rolloff(x: torch.Tensor, knee: float = ROLLOFF_KNEE, top: float = ROLLOFF_TOP) -> torch.Tensor:
+    """Hue-preserving soft clip of ``x (..., 3, H, W)``: where the largest channel ``m`` exceeds ``knee``, every
+    channel is scaled by ``r(m) / m`` with ``r(m) = knee + (top − knee) tanh((m − knee) / (top − knee))`` (slope 1
+    at the knee, ``r < top`` for every ``m``); below it the identity."""
+    m = x.amax(-3, keepdim=True).clamp_min(1e-12)
+    soft = knee + (top - knee) * torch.tanh((m - knee) / (top - knee))
+    return x * torch.where(m > knee, soft / m, torch.ones_like(m))
+
+
+def local(x: torch.Tensor, target: float = LOCAL_TARGET, detail: float = LOCAL_DETAIL) -> torch.Tensor:
+    """Highlight compression that keeps local contrast: the default look (``auto``). Durand & Dorsey 2002's
+    base/detail split on ``log2`` of each pixel's largest channel (so saturated skies fit too, not only
+    their luminance): the base is :func:`guided_filter` of itself (He et al. 2010; window ~1/16 of the image,
+    at ¼ resolution, upsampled), the detail the rest. Above a knee ``κ = min(target / 2, top^-½)`` the base
+    goes through a rational shoulder in stops, ``g(u) = u / (1 + u (1/V − 1/U))`` (slope 1 at the knee), that
+    maps the base's 99.5th percentile ``top`` (``U`` stops over the knee) to ``target`` (``V``); nothing is
+    compressed when ``top ≤ target``. The detail rides on top, boosted where the base was compressed
+    (``detail``; :data:`LOCAL_DETAIL`), every channel scaled alike, then :func:`rolloff`. Below the knee the
+    image is unchanged (the mid-tones of a normal exposure), so a sky pushed stops over white keeps its clouds
+    where a global curve flattens them. ``x (..., 3, H, W)`` scene-linear ≥ 0 → display-linear ``[0, 1)``."""
     xf = _prep(x, "local")
-    lw = torch.tensor(_LUMA, dtype=xf.dtype, device=xf.device)[:, None, None]
-    lum = (xf * lw).sum(-3).clamp_min(1e-8)  # (..., H, W)
-    if white is None:
-        flat = lum.reshape(-1)
-        step = max(1, flat.numel() // 1_000_000)  # a quantile of a subsample: fast on any size
-        white = float(torch.quantile(flat[::step].detach().float(), 0.999))
-    if white <= 1.0:
-        return xf.clamp(max=1.0)
-    h, w = lum.shape[-2:]
+    norm = xf.amax(-3).clamp_min(1e-8)  # (..., H, W)
+    h, w = norm.shape[-2:]
+    log_n = torch.log2(norm)
     f = 4 if min(h, w) >= 64 else 1
-    log_l = torch.log2(lum)
-    small = torch.nn.functional.avg_pool2d(log_l.reshape(-1, 1, h, w), f, ceil_mode=True) if f > 1 else \
-        log_l.reshape(-1, 1, h, w)
+    flat = log_n.reshape(-1, 1, h, w)
+    small = torch.nn.functional.avg_pool2d(flat, f, ceil_mode=True) if f > 1 else flat
     radius = max(1, round(max(small.shape[-2:]) / 32))
     base = guided_filter(small, small, radius, LOCAL_EPS)
+    sub = base.reshape(-1)
+    top_t = torch.quantile(sub[:: max(1, sub.numel() // 1_000_000)], 0.995)  # differentiable, as the rest
+    top, big_v = float(top_t.detach()), math.log2(target)
     if f > 1:
         base = torch.nn.functional.interpolate(base, size=(h, w), mode="bilinear", align_corners=False)
-    base = base.reshape(log_l.shape)
-    squeezed = torch.log2(_shoulder_curve(torch.exp2(base), white).clamp_min(1e-12))
-    out = xf * torch.exp2(squeezed - base).unsqueeze(-3)
-    top = float(out.detach().amax())
-    return shoulder(out, white=top) if top > 1.0 else out
+    base = base.reshape(log_n.shape)
+    if top <= big_v:  # nothing to compress
+        return rolloff(xf)
+    knee = big_v - 1.0 if top <= 0 or math.log2(target / 2) <= -0.5 * top else -0.5 * top_t
+    u_top, v_top = top_t - knee, big_v - knee
+    u = (base - knee).clamp_min(0.0)
+    den = 1.0 + u * (1.0 / v_top - 1.0 / u_top)
+    gain = knee + u / den - base  # stops the base moves (0 below the knee)
+    gain = torch.where(base > knee, gain, torch.zeros_like(gain))
+    boost = detail * (1.0 - 1.0 / den**2)  # slope of g: 1/den²
+    out_log = gain + boost * (log_n - base)
+    return rolloff(xf * torch.exp2(out_log).unsqueeze(-3))
 
 
 _AGX_INSET = ((0.842479062253094, 0.0784335999999992, 0.0792237451477643),

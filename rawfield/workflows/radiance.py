@@ -495,7 +495,7 @@ def kelvin_gains(colour: dict, kelvin: float) -> list[float]:
     return (gains / gains[1] * g0[1]).tolist()
 
 
-def to_display(rgb_raw: torch.Tensor, colour: dict, *, ev: float = 0.0, tonemap: str = "agx",
+def to_display(rgb_raw: torch.Tensor, colour: dict, *, ev: float = 0.0, tonemap: str = "auto",
                linear: bool = False, white_balance: float | None = None, view: str | None = None,
                display: str | None = None) -> torch.Tensor:
     """Raw-space render ``(3, H, W)`` → ``(3, H, W)``: white balance (the run's as-shot, or
@@ -542,7 +542,7 @@ def _path_frames(run: Run, cams, path: str, frames: int, *, fps: float | None, s
 
 def render(run_dir: str | Path, *, path: str = "frame:0", frames: int = 30, evs: tuple[float, ...] = (0.0,),
            focus: float | str | None = None, focus_pixel: tuple[int, int] | None = None,
-           aperture_radius: float = 0.0, lens_samples: int = 16, tonemap: str = "agx",
+           aperture_radius: float = 0.0, lens_samples: int = 16, tonemap: str = "auto",
            formats: tuple[str, ...] = ("exr",), scale: float = 1.0, name: str | None = None,
            fps: float | None = None, seconds: float | None = None, white_balance: float | None = None,
            view: str | None = None, display: str | None = None,
@@ -662,7 +662,7 @@ def _render_name(path: str, focus, aperture_radius: float) -> str:
 
 def export(run_dir: str | Path, *, mesh: str | Path | None = None, points: str | Path | None = None,
            resolution: int = 256, level: float | None = None, stride: int = 2, device: str | None = None,
-           tonemap: str = "agx") -> dict:
+           tonemap: str = "auto") -> dict:
     """Surfaces and points of a trained run (``ns-export``'s convention): ``mesh`` a PLY of the
     field's marching-cubes surface (the zero level of an SDF field, a density level of the others;
     vertex colours: the field's appearance straight on, developed through the run's white balance,

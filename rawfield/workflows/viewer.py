@@ -76,8 +76,8 @@ class Viewer:
             self.ev = g.add_slider("EV", min=-5.0, max=5.0, step=0.1, initial_value=0.0)
             self.as_shot = g.add_checkbox("As-shot white balance", initial_value=True)
             self.kelvin = g.add_slider("White balance (K)", min=2000, max=12000, step=100, initial_value=5500)
-            self.tonemap = g.add_dropdown("Tone curve", options=[t for t in TONEMAPS if t != "none"] + ["none"],
-                                          initial_value="agx")
+            self.tonemap = g.add_dropdown("Tone curve", options=["auto", *[t for t in TONEMAPS if t != "none"], "none"],
+                                          initial_value="auto")
             self.view = g.add_dropdown("OCIO view", options=["(tone curve)", *list_views()],
                                        initial_value="(tone curve)")
         with g.add_folder("Lens"):

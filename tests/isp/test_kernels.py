@@ -15,7 +15,7 @@ ACES = "ACES 2.0 - SDR 100 nits (Rec.709)"
 
 @pytest.mark.parametrize("demosaic,jit", [("bilinear", True), ("menon2007", True), ("menon2007", False)])
 @pytest.mark.parametrize("cfa", ["RGGB", "BGGR", "GRBG", "GBRG"])
-@pytest.mark.parametrize("settings,tol", [({}, 1), ({"tonemap": "hable", "ev": 1.0}, 1),
+@pytest.mark.parametrize("settings,tol", [({}, 1), ({"tonemap": "hable", "ev": 1.0}, 1), ({"ev": 2.5}, 1),
                                           ({"tonemap": "aces_narkowicz2015"}, 1), ({"bits": 16}, 8),
                                           ({"encoding": "linear", "bits": 32, "clip_highlights": False}, 1e-5)])
 def test_fused_equals_staged(synthetic_dng, demosaic, jit, cfa, settings, tol):
@@ -195,3 +195,18 @@ def test_fused_ari_odd_and_tiny_sizes(shape, rng):
     a = develop(raw, demosaic="ari2017", encoding="linear", bits=32, fast=False)
     b = develop(raw, demosaic="ari2017", encoding="linear", bits=32)
     np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+@pytest.mark.parametrize("shape", [(70, 90), (40, 33)])
+def test_local_tone_pass_numba_equals_numpy(shape, rng):
+    """The default look's second pass (:func:`rawfield.isp.kernels.local.local_encode`) in numba and in numpy:
+    the same 8-bit image within one code value, on a frame with highlights 3 stops over white."""
+    from rawfield.isp.kernels.local import local_encode
+
+    h, w = shape
+    sky = np.linspace(2.0, 8.0, w)[None, :, None] * (1 + 0.2 * rng.standard_normal((h, w, 1)))
+    lin = (np.clip(sky, 0.01, None) * np.array([0.7, 0.85, 1.0])).astype(np.float32)
+    lin[h // 2:] *= 0.02
+    a, b = local_encode(lin, "srgb", 8, jit=True), local_encode(lin, "srgb", 8, jit=False)
+    assert a.dtype == b.dtype == np.uint8 and a.max() < 255
+    assert np.abs(a.astype(int) - b.astype(int)).max() <= 1

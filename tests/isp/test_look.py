@@ -1,6 +1,7 @@
 """The default look of ``rawfield develop`` on the shared raws stays where it is (issue 49's regression check):
-the median 8-bit luma of each default develop within ±5% of the value ``benchmarks/look_bench.py`` recorded
-(``benchmarks/results/look_bench/look_bench.json``)."""
+the median 8-bit luma of each default develop within ±5% of the look before the change, as
+``benchmarks/look_bench.py`` recorded it (``baseline_median_luma`` of
+``benchmarks/results/look_bench/look_bench.json``)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,9 @@ from rawfield.cli import app
 
 ROOT = Path(__file__).resolve().parents[2]
 RECORDED = json.loads((ROOT / "benchmarks" / "results" / "look_bench" / "look_bench.json").read_text())
-RAWS = sorted(RECORDED["shared_raw_median_luma"])
+BEFORE = (RECORDED.get("baseline_median_luma") or {"values": RECORDED["shared_raw_median_luma"]})["values"]
+"""The medians of the look before issue 49's change (the first recorded run), which the default must keep."""
+RAWS = sorted(BEFORE)
 
 
 @pytest.mark.parametrize("rel", RAWS)
@@ -27,4 +30,4 @@ def test_the_default_look_keeps_the_shared_raws_median_luma(rel, shared, tmp_pat
     assert res.exit_code == 0, res.output
     img = read_image(tmp_path / f"{f.stem}.png")[0][..., :3].astype(np.float64) / 255.0
     median = float(np.median(img @ np.array([0.2126, 0.7152, 0.0722])))
-    assert median == pytest.approx(RECORDED["shared_raw_median_luma"][rel], rel=0.05)
+    assert median == pytest.approx(BEFORE[rel], rel=0.05)

@@ -246,8 +246,10 @@ def test_grey_world_ignores_invalid_pixels():
 def test_local_tonemap_keeps_texture_in_highlights_a_global_shoulder_flattens():
     """A sky pushed 3 stops over white: textured (±20% detail) on a gradient. The local operator (base/detail
     split, guided filter) keeps far more of the sky's texture in display values than the per-pixel shoulder
-    with the same white, leaves the dark part untouched (below the knee), keeps each pixel's RGB ratios and
-    clips nothing."""
+    with the same white, leaves the dark part untouched (below the knee), keeps each pixel's RGB ratios
+    (the roll-off scales the channels alike) and never reaches white; its numpy twin (the fused develop's
+    second pass) gives the same image."""
+    from rawfield.isp.kernels.local import local_display
     from rawfield.isp.tonemap import guided_filter
 
     g = torch.Generator().manual_seed(0)
@@ -258,8 +260,9 @@ def test_local_tonemap_keeps_texture_in_highlights_a_global_shoulder_flattens():
     ground = torch.full((h // 2, w), 0.05)
     lum = torch.cat([sky, ground]).clamp_min(1e-4)
     x = lum[None] * torch.tensor([1.0, 0.9, 0.8])[:, None, None]
-    loc, glob = tonemap(x, "local", white=float(lum.max())), tonemap(x, "shoulder", white=float(lum.max()))
-    assert float(loc.max()) <= 1.0 and bool(torch.isfinite(loc).all())
+    loc, glob = tonemap(x, "local"), tonemap(x, "shoulder", white=float(lum.max()))
+    assert float(loc.max()) < 1.0 and bool(torch.isfinite(loc).all())
+
     def tex(y: torch.Tensor) -> float:  # the sky's texture in display (sRGB-encoded) values: minus a local mean
         from rawfield.isp.encode import encode
 
@@ -269,9 +272,10 @@ def test_local_tonemap_keeps_texture_in_highlights_a_global_shoulder_flattens():
 
     assert tex(loc) > 2.0 * tex(glob)
     torch.testing.assert_close(loc[:, -8:], x[:, -8:], atol=1e-4, rtol=1e-3)  # the ground, far from the sky
-    below = loc.amax(0) < 0.45  # under the last per-channel shoulder's knee, which desaturates the peaks
     ratio = loc[0] / loc[2].clamp_min(1e-6)
-    assert bool(below[: h // 2].any()) and float((ratio[below] - 1.25).abs().max()) < 0.01  # hue kept
+    assert float((ratio - 1.25).abs().max()) < 1e-3  # hue kept everywhere
+    twin = local_display(x.permute(1, 2, 0).numpy().astype(np.float32))
+    np.testing.assert_allclose(twin, loc.permute(1, 2, 0).numpy(), atol=2e-3)
     step = torch.cat([torch.zeros(16, 16), torch.ones(16, 16)], 1)
     smooth = guided_filter(step, step, 4, 0.01)
     assert float((smooth - step).abs().max()) < 0.05  # the guided filter keeps an edge a box blur would spread

@@ -55,8 +55,9 @@ tonemap_white, encoding, bits, jit) -> (H, W, 3)``."""
 
 
 def can_fuse(config) -> bool:
-    """True when a fused kernel reproduces the staged pipeline for ``config`` (a ``PipelineConfig``)."""
-    return (config.demosaic in KERNELS and config.tonemap in (*FAST_TONEMAPS, "auto") and not config.defects
+    """True when a fused kernel reproduces the staged pipeline for ``config`` (a ``PipelineConfig``): ``local``
+    (and ``auto``, which is ``local`` for display output) as the fused demosaic to linear, then the operator."""
+    return (config.demosaic in KERNELS and config.tonemap in (*FAST_TONEMAPS, "auto", "local") and not config.defects
             and getattr(config, "denoise", "none") == "none")
 
 

@@ -1,0 +1,126 @@
+"""The fused develop's ``local`` tone operator without torch (the fast path never imports it): the same
+computation as :func:`rawfield.isp.tonemap.local` (a test holds them equal) on a kernel's linear ``(H, W, 3)``
+float32 output, then the display encoding and quantisation through :func:`.tone.tone_lut`. :func:`local_encode`
+runs it in numba (:mod:`.local_nb`: two passes over the frame) or in numpy (:func:`local_display`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _box(x: np.ndarray, r: int) -> np.ndarray:
+    """Mean over a ``(2r+1)²`` window of ``x (H, W)``, edges replicated (cumulative sums), as
+    :func:`rawfield.isp.tonemap._box`."""
+    p = np.pad(x, ((r + 1, r), (r + 1, r)), mode="edge").astype(np.float64)
+    c = p.cumsum(0).cumsum(1)
+    k = 2 * r + 1
+    return ((c[k:, k:] - c[:-k, k:] - c[k:, :-k] + c[:-k, :-k]) / (k * k)).astype(x.dtype)
+
+
+def _guided(x: np.ndarray, radius: int, eps: float) -> np.ndarray:
+    """He et al. 2010's guided filter of ``x`` by itself (:func:`rawfield.isp.tonemap.guided_filter`)."""
+    m = _box(x, radius)
+    var = _box(x * x, radius) - m * m
+    a = var / (var + eps)
+    b = m - a * m
+    return _box(a, radius) * x + _box(b, radius)
+
+
+def _pool(x: np.ndarray, f: int) -> np.ndarray:
+    """``f×f`` mean pooling, a partial last window averaged over its pixels (torch's ``ceil_mode``)."""
+    h, w = x.shape
+    hh, ww = -(-h // f), -(-w // f)
+    p = np.zeros((hh * f, ww * f), np.float64)
+    n = np.zeros_like(p)
+    p[:h, :w], n[:h, :w] = x, 1.0
+    s = p.reshape(hh, f, ww, f).sum((1, 3))
+    return (s / n.reshape(hh, f, ww, f).sum((1, 3))).astype(x.dtype)
+
+
+def _upsample(x: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Bilinear resize of ``x (h0, w0)`` to ``(h, w)``, half-pixel centres (torch's ``align_corners=False``)."""
+
+    def axis(n_in: int, n_out: int):
+        pos = np.clip((np.arange(n_out) + 0.5) * (n_in / n_out) - 0.5, 0.0, None)
+        i0 = np.minimum(np.floor(pos).astype(np.int64), n_in - 1)
+        i1 = np.minimum(i0 + 1, n_in - 1)
+        return i0, i1, (pos - i0).astype(x.dtype)
+
+    r0, r1, fr = axis(x.shape[0], h)
+    c0, c1, fc = axis(x.shape[1], w)
+    rows = x[r0] * (1 - fr)[:, None] + x[r1] * fr[:, None]
+    return rows[:, c0] * (1 - fc)[None] + rows[:, c1] * fc[None]
+
+
+def _operator(small: np.ndarray) -> tuple[np.ndarray, bool, float, float]:
+    """The base (guided filter of the pooled log2 max-channel ``small``) and the curve's constants:
+    ``(base, compress, knee, c)`` with ``c = 1/V − 1/U`` (:func:`rawfield.isp.tonemap.local`)."""
+    from rawfield.isp.tonemap import LOCAL_EPS, LOCAL_TARGET
+
+    radius = max(1, round(max(small.shape) / 32))
+    base = _guided(small, radius, LOCAL_EPS)
+    sub = base.reshape(-1)
+    top = float(np.quantile(sub[:: max(1, sub.size // 1_000_000)].astype(np.float32), 0.995))
+    big_v = math.log2(LOCAL_TARGET)
+    if top <= big_v:
+        return base, False, 0.0, 0.0
+    knee = big_v - 1.0 if top <= 0 or math.log2(LOCAL_TARGET / 2) <= -0.5 * top else -0.5 * top
+    return base, True, knee, 1.0 / (big_v - knee) - 1.0 / (top - knee)
+
+
+def local_encode(lin: np.ndarray, encoding: str, bits: int, jit: bool = True) -> np.ndarray:
+    """``lin (H, W, 3)`` float32 scene-linear → the default look's quantised display image ``(H, W, 3)``
+    (uint8 / uint16 for ``bits`` 8 / 16): numba (``jit``) or numpy."""
+    if not jit:
+        return encode_lut(local_display(lin), encoding, bits)
+    from rawfield.isp.kernels import local_nb
+    from rawfield.isp.kernels.tone import tone_lut
+    from rawfield.isp.tonemap import LOCAL_DETAIL, ROLLOFF_KNEE, ROLLOFF_TOP
+
+    lin = np.ascontiguousarray(lin, dtype=np.float32)
+    h, w = lin.shape[:2]
+    f = 4 if min(h, w) >= 64 else 1
+    small = np.empty((-(-h // f), -(-w // f)), np.float32)
+    local_nb.pool_logmax(lin, f, small)
+    base, compress, knee, c = _operator(small)
+    lut, _ = tone_lut("none", encoding, bits)
+    out = np.empty((h, w, 3), lut.dtype)
+    local_nb.apply_local(lin, np.ascontiguousarray(base, dtype=np.float32), compress, knee, c, LOCAL_DETAIL,
+                         ROLLOFF_KNEE, ROLLOFF_TOP, lut, out)
+    return out
+
+
+def local_display(lin: np.ndarray) -> np.ndarray:
+    """:func:`rawfield.isp.tonemap.local` with its default settings on ``lin (H, W, 3)`` float32
+    scene-linear → display-linear ``(H, W, 3)`` float32 in ``[0, 1)``."""
+    from rawfield.isp.tonemap import LOCAL_DETAIL, ROLLOFF_KNEE, ROLLOFF_TOP
+
+    x = np.clip(np.nan_to_num(lin.astype(np.float32), nan=0.0, posinf=1e6), 0.0, 1e6)
+    h, w = x.shape[:2]
+    log_n = np.log2(np.maximum(x.max(axis=2), 1e-8))
+    f = 4 if min(h, w) >= 64 else 1
+    base, compress, knee, c = _operator(_pool(log_n, f) if f > 1 else log_n)
+    if compress:
+        if f > 1:
+            base = _upsample(base, h, w)
+        u = np.maximum(base - knee, 0.0)
+        den = 1.0 + u * np.float32(c)
+        gain = np.where(base > knee, knee + u / den - base, 0.0)
+        boost = np.float32(LOCAL_DETAIL) * (1.0 - 1.0 / (den * den))
+        x = x * np.exp2(gain + boost * (log_n - base)).astype(np.float32)[..., None]
+    m = np.maximum(x.max(axis=2, keepdims=True), 1e-12)
+    span = ROLLOFF_TOP - ROLLOFF_KNEE
+    soft = ROLLOFF_KNEE + span * np.tanh((m - ROLLOFF_KNEE) / span)
+    return (x * np.where(m > ROLLOFF_KNEE, soft / m, 1.0)).astype(np.float32)
+
+
+def encode_lut(y: np.ndarray, encoding: str, bits: int) -> np.ndarray:
+    """Display-linear ``y`` in ``[0, 1]`` → quantised display values through the ``none`` LUT of
+    :func:`.tone.tone_lut` (nearest of 2^16 entries: the staged encode within one code value)."""
+    from rawfield.isp.kernels.tone import tone_lut
+
+    lut, _ = tone_lut("none", encoding, bits)
+    idx = np.clip(np.rint(y * (lut.size - 1)), 0, lut.size - 1).astype(np.int64)
+    return lut[idx]
