@@ -113,18 +113,13 @@ def guided_filter(guide: torch.Tensor, src: torch.Tensor, radius: int, eps: floa
     return _box(a, radius) * guide + _box(b, radius)
 
 
-LOCAL_EPS = 0.25
-"""Edge threshold of :func:`local`'s base (log2 variance, stops²): structure with less contrast than about
-±½ stop over the window is detail (kept), more is an edge (the base follows it: no halo)."""
-LOCAL_TARGET = 0.5
-"""Display-linear level :func:`local` maps the brightest base (its 99.5th percentile) to: headroom above it
-for the detail riding on top (chosen on Kodak 08, 09, 10 and 12, not the look benchmark's images)."""
-LOCAL_DETAIL = 1.0
-"""Detail boost of :func:`local` where the base is compressed: the detail is scaled by
-``1 + LOCAL_DETAIL · (1 − slope)``, ``slope`` the base curve's local slope (1 where nothing is compressed)."""
-ROLLOFF_KNEE, ROLLOFF_TOP = 0.8, 0.995
-""":func:`local`'s last step: the largest channel above ``ROLLOFF_KNEE`` rolls off (tanh) towards
-``ROLLOFF_TOP``, all channels scaled alike (hue kept): nothing reaches white, nothing clips."""
+from rawfield.isp.kernels.local import (  # noqa: E402  (torch-free: the fused develop reads them too)
+    LOCAL_DETAIL,
+    LOCAL_EPS,
+    LOCAL_TARGET,
+    ROLLOFF_KNEE,
+    ROLLOFF_TOP,
+)
 
 
 def rolloff(x: torch.Tensor, knee: float = ROLLOFF_KNEE, top: float = ROLLOFF_TOP) -> torch.Tensor:

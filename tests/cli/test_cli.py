@@ -77,10 +77,11 @@ def test_develop_folder_with_a_truncated_file(shared, tmp_path, synthetic_dng):
 
 
 def test_develop_exr_is_linear_and_matches_png(tmp_path, synthetic_dng):
-    """The EXR (linear float) re-encoded by our display path equals the PNG within quantisation."""
+    """The EXR (linear float) through the default look (``local``) and our display path equals the PNG within
+    quantisation."""
     import torch
 
-    from rawfield.isp import encode, quantise
+    from rawfield.isp import encode, quantise, tonemap
 
     dng = synthetic_dng()
     for fmt in ("exr", "png", "tiff"):
@@ -90,7 +91,7 @@ def test_develop_exr_is_linear_and_matches_png(tmp_path, synthetic_dng):
     tif, _ = read_image(tmp_path / "tiff" / f"{dng.stem}.tif")
     assert exr.shape == (120, 180, 3) and tif.dtype == np.uint16
     assert attrs["Make"] == "rawfield" and len(attrs["chromaticities"]) == 8
-    ours = quantise(encode(torch.from_numpy(exr).clamp(0, 1).permute(2, 0, 1), "srgb"), 8).transpose(1, 2, 0)
+    ours = quantise(encode(tonemap(torch.from_numpy(exr).permute(2, 0, 1), "local"), "srgb"), 8).transpose(1, 2, 0)
     assert np.abs(ours.astype(int) - png.astype(int)).max() <= 1
 
 

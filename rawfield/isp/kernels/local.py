@@ -9,6 +9,19 @@ import math
 
 import numpy as np
 
+LOCAL_EPS = 0.25
+"""Edge threshold of the base (log2 variance, stops²): structure with less contrast than about ±½ stop over the
+window is detail (kept), more is an edge (the base follows it: no halo)."""
+LOCAL_TARGET = 0.5
+"""Display-linear level the brightest base (its 99.5th percentile) maps to: headroom above it for the detail
+riding on top (chosen on Kodak 08, 09, 10 and 12, not the look benchmark's images)."""
+LOCAL_DETAIL = 1.0
+"""Detail boost where the base is compressed: the detail is scaled by ``1 + LOCAL_DETAIL · (1 − slope)``,
+``slope`` the base curve's local slope (1 where nothing is compressed)."""
+ROLLOFF_KNEE, ROLLOFF_TOP = 0.8, 0.995
+"""The last step: the largest channel above ``ROLLOFF_KNEE`` rolls off (tanh) towards ``ROLLOFF_TOP``, all
+channels scaled alike (hue kept): nothing reaches white, nothing clips."""
+
 
 def _box(x: np.ndarray, r: int) -> np.ndarray:
     """Mean over a ``(2r+1)²`` window of ``x (H, W)``, edges replicated (cumulative sums), as
@@ -57,8 +70,6 @@ def _upsample(x: np.ndarray, h: int, w: int) -> np.ndarray:
 def _operator(small: np.ndarray) -> tuple[np.ndarray, bool, float, float]:
     """The base (guided filter of the pooled log2 max-channel ``small``) and the curve's constants:
     ``(base, compress, knee, c)`` with ``c = 1/V − 1/U`` (:func:`rawfield.isp.tonemap.local`)."""
-    from rawfield.isp.tonemap import LOCAL_EPS, LOCAL_TARGET
-
     radius = max(1, round(max(small.shape) / 32))
     base = _guided(small, radius, LOCAL_EPS)
     sub = base.reshape(-1)
@@ -77,8 +88,6 @@ def local_encode(lin: np.ndarray, encoding: str, bits: int, jit: bool = True) ->
         return encode_lut(local_display(lin), encoding, bits)
     from rawfield.isp.kernels import local_nb
     from rawfield.isp.kernels.tone import tone_lut
-    from rawfield.isp.tonemap import LOCAL_DETAIL, ROLLOFF_KNEE, ROLLOFF_TOP
-
     lin = np.ascontiguousarray(lin, dtype=np.float32)
     h, w = lin.shape[:2]
     f = 4 if min(h, w) >= 64 else 1
@@ -95,8 +104,6 @@ def local_encode(lin: np.ndarray, encoding: str, bits: int, jit: bool = True) ->
 def local_display(lin: np.ndarray) -> np.ndarray:
     """:func:`rawfield.isp.tonemap.local` with its default settings on ``lin (H, W, 3)`` float32
     scene-linear → display-linear ``(H, W, 3)`` float32 in ``[0, 1)``."""
-    from rawfield.isp.tonemap import LOCAL_DETAIL, ROLLOFF_KNEE, ROLLOFF_TOP
-
     x = np.clip(np.nan_to_num(lin.astype(np.float32), nan=0.0, posinf=1e6), 0.0, 1e6)
     h, w = x.shape[:2]
     log_n = np.log2(np.maximum(x.max(axis=2), 1e-8))
