@@ -116,7 +116,8 @@ def test_simulate_takes_a_fractional_shutter(tmp_path):
 @pytest.mark.slow
 def test_baseline_exposure_keeps_highlights_by_default(tmp_path):
     """A +2.65 EV BaselineExposure DNG of a scene with bright areas: the default look rolls the
-    highlights off (clipped output pixels ≤ clipped raw pixels + 1%); --tonemap none still clips."""
+    highlights off (clipped output pixels ≤ clipped raw pixels + 1%); --tonemap none still clips; without
+    the lift the mid-tones are a clip's and nothing reaches white."""
     import torch
 
     from rawfield.capture import read_raw
@@ -136,8 +137,11 @@ def test_baseline_exposure_keeps_highlights_by_default(tmp_path):
     assert clipped <= raw_clipped + 0.01, (clipped, raw_clipped)
     hard = develop(raw, tonemap="none")
     assert float((hard == 255).any(-1).mean()) > 0.3  # the old look: most of the ramp blown out
-    plain = develop(raw, baseline_exposure=False)  # no lift: the default look is unchanged
-    np.testing.assert_array_equal(plain, develop(raw, baseline_exposure=False, tonemap="none"))
+    plain = develop(raw, baseline_exposure=False)  # no lift: the mid-tones as a clip renders them
+    clip = develop(raw, baseline_exposure=False, tonemap="none")
+    mid = (clip < 128).all(-1)  # display-linear < 0.22: under the local operator's knee (0.25 of white)
+    assert mid.mean() > 0.3 and np.abs(plain[mid].astype(int) - clip[mid].astype(int)).max() <= 1
+    assert float((plain == 255).any(-1).mean()) == 0.0  # and the highlights roll off short of white
 
 
 def test_make_and_model_fall_back_to_unique_camera_model(tmp_path):
