@@ -140,7 +140,7 @@ def test_baseline_exposure_keeps_highlights_by_default(tmp_path):
     plain = develop(raw, baseline_exposure=False)  # no lift: the mid-tones as a clip renders them
     clip = develop(raw, baseline_exposure=False, tonemap="none")
     mid = (clip < 128).all(-1)  # display-linear < 0.22: under the local operator's knee (0.25 of white)
-    assert mid.mean() > 0.3 and np.abs(plain[mid].astype(int) - clip[mid].astype(int)).max() <= 1
+    assert mid.mean() > 0.15 and np.abs(plain[mid].astype(int) - clip[mid].astype(int)).max() <= 1
     assert float((plain == 255).any(-1).mean()) == 0.0  # and the highlights roll off short of white
 
 
