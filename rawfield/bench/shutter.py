@@ -195,12 +195,12 @@ def _scene(scene: Path | None, size: int, views: tuple[int, int] | None, depth_c
     from rawfield.isp.cfa import mosaic
     from rawfield.radiance import get_preset
 
-    record = None
+    record, poses = None, None
     if scene is not None and Path(scene).resolve() != LEGO.resolve():
         v = posed_views(Path(scene), 2 * size, views=views)
         cams2, imgs2, tcams2, timgs2, aabb, name, bg = (v["cams"], v["imgs"], v["tcams"], v["timgs"], v["aabb"],
                                                         v["name"], 0.0)
-        cfg, record = v["cfg"], v["record"]
+        cfg, record, poses = v["cfg"], v["record"], v["poses"]
     else:
         cams2, imgs2, tcams2, timgs2, aabb, name, bg = scene_views(2 * size, *(views or (40, 5)), scene,
                                                                    builtin=scene is None)
@@ -222,24 +222,20 @@ def _scene(scene: Path | None, size: int, views: tuple[int, int] | None, depth_c
     test2 = [space.srgb_to_raw(crop(x)) for x in timgs2]
     cams = [cam1(c) for c in cams2]
     return {"name": name, "scene": scene, "cfg": cfg, "record": record, "space": space, "aabb": aabb, "bg": bg,
-            "cues": _depth_cues(scene, cams) if depth_cues else None,
+            "poses": poses, "cues": _depth_cues(poses, cams) if depth_cues else None,
             "cams": cams, "tcams": [cam1(c) for c in tcams2],
             "train_mosaics2": [mosaic(x, "RGGB") for x in clean2],
             "test_mosaics2": [mosaic(x, "RGGB") for x in test2],
             "test_clean": [torch.nn.functional.avg_pool2d(x[None], 2)[0] for x in test2], "size": (w4 // 2, h4 // 2)}
 
 
-def _depth_cues(scene: Path | None, cams: list):
-    """The sparse points of a posed scene folder, normalised as :func:`~rawfield.bench.data.scene_views`
-    normalises its cameras, as metric depth cues from the training cameras ``cams``; None for lego,
-    the built-in tabletop or a layout without points."""
-    if scene is None or Path(scene).resolve() == LEGO.resolve():
-        return None
-    from rawfield.capture.datasets import load_dataset
+def _depth_cues(poses, cams: list):
+    """The sparse points of a posed scene folder's normalised ``poses`` (those its cameras are in, from
+    :func:`~rawfield.bench.data.posed_views`) as metric depth cues from the training cameras ``cams``; None
+    for lego, the built-in tabletop (``poses`` None) or a layout without points."""
     from rawfield.radiance.cues import DepthCues
 
-    poses = load_dataset(scene).poses.normalised()
-    if poses.points is None or len(poses.points) < 8:
+    if poses is None or poses.points is None or len(poses.points) < 8:
         return None
     return DepthCues.from_points(cams, poses.points)
 
@@ -362,7 +358,7 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
     d = _training_data(sc, sensor, shutter, 0, steps)
     val = validation_split(len(sc["cams"]), n_val or max(1, len(sc["cams"]) // 8))
     fit = [i for i in range(len(sc["cams"])) if i not in val]
-    cues = _depth_cues(sc["scene"], [sc["cams"][i] for i in fit]) if sc["cues"] is not None else None
+    cues = _depth_cues(sc["poses"], [sc["cams"][i] for i in fit]) if sc["cues"] is not None else None
     chosen = {}
     for method, (cfg, cams, ims, noise) in d["runs"].items():
         train_rays = RayBatchSource.from_frames([cams[i] for i in fit], [ims[i] for i in fit])

@@ -88,6 +88,7 @@ def local_encode(lin: np.ndarray, encoding: str, bits: int, jit: bool = True) ->
         return encode_lut(local_display(lin), encoding, bits)
     from rawfield.isp.kernels import local_nb
     from rawfield.isp.kernels.tone import tone_lut
+
     lin = np.ascontiguousarray(lin, dtype=np.float32)
     h, w = lin.shape[:2]
     f = 4 if min(h, w) >= 64 else 1
