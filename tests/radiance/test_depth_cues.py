@@ -110,14 +110,14 @@ def test_cues_move_a_contracted_fields_rendered_depth_to_them(form):
 def test_shutter_scene_cues_are_its_normalised_points_seen_from_the_training_cameras(colmap_points_scene):
     """A COLMAP scene with points: the bench's cues end on the points normalised as its cameras are; the
     built-in tabletop has none."""
+    from rawfield.bench.data import posed_views
     from rawfield.bench.shutter import _depth_cues
-    from rawfield.capture.datasets import load_dataset
 
     g = np.random.default_rng(0)
     root = colmap_points_scene(3, np.concatenate([g.uniform(-0.5, 0.5, (40, 2)), g.uniform(3.0, 4.0, (40, 1))], 1))
-    poses = load_dataset(root).poses.normalised()
-    cams = [Camera.from_dict(poses.camera(i)) for i in range(len(poses))]
-    cues = _depth_cues(root, cams)
+    v = posed_views(root, 64, holdout=0)  # the scene as the bench loads it: its cameras and normalised poses
+    poses, cams = v["poses"], v["cams"]
+    cues = _depth_cues(poses, cams)
     assert cues is not None and len(cues) > 40
     ends = (cues.origins + cues.dirs * cues.depth[:, None]).double().numpy()
     gap = np.linalg.norm(ends[:, None] - poses.points[None], axis=-1).min(1)
