@@ -36,8 +36,8 @@ SHARED_RAWS = ("canon550d_colorchecker.dng", "kodak_dc50.kdc", "edge/lg_g4_linea
 BIN = Path(sys.executable).with_name("rawfield")
 
 
-def make_dngs(folder: Path) -> dict[str, np.ndarray]:
-    """The DNGs (``<image>_b<B>.dng``) and each image's top-10% mask of scene-linear luminance."""
+def make_dngs(folder: Path, images: tuple[str, ...] = IMAGES) -> dict[str, np.ndarray]:
+    """The DNGs (``<image>_b<B>.dng``) of ``images`` and each one's top-10% mask of scene-linear luminance."""
 
     from rawfield.capture.dng import write_dng
     from rawfield.imageio import load_linear
@@ -47,7 +47,7 @@ def make_dngs(folder: Path) -> dict[str, np.ndarray]:
     xyz_to_cam = Sensor().xyz_to_camera
     folder.mkdir(parents=True, exist_ok=True)
     masks = {}
-    for name in IMAGES:
+    for name in images:
         lin = load_linear(SHARED / "demosaic" / "kodak24" / f"{name}.png")  # (3, H, W) linear sRGB
         lum = np.einsum("c,chw->hw", LUMA, lin.numpy())
         masks[name] = lum >= np.percentile(lum, 90)

@@ -39,15 +39,16 @@ class Section:
 
 
 def source_commit() -> str:
-    """The git commit the code was run from (``+dirty`` when the tree has uncommitted changes; ``unknown``
-    outside a git checkout): every report records it, so it can be matched to the code that produced it."""
+    """The git commit the code was run from (``+dirty`` when the tree has uncommitted changes outside
+    ``benchmarks/results``, where the reports themselves are written; ``unknown`` outside a git checkout): every
+    report records it, so it can be matched to the code that produced it."""
     import subprocess
 
     root = Path(__file__).resolve().parents[2]
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":(exclude)benchmarks/results"], cwd=root, capture_output=True, text=True, check=True)
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")

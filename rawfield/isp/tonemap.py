@@ -116,9 +116,11 @@ def guided_filter(guide: torch.Tensor, src: torch.Tensor, radius: int, eps: floa
 from rawfield.isp.kernels.local import (  # noqa: E402  (torch-free: the fused develop reads them too)
     LOCAL_DETAIL,
     LOCAL_EPS,
+    LOCAL_KNEE,
     LOCAL_TARGET,
     ROLLOFF_KNEE,
     ROLLOFF_TOP,
+    knee_is_fixed,
 )
 
 
@@ -131,11 +133,13 @@ def rolloff(x: torch.Tensor, knee: float = ROLLOFF_KNEE, top: float = ROLLOFF_TO
     return x * torch.where(m > knee, soft / m, torch.ones_like(m))
 
 
-def local(x: torch.Tensor, target: float = LOCAL_TARGET, detail: float = LOCAL_DETAIL) -> torch.Tensor:
+def local(x: torch.Tensor, target: float = LOCAL_TARGET, detail: float = LOCAL_DETAIL,
+          knee_stops: float = LOCAL_KNEE) -> torch.Tensor:
     """Highlight compression that keeps local contrast: the default look (``auto``). Durand & Dorsey 2002's
     base/detail split on ``log2`` of each pixel's largest channel (so saturated skies fit too, not only
     their luminance): the base is :func:`guided_filter` of itself (He et al. 2010; window ~1/16 of the image,
-    at ¼ resolution, upsampled), the detail the rest. Above a knee ``κ = min(target / 2, top^-½)`` the base
+    at ¼ resolution, upsampled), the detail the rest. Above a knee ``κ = min(target · 2^-knee_stops, top^-½)``
+    (:func:`~rawfield.isp.kernels.local.knee_is_fixed`) the base
     goes through a rational shoulder in stops, ``g(u) = u / (1 + u (1/V − 1/U))`` (slope 1 at the knee), that
     maps the base's 99.5th percentile ``top`` (``U`` stops over the knee) to ``target`` (``V``); nothing is
     compressed when ``top ≤ target``. The detail rides on top, boosted where the base was compressed
@@ -159,7 +163,7 @@ def local(x: torch.Tensor, target: float = LOCAL_TARGET, detail: float = LOCAL_D
     base = base.reshape(log_n.shape)
     if top <= big_v:  # nothing to compress
         return rolloff(xf)
-    knee = big_v - 1.0 if top <= 0 or math.log2(target / 2) <= -0.5 * top else -0.5 * top_t
+    knee = big_v - knee_stops if knee_is_fixed(top, target, knee_stops) else -0.5 * top_t
     u_top, v_top = top_t - knee, big_v - knee
     u = (base - knee).clamp_min(0.0)
     den = 1.0 + u * (1.0 / v_top - 1.0 / u_top)

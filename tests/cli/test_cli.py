@@ -100,3 +100,13 @@ def test_develop_bad_option_and_missing_input(tmp_path):
     assert res.exit_code == 1 and "nope.dng" in res.output and "Traceback" not in res.output
     res = runner.invoke(app, ["develop", str(tmp_path), "-o", str(tmp_path / "o"), "--demosaic", "ahd"])
     assert res.exit_code == 1 and "menon2007" in res.output
+
+
+def test_python_dash_m_rawfield_is_the_cli():
+    """``python -m rawfield`` (the entry point ``torchrun -m rawfield train`` uses) runs the same app: its help
+    lists the commands, and a bad command is a usage error, not a traceback."""
+    ok = subprocess.run([sys.executable, "-m", "rawfield", "--help"], capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0 and all(c in ok.stdout for c in ("develop", "merge", "train", "render")), ok.stderr
+    bad = subprocess.run([sys.executable, "-m", "rawfield", "no-such-command"], capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr, bad.stderr

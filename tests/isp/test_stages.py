@@ -276,6 +276,13 @@ def test_local_tonemap_keeps_texture_in_highlights_a_global_shoulder_flattens():
     assert float((ratio - 1.25).abs().max()) < 1e-3  # hue kept everywhere
     twin = local_display(x.permute(1, 2, 0).numpy().astype(np.float32))
     np.testing.assert_allclose(twin, loc.permute(1, 2, 0).numpy(), atol=2e-3)
+    from rawfield.isp.tonemap import local  # the twin takes the same settings (look_tune.py chooses them)
+
+    kw = dict(target=0.6, detail=1.5, knee_stops=2.0)
+    other = local(x, **kw)
+    assert float((other - loc).abs().max()) > 0.01
+    np.testing.assert_allclose(local_display(x.permute(1, 2, 0).numpy().astype(np.float32), **kw),
+                               other.permute(1, 2, 0).numpy(), atol=2e-3)
     step = torch.cat([torch.zeros(16, 16), torch.ones(16, 16)], 1)
     smooth = guided_filter(step, step, 4, 0.01)
     assert float((smooth - step).abs().max()) < 0.05  # the guided filter keeps an edge a box blur would spread

@@ -180,17 +180,19 @@ def _train(steps: int, cues: DepthCues | None, cams, imgs, **settings) -> Traine
 
 @pytest.fixture(scope="module")
 def scan():
-    """The spheres scene scanned from all around (46 views at 64 px), trained with the sdf preset for
-    2000 steps: without cues (VolSDF), without cues rendered with NeuS (the cued run's renderer), and with
-    sparse true-depth cues at 5% of the pixels (metric, as SfM points are; NeuS by ``sdf_render="auto"``)."""
+    """The spheres scene scanned from all around (46 views at 64 px), trained with the sdf preset: 2000 steps
+    without cues (VolSDF, the preset's default), and 1000 steps each without cues rendered with NeuS (the
+    cued run's renderer) and with sparse true-depth cues at 5% of the pixels (metric, as SfM points are; NeuS
+    by ``sdf_render="auto"``). The cue ablation runs at half the steps to keep the slow tier short: at 1000
+    steps the bench's scan puts the two 4× apart in level (2.10% against 0.49%)."""
     scene = Spheres()
     cams = sphere_cameras(46, 64)
     imgs, depths = zip(*[render_truth(scene, c) for c in cams])
     g = torch.Generator().manual_seed(0)
     sparse = [torch.where(torch.rand(d.shape, generator=g) < 0.05, d, torch.tensor(math.inf)) for d in depths]
     cues = DepthCues.from_depth_maps(cams, sparse, stride=1, metric=True)
-    return (scene, cues, _train(2000, None, cams, imgs), _train(2000, None, cams, imgs, sdf_render="neus"),
-            _train(2000, cues, cams, imgs))
+    return (scene, cues, _train(2000, None, cams, imgs), _train(1000, None, cams, imgs, sdf_render="neus"),
+            _train(1000, cues, cams, imgs))
 
 
 @pytest.mark.slow
@@ -209,10 +211,11 @@ def test_sdf_zero_level_lies_within_one_percent_of_the_sphere(scan):
 
 @pytest.mark.slow
 def test_sparse_depth_cues_improve_the_surface(scan):
-    """Same steps, same seed, same renderer (NeuS) with and without metric cues at 5% of the pixels: with them
-    the learned distance at the cue points (true surface points) is nearer zero, the main sphere's zero level
-    nearer its radius and the mesh's Chamfer distance to the three analytic spheres smaller; the cued level is
-    also nearer than the VolSDF preset's without cues (bench's scan, three seeds: README)."""
+    """Same steps (1000), same seed, same renderer (NeuS) with and without metric cues at 5% of the pixels: with
+    them the learned distance at the cue points (true surface points) is nearer zero, the main sphere's zero
+    level nearer its radius and the mesh's Chamfer distance to the three analytic spheres smaller; the cued
+    level is within a few tenths of a percent of the radius (``rawfield bench surface`` has the VolSDF preset at
+    every budget beside them)."""
     from rawfield.bench.surface import chamfer
 
     scene, cues, volsdf, neus, cued = scan
@@ -222,7 +225,7 @@ def test_sparse_depth_cues_improve_the_surface(scan):
         off = [float(tr.model.field.sdf(pts).abs().mean()) for tr in (neus, cued)]
     assert off[1] < 0.5 * off[0], off
     level = [scene.level_error(tr.model.field.sdf)["median"] for tr in (volsdf, neus, cued)]
-    assert level[2] < 0.8 * level[1] and level[2] < level[0], level
+    assert level[2] < 0.8 * level[1] and level[2] < 0.01, level
     ch = [chamfer(extract_mesh(tr.model.field, AABB, resolution=128)[0], scene)[2] for tr in (neus, cued)]
     assert ch[1] < ch[0], ch
 

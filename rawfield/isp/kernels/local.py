@@ -18,6 +18,9 @@ riding on top (chosen on Kodak 08, 09, 10 and 12, not the look benchmark's image
 LOCAL_DETAIL = 1.0
 """Detail boost where the base is compressed: the detail is scaled by ``1 + LOCAL_DETAIL · (1 − slope)``,
 ``slope`` the base curve's local slope (1 where nothing is compressed)."""
+LOCAL_KNEE = 1.0
+"""Stops under the target where the base's shoulder starts (:func:`knee_is_fixed`; lower for a top far above
+white)."""
 ROLLOFF_KNEE, ROLLOFF_TOP = 0.8, 0.995
 """The last step: the largest channel above ``ROLLOFF_KNEE`` rolls off (tanh) towards ``ROLLOFF_TOP``, all
 channels scaled alike (hue kept): nothing reaches white, nothing clips."""
@@ -67,17 +70,25 @@ def _upsample(x: np.ndarray, h: int, w: int) -> np.ndarray:
     return rows[:, c0] * (1 - fc)[None] + rows[:, c1] * fc[None]
 
 
-def _operator(small: np.ndarray) -> tuple[np.ndarray, bool, float, float]:
+def knee_is_fixed(top: float, target: float, knee_stops: float = LOCAL_KNEE) -> bool:
+    """The shoulder's knee rule, shared by :func:`rawfield.isp.tonemap.local` and its twin here: True when the
+    knee is ``log2(target) − knee_stops`` (in stops), False when it is lower, at ``−top / 2`` (a base ``top`` stops
+    above white; the knee is the smaller of the two)."""
+    return top <= 0 or math.log2(target) - knee_stops <= -0.5 * top
+
+
+def _operator(small: np.ndarray, target: float = LOCAL_TARGET,
+              knee_stops: float = LOCAL_KNEE) -> tuple[np.ndarray, bool, float, float]:
     """The base (guided filter of the pooled log2 max-channel ``small``) and the curve's constants:
     ``(base, compress, knee, c)`` with ``c = 1/V − 1/U`` (:func:`rawfield.isp.tonemap.local`)."""
     radius = max(1, round(max(small.shape) / 32))
     base = _guided(small, radius, LOCAL_EPS)
     sub = base.reshape(-1)
     top = float(np.quantile(sub[:: max(1, sub.size // 1_000_000)].astype(np.float32), 0.995))
-    big_v = math.log2(LOCAL_TARGET)
+    big_v = math.log2(target)
     if top <= big_v:
         return base, False, 0.0, 0.0
-    knee = big_v - 1.0 if top <= 0 or math.log2(LOCAL_TARGET / 2) <= -0.5 * top else -0.5 * top
+    knee = big_v - knee_stops if knee_is_fixed(top, target, knee_stops) else -0.5 * top
     return base, True, knee, 1.0 / (big_v - knee) - 1.0 / (top - knee)
 
 
@@ -102,26 +113,28 @@ def local_encode(lin: np.ndarray, encoding: str, bits: int, jit: bool = True) ->
     return out
 
 
-def local_display(lin: np.ndarray) -> np.ndarray:
-    """:func:`rawfield.isp.tonemap.local` with its default settings on ``lin (H, W, 3)`` float32
-    scene-linear → display-linear ``(H, W, 3)`` float32 in ``[0, 1)``."""
+def local_display(lin: np.ndarray, target: float = LOCAL_TARGET, detail: float = LOCAL_DETAIL,
+                  rolloff_knee: float = ROLLOFF_KNEE, knee_stops: float = LOCAL_KNEE) -> np.ndarray:
+    """:func:`rawfield.isp.tonemap.local` on ``lin (H, W, 3)`` float32 scene-linear → display-linear
+    ``(H, W, 3)`` float32 in ``[0, 1)`` (the settings are the default look's unless given:
+    ``benchmarks/look_tune.py`` chooses them)."""
     x = np.clip(np.nan_to_num(lin.astype(np.float32), nan=0.0, posinf=1e6), 0.0, 1e6)
     h, w = x.shape[:2]
     log_n = np.log2(np.maximum(x.max(axis=2), 1e-8))
     f = 4 if min(h, w) >= 64 else 1
-    base, compress, knee, c = _operator(_pool(log_n, f) if f > 1 else log_n)
+    base, compress, knee, c = _operator(_pool(log_n, f) if f > 1 else log_n, target, knee_stops)
     if compress:
         if f > 1:
             base = _upsample(base, h, w)
         u = np.maximum(base - knee, 0.0)
         den = 1.0 + u * np.float32(c)
         gain = np.where(base > knee, knee + u / den - base, 0.0)
-        boost = np.float32(LOCAL_DETAIL) * (1.0 - 1.0 / (den * den))
+        boost = np.float32(detail) * (1.0 - 1.0 / (den * den))
         x = x * np.exp2(gain + boost * (log_n - base)).astype(np.float32)[..., None]
     m = np.maximum(x.max(axis=2, keepdims=True), 1e-12)
-    span = ROLLOFF_TOP - ROLLOFF_KNEE
-    soft = ROLLOFF_KNEE + span * np.tanh((m - ROLLOFF_KNEE) / span)
-    return (x * np.where(m > ROLLOFF_KNEE, soft / m, 1.0)).astype(np.float32)
+    span = ROLLOFF_TOP - rolloff_knee
+    soft = rolloff_knee + span * np.tanh((m - rolloff_knee) / span)
+    return (x * np.where(m > rolloff_knee, soft / m, 1.0)).astype(np.float32)
 
 
 def encode_lut(y: np.ndarray, encoding: str, bits: int) -> np.ndarray:

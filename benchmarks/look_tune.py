@@ -1,0 +1,104 @@
+"""Choose the default look's settings (issue 49) on Kodak images the look benchmark does not report.
+
+The same measurement as ``look_bench.py`` (DNGs written with ``write_dng`` at BaselineExposure 0, +1.5, +3;
+the standard deviation of 8-bit luma over the top 10% of scene-linear luminance, ours against rawpy's default;
+the fraction of clipped pixels) on the tuning images ``kodim08, 09, 10, 12``, for a grid of the ``local``
+operator's settings (:func:`rawfield.isp.kernels.local.local_display`: the target of the brightest base, the knee
+below it in stops, the detail boost, the roll-off's knee). Each DNG is developed once to scene-linear
+(``develop(raw, tonemap="none", encoding="linear", bits=32)``, what the default develop feeds its second pass:
+the script checks that the default settings give ``rawfield develop``'s output within one code value), then
+each setting is applied to it. The rule: the largest minimum ratio over images and baselines with ≤ 1.5%
+clipped; the shared raws' median luma within ±5% of the look before (``look_bench.json``'s
+``baseline_median_luma``) for the settings reported. Run alone.
+
+    python benchmarks/look_tune.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from _common import ROOT, SHARED, write_results
+from look_bench import BASELINES, SHARED_RAWS, luma8, make_dngs, rawpy_default
+
+TUNE = ("kodim08", "kodim09", "kodim10", "kodim12")
+GRID = {"target": (0.5, 0.6, 0.7), "knee_stops": (1.0, 1.5, 2.0), "detail": (1.0, 1.5), "rolloff_knee": (0.8, 0.9)}
+
+
+def _linear(path: Path) -> np.ndarray:
+    from rawfield.capture import read_raw
+    from rawfield.isp.process import develop
+
+    return develop(read_raw(path), tonemap="none", encoding="linear", bits=32)
+
+
+def _encode(lin: np.ndarray, **kw) -> np.ndarray:
+    from rawfield.isp.kernels.local import encode_lut, local_display
+
+    return encode_lut(local_display(lin, **kw), "srgb", 8)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    ap.add_argument("--top", type=int, default=5, help="settings whose shared-raw medians are checked")
+    args = ap.parse_args()
+    from rawfield.capture import read_raw
+    from rawfield.isp.process import develop
+
+    tmp = Path(tempfile.mkdtemp(prefix="look_tune_"))
+    masks = make_dngs(tmp, TUNE)
+    cases = []
+    for name in TUNE:
+        for b in BASELINES:
+            path = tmp / f"{name}_b{b:g}.dng"
+            lin = _linear(path)
+            default = develop(read_raw(path))
+            assert np.abs(_encode(lin).astype(int) - default.astype(int)).max() <= 1, "not the default develop's path"
+            cases.append((name, b, lin, float(luma8(rawpy_default(path))[masks[name]].std())))
+    rows = []
+    t0 = time.perf_counter()
+    for values in itertools.product(*GRID.values()):
+        kw = dict(zip(GRID, values))
+        ratios, clips = [], []
+        for name, _, lin, ref in cases:
+            img = _encode(lin, **kw)
+            ratios.append(float(luma8(img)[masks[name]].std()) / ref)
+            clips.append(float((img >= 255).any(-1).mean()))
+        rows.append({**kw, "min_ratio": min(ratios), "mean_ratio": float(np.mean(ratios)),
+                     "max_clipped": max(clips), "ratios": ratios})
+    grid_s = time.perf_counter() - t0
+    ok = sorted((r for r in rows if r["max_clipped"] <= 0.015), key=lambda r: -r["min_ratio"])
+    prev = json.loads((args.out / "look_bench" / "look_bench.json").read_text())["baseline_median_luma"]["values"]
+    lins = {rel: _linear(SHARED / "raw" / rel) for rel in SHARED_RAWS if (SHARED / "raw" / rel).is_file()}
+    for r in ok[: args.top]:
+        kw = {k: r[k] for k in GRID}
+        r["median_change"] = {rel: float(np.median(luma8(_encode(lin, **kw)))) / prev[rel] - 1
+                              for rel, lin in lins.items()}
+    chosen = next((r for r in ok[: args.top] if all(abs(v) <= 0.05 for v in r["median_change"].values())), None)
+    results = {"images": list(TUNE), "baselines": list(BASELINES), "grid": GRID, "rows": rows, "grid_s": grid_s,
+               "chosen": chosen}
+    cols = list(GRID)
+    lines = [f"# The default look's settings, chosen on {', '.join(TUNE)} ({time.strftime('%Y-%m-%d %H:%M')})", "",
+             "Highlight luma std against rawpy's default (min and mean over 4 images × BaselineExposure 0, +1.5, "
+             "+3) for each setting with ≤ 1.5% clipped, best first; the shared raws' median luma against the look "
+             "before for the first few (target ±5%).", "",
+             "| " + " | ".join(cols) + " | min ratio | mean ratio | clipped max % | shared medians |",
+             "|" + "---|" * (len(cols) + 4)]
+    for r in ok:
+        med = ", ".join(f"{v * 100:+.1f}%" for v in r.get("median_change", {}).values()) or "—"
+        lines.append("| " + " | ".join(f"{r[c]:g}" for c in cols)
+                     + f" | {r['min_ratio']:.3f} | {r['mean_ratio']:.3f} | {r['max_clipped'] * 100:.2f} | {med} |")
+    lines += ["", "Chosen: " + (", ".join(f"{c} {chosen[c]:g}" for c in cols) if chosen else "none of the first "
+                                f"{args.top} keeps the shared medians")]
+    write_results(args.out / "look_tune", "look_tune", results, lines)
+
+
+if __name__ == "__main__":
+    main()
