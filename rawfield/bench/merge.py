@@ -297,8 +297,9 @@ def merge_section(out: Path, quick: bool) -> Section:
                      "time: best of 2 runs, alignment included, 2 CPU threads, the demosaic warp's numba resampling "
                      "kernel loaded (a process that has not loaded numba resamples bursts under 50 MP in all with "
                      "torch's grid_sample: numba's start-up would cost more than the kernel saves)")
-    sec.notes.append(f"merges: temporal Wiener merge, then HDR+'s spatial denoising of the merged tiles (§5) at "
-                     f"strength {SPATIAL:g} (chosen on kodim10/13/20, not these images); 'temporal only' = strength 0")
+    sec.notes.append(f"merges: temporal Wiener merge, then HDR+'s spatial denoising of the merged tiles (§5), each "
+                     f"tile at the strength up to {SPATIAL:g} with the lowest Stein risk estimate (the top chosen on "
+                     "kodim10/13/20, not these images); 'temporal only' = strength 0")
     sec.notes.append("BM3D-VST: the reference frame alone, its four Bayer planes stabilised by the generalised "
                      "Anscombe transform of the same noise, bm3d at σ = 1, exact unbiased inverse "
                      "(rawfield.isp.denoise)"

@@ -19,8 +19,9 @@ def merge_cli(
     robustness: Annotated[float, typer.Option(help="Wiener robustness c: larger averages more, ghosts more.")] = 64.0,
     warp: Annotated[str, typer.Option(help="How frames are moved: demosaic (accurate on fine detail) or planes "
                                            "(HDR+'s per-plane shift, faster).")] = "demosaic",
-    spatial: Annotated[float, typer.Option(help="Spatial denoising after the merge (HDR+ §5): strength, 0 = off.")]
-    = 2.0,
+    spatial: Annotated[float, typer.Option(help="Spatial denoising after the merge (HDR+ §5): the largest strength "
+                                                "a tile may take (each tile's chosen by its risk estimate), 0 = off.")]
+    = 8.0,
     hdr: Annotated[bool, typer.Option("--hdr", help="Exposure-bracket HDR merge (frames of different exposures).")]
     = False,
     fmt: Annotated[str | None, typer.Option("--format", help="dng or exr (default: from the output suffix).")] = None,

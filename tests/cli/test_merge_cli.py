@@ -175,7 +175,8 @@ def test_a_tripod_burst_reaches_its_plain_mean(scenes, tmp_path):
         row = cli_row(scenes["texture"], tmp_path / str(iso), iso=iso, shake=0.0, reference=0)
         assert row["merge"] >= row["mean"] - 0.5, row
         temporal = cli_row(scenes["texture"], tmp_path / f"{iso}t", iso=iso, shake=0.0, reference=0, spatial=0.0)
-        assert row["merge"] >= temporal["merge"] - 0.15, (row, temporal)  # the spatial step costs nothing here
+        # the spatial step never costs here (measured +1.9 / +4.4 dB over the temporal merge at ISO 100 / 3200)
+        assert row["merge"] >= temporal["merge"], (row, temporal)
 
 
 def test_simulate_clean_writes_the_noise_free_capture_of_each_frame(scenes, tmp_path):

@@ -9,7 +9,7 @@ import torch
 
 from rawfield.errors import InvalidInputError
 from rawfield.isp.cfa import mosaic
-from rawfield.isp.merge import WARPS, align_tiles, merge_bracket, merge_burst, to_planes
+from rawfield.isp.merge import SPATIAL, WARPS, align_tiles, merge_bracket, merge_burst, to_planes
 from rawfield.isp.merge.warp import demosaic_planes, displacement_field, resample_planes
 from rawfield.isp.noise import NoiseModel
 from rawfield.sim.sources import moved, with_moving_square
@@ -105,9 +105,13 @@ def test_a_shaken_burst_merges_within_1_db_of_a_still_one_and_a_moving_region_do
     still = torch.stack([capture(scene, g) for _ in range(n)])
     shaken = torch.stack([capture(shift(scene, *s), g) for s in shifts])
     kw = dict(NOISE, reference=0, cfa="RGGB", warp=warp)
-    p_still = psnr(merge_burst(still, **kw)[0], clean)
-    p_shaken = psnr(merge_burst(shaken, **kw)[0], clean)
-    assert p_shaken >= p_still - 1.0
+    # the temporal merge of the shaken burst within 0.5 dB of the still one's (measured 0.22 / 0.31 dB); with the
+    # spatial step within 1.25 dB (measured 1.07 / 0.68: it gains less where the resampled alternates averaged
+    # less; 2.5 dB and more over the temporal merge either way)
+    for spatial, tol in ((0.0, 0.5), (SPATIAL, 1.25)):
+        p_still = psnr(merge_burst(still, **kw, spatial=spatial)[0], clean)
+        p_shaken = psnr(merge_burst(shaken, **kw, spatial=spatial)[0], clean)
+        assert p_shaken >= p_still - tol, (spatial, p_still, p_shaken)
     # a square moving 12 px a frame: where it is in the reference, the merge must not be worse than that frame
     movers = torch.stack([capture(with_moving_square(scene, i, 12.0), g) for i in range(n)])
     truth = mosaic(with_moving_square(scene, 0, 12.0), "RGGB")[0]

@@ -134,7 +134,8 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
     Lucas–Kanade, then demosaic, full-resolution bicubic resampling, re-mosaic; needs ``cfa``, e.g.
     ``"RGGB"``) or ``"planes"`` (each CFA plane shifted on its own inside the merge, as HDR+; a
     little faster, worse on aliased detail). ``spatial``: strength of HDR+'s spatial denoising of the
-    merged tiles (:func:`.hdrplus.merge_planes`; 0 = temporal merge only). ``robust``: with the demosaic
+    merged tiles, the largest a tile may take (:func:`.hdrplus.merge_planes`: each tile's by its risk estimate;
+    0 = temporal merge only). ``robust``: with the demosaic
     warp, each resampled alternate falls back to the reference pixel by pixel where the two do not match
     (:func:`fallback`), before the merge's own tile-level test. Returns the merged mosaic
     ``(H', W')`` (even size) and ``{"reference", "frames": [per-frame alignment stats]}``."""
@@ -150,6 +151,7 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
     ref = choose_reference(planes.mean(1)) if reference is None else int(reference)
     if not 0 <= ref < frames.shape[0]:
         raise InvalidInputError(f"reference {ref} is not a frame of this burst", hint=f"use 0..{frames.shape[0] - 1}")
+    trust = None  # how far each alternate was pulled toward the reference (the spatial step's noise counts it)
     # the demosaic warp can use a finer sub-pixel estimate than HDR+'s quadratic fit: Lucas–Kanade
     disps, stats = _align_all(planes, ref, tile, subpixel="lk" if warp == "demosaic" else True, noise=(shot, read))
     if warp == "demosaic":  # alternates resampled onto the reference's sites; the merge then moves nothing
@@ -160,11 +162,13 @@ def merge_burst(frames: torch.Tensor, *, shot: torch.Tensor, read: torch.Tensor,
         jit = use_kernel(mos, some, mos[0].numel() * (len(disps) - 1))  # the whole burst's size decides
         planes = [planes[z] if f is None else resample_planes(mos[z], f, cfa, jit=jit) for z, f in enumerate(fields)]
         if robust:  # the reference wherever an alternate does not match it (motion, misalignment, aliasing)
-            planes = [p if z == ref else fallback(planes[ref], p, shot=shot.to(p), read=read.to(p))
-                      for z, p in enumerate(planes)]
+            trust = [None if z == ref else match_weight(planes[ref], p, shot=shot.to(p), read=read.to(p))
+                     for z, p in enumerate(planes)]
+            planes = [p if t is None else planes[ref] + t * (p - planes[ref])  # = fallback(planes[ref], p)
+                      for p, t in zip(planes, trust, strict=True)]
         disps = [None if d is None else torch.zeros_like(d) for d in disps]
     merged = merge_planes(planes, disps, reference=ref, shot=shot.to(planes[0]), read=read.to(planes[0]), tile=tile,
-                          align_tile=tile, robustness=robustness, spatial=spatial)
+                          align_tile=tile, robustness=robustness, spatial=spatial, trust=trust)
     return from_planes(merged), {"reference": ref, "frames": stats}
 
 

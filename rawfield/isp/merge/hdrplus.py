@@ -98,11 +98,14 @@ def _overlap_add(tiles: torch.Tensor, ys: torch.Tensor, xs: torch.Tensor, h: int
     return out[:, s : s + h, s : s + w]
 
 
-SPATIAL = 2.0
-"""Default strength of the spatial denoising after the temporal merge (HDR+ §5), chosen on Kodak images
-kodim10/13/20 (not those of ``rawfield bench merge``): 8-frame ISO 3200 bursts gain +6.46 / +7.63 / +7.85 /
-+7.70 dB at 0 / 1 / 2 / 4 (+5.41 / +5.44 / +5.30 at ISO 800 for 1 / 2 / 3, +9.75 / +10.26 / +10.41 at 12800);
-a frequency-shaped strength (HDR+'s noise shaping) did no better."""
+SPATIAL = 8.0
+"""Default top strength of the spatial denoising after the temporal merge (HDR+ §5): each tile takes the
+strength of :data:`LADDER` × ``SPATIAL`` whose Stein unbiased risk estimate is lowest (0, the temporal merge
+alone, among them), so the step removes noise where it pays and leaves texture where it does not
+(``benchmarks/merge_spatial.py``)."""
+
+LADDER = (0.0, 1 / 32, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
+"""The strengths a tile may take, as fractions of ``spatial``."""
 
 CHUNK = 1 << 19
 """Tile coefficients per merge chunk (a few MB of complex64 per intermediate)."""
@@ -111,20 +114,26 @@ CHUNK = 1 << 19
 def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, reference: int, shot: torch.Tensor,
                  read: torch.Tensor, tile: int = 16, align_tile: int = 16, robustness: float = 64.0,
                  reject: tuple[float, float] = (1.3, 2.0), spatial: float = 0.0,
-                 saturation: float = 0.99) -> torch.Tensor:
+                 saturation: float = 0.99, trust: list[torch.Tensor | None] | None = None) -> torch.Tensor:
     """Robust frequency-domain merge (module doc) of ``planes (N, 4, h, w)`` (normalised, 0 = black; or
     a sequence of N ``(4, h, w)``)
     with per-frame displacements ``disps[n] (ty, tx, 2)`` (None for the reference) → ``(4, h, w)``.
     ``shot``/``read`` ``(4,)``: per-plane noise (variance = shot·x + read) of one frame. ``reject``:
     a tile whose difference energy is more than ``reject[0]`` times what noise explains starts to
     fall back to the reference, fully at ``reject[1]`` (motion the alignment could not follow).
-    ``spatial``: strength ``k`` of the spatial denoising that follows the temporal merge (HDR+ §5; 0 = off):
-    each merged coefficient ``X`` is shrunk by ``|X|² / (|X|² + k ν σ²)``, where ``ν σ²`` is the noise
-    variance the merge left in it, ``ν = ((1 + Σ A_z)² + Σ (1 − A_z)²) / N²`` — the reference's weight and
-    each alternate's in ``T̃`` (``1/N`` where all frames averaged, 1 where the reference stood alone), so
-    tiles and frequencies the merge could not average are denoised the most. The DC coefficient (the
-    tile's mean) is not shrunk: the step removes noise, not signal level. Samples of the reference at or above
-    ``saturation`` (clipped) count no noise in ``σ²``."""
+    ``spatial``: top strength of the spatial denoising that follows the temporal merge (HDR+ §5; 0 = off):
+    each merged coefficient ``X`` is shrunk by ``|X|² / (|X|² + k ν σ²)``, where ``ν σ²`` is the noise variance
+    the merge left in it, ``ν = ((N − Σ B_z t_z)² + Σ (B_z t_z)²) / N²`` — the reference's weight and each
+    alternate's in ``T̃`` (``1/N`` where all frames averaged, 1 where the reference stood alone), so tiles and
+    frequencies the merge could not average are denoised the most. Each tile (and plane) takes the ``k`` of
+    ``LADDER × spatial`` with the lowest Stein unbiased risk estimate (Stein 1981; per coefficient ``|X|² (1 −
+    s)² + ν σ² (2s + 2 |X|² k ν σ² / (|X|² + k ν σ²)²) − ν σ²``, ``s`` the shrink), 0 among them: the step
+    removes noise where that lowers the error, not texture. The DC coefficient (the tile's mean) is not
+    shrunk: the step removes noise, not signal level. Samples of the reference at or above ``saturation``
+    (clipped) count no noise in ``σ²``. ``trust``: per frame, the weights ``(4, h, w)`` with which an alternate
+    was already pulled toward the reference (``ref + t (alt − ref)``, :func:`rawfield.isp.merge.fallback`;
+    None = 1): its noise is then partly the reference's, which ``ν`` counts (``t_z``, the tile's windowed mean
+    of them)."""
     n, (c, h, w) = len(planes), planes[0].shape
     dev = planes[0].device
     pad = tile + int(max((d.abs().max().item() for d in disps if d is not None), default=0.0)) + 2
@@ -135,6 +144,9 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
     if tile % 2 == 0:
         count[-1] = 1.0
     padded = [F.pad(planes[z][None], (pad, pad, pad, pad), mode="replicate")[0] for z in range(n)]
+    trusted = [None if trust is None or trust[z] is None or z == reference
+               else F.pad(trust[z][None], (pad, pad, pad, pad), mode="replicate")[0] for z in range(n)]
+    win2 = win * win
     moves = [None if z == reference else _disp_for(disps[z], ys, xs, tile, align_tile) for z in range(n)]
     # per frame, once (not per chunk: each test is a host sync on a GPU): does it move, by whole or sub-pixels?
     whole_any = [m is not None and bool(torch.round(m).any()) for m in moves]
@@ -158,8 +170,8 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
         ref_re, ref_im = ref_f.real, ref_f.imag
         acc_re, acc_im = torch.zeros_like(ref_re), torch.zeros_like(ref_re)
         b_sum = torch.zeros_like(ref_re)
-        if spatial > 0:
-            b_sq = torch.zeros_like(ref_re)
+        if spatial > 0:  # Σ B_z t_z and Σ (B_z t_z)²: the alternates' own shares of the merged noise
+            bt_sum, bt_sq = torch.zeros_like(ref_re), torch.zeros_like(ref_re)
         for z in range(n):
             if z == reference:
                 continue
@@ -184,14 +196,34 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
             acc_im = torch.addcmul(acc_im, alt_im, b)
             b_sum = b_sum + b
             if spatial > 0:
-                b_sq = torch.addcmul(b_sq, b, b)
+                bt = b
+                if trusted[z] is not None:  # the tile's windowed mean trust (the moves are 0 on this path)
+                    t_t = _tiles(trusted[z], len(ys), len(xs), tile, pad)[:, sl]
+                    bt = b * ((t_t * win2).sum((-1, -2)) / win2.sum())[..., None, None]
+                bt_sum = bt_sum + bt
+                bt_sq = torch.addcmul(bt_sq, bt, bt)
         w0 = (n - b_sum) / n  # the reference's weight, (1 + Σ A) / N
         acc_re = torch.addcmul(acc_re / n, ref_re, w0)
         acc_im = torch.addcmul(acc_im / n, ref_im, w0)
-        if spatial > 0:  # HDR+ §5: shrink what the temporal merge left noisy
-            nu = w0.square() + b_sq / (n * n)  # ν = ((1 + ΣA)² + ΣB²) / N²
-            mag = torch.addcmul(acc_re.square(), acc_im, acc_im)
-            shrink = mag / (mag + nu * (sigma2 * spatial))
+        if spatial > 0:  # HDR+ §5: shrink what the temporal merge left noisy, per tile at the SURE-best strength
+            nu = ((n - bt_sum).square() + bt_sq) / (n * n)  # ν = ((N − Σ B t)² + Σ (B t)²) / N²
+            s2 = nu * sigma2  # the noise variance left in each merged coefficient
+            m = torch.addcmul(acc_re.square(), acc_im, acc_im)
+            cw = count.expand_as(m).clone()
+            cw[..., 0, 0] = 0.0  # the tile's mean is never shrunk: it does not choose
+            # SURE of each strength against k = 0 (whose risk is ν σ² a coefficient), summed over the tile
+            best_k, best_r = torch.zeros_like(m[:1, ..., :1, :1]), torch.zeros_like(m[:1, ..., :1, :1])
+            for frac in LADDER[1:]:
+                lam = s2 * (spatial * frac)
+                den = m + lam
+                keep = m / den
+                r = m * (1.0 - keep).square() + s2 * (2.0 * keep + 2.0 * m * lam / den.square() - 2.0)
+                r = (r * cw).sum((0, -1, -2), keepdim=True)  # one strength a tile, its four planes together
+                better = r < best_r
+                best_r = torch.where(better, r, best_r)
+                best_k = torch.where(better, torch.full_like(best_k, spatial * frac), best_k)
+            off = best_k == 0
+            shrink = torch.where(off, torch.ones_like(m), m / (m + s2 * best_k + off.to(m.dtype)))
             shrink[..., 0, 0] = 1.0  # the tile's mean stays: shrinking it darkens shadows (−3% at 0.2% of white)
             acc_re = acc_re * shrink
             acc_im = acc_im * shrink
