@@ -211,17 +211,17 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
             m = torch.addcmul(acc_re.square(), acc_im, acc_im)
             cw = count.expand_as(m).clone()
             cw[..., 0, 0] = 0.0  # the tile's mean is never shrunk: it does not choose
-            # SURE of each strength against k = 0 (whose risk is ν σ² a coefficient), summed over the tile
+            # SURE of each strength against k = 0, summed over the tile: with u = |X|² / νσ² a coefficient's
+            # risk under the shrink u / (u + k) differs from the untouched coefficient's by νσ² k² (u − 2) / (u + k)²
+            u = m / s2
+            a = (cw * s2) * (u - 2.0)
             best_k, best_r = torch.zeros_like(m[:1, ..., :1, :1]), torch.zeros_like(m[:1, ..., :1, :1])
             for frac in LADDER[1:]:
-                lam = s2 * (spatial * frac)
-                den = m + lam
-                keep = m / den
-                r = m * (1.0 - keep).square() + s2 * (2.0 * keep + 2.0 * m * lam / den.square() - 2.0)
-                r = (r * cw).sum((0, -1, -2), keepdim=True)  # one strength a tile, its four planes together
+                k = spatial * frac
+                r = (k * k) * (a / (u + k).square()).sum((0, -1, -2), keepdim=True)  # one strength a tile, 4 planes
                 better = r < best_r
                 best_r = torch.where(better, r, best_r)
-                best_k = torch.where(better, torch.full_like(best_k, spatial * frac), best_k)
+                best_k = torch.where(better, torch.full_like(best_k, k), best_k)
             off = best_k == 0
             shrink = torch.where(off, torch.ones_like(m), m / (m + s2 * best_k + off.to(m.dtype)))
             shrink[..., 0, 0] = 1.0  # the tile's mean stays: shrinking it darkens shadows (−3% at 0.2% of white)
