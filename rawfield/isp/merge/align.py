@@ -118,8 +118,25 @@ def _subpixel(costs: torch.Tensor, best: torch.Tensor, radius: int) -> torch.Ten
     return torch.stack([sy, sx], -1).clamp(-0.5, 0.5).to(costs.dtype).reshape(*lead, 2)
 
 
+LK_BLUR = 0.5
+"""σ (plane px) of the Gaussian both images are blurred by before Lucas–Kanade: the 2×2-binned grey of a
+mosaic aliases fine detail, which then moves unlike the scene and biases the estimate (kodim06 at ISO 3200:
+a frame's median error 0.26 px unblurred); chosen on kodim10/13/20 (``benchmarks/merge_alignment.py``)."""
+
+
+def _blur(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Separable sampled Gaussian (radius ⌈2σ⌉, replicated borders) of ``x (..., H, W)``."""
+    r = math.ceil(2 * sigma)
+    k = torch.tensor([math.exp(-t * t / (2 * sigma * sigma)) for t in range(-r, r + 1)], dtype=x.dtype,
+                     device=x.device)
+    k = k / k.sum()
+    y = F.pad(x.reshape(-1, 1, *x.shape[-2:]), (r, r, r, r), mode="replicate")
+    y = F.conv2d(F.conv2d(y, k.view(1, 1, 1, -1)), k.view(1, 1, -1, 1))
+    return y.reshape(x.shape)
+
+
 def refine_lk(reference: torch.Tensor, alternate: torch.Tensor, disp: torch.Tensor, tile: int,
-              iterations: int = 3, max_step: float = 0.75) -> torch.Tensor:
+              iterations: int = 3, max_step: float = 0.75, blur: float = LK_BLUR) -> torch.Tensor:
     """Gauss–Newton (Lucas–Kanade, inverse compositional) refinement of tile displacements ``disp
     (M, ty, tx, 2)`` (plane px) so that ``alternate[m](p + d) ≈ reference(p)`` over each tile, for
     ``reference (H, W)`` and ``alternate (M, H, W)``: per iteration
@@ -128,7 +145,10 @@ def refine_lk(reference: torch.Tensor, alternate: torch.Tensor, disp: torch.Tens
     keeps its estimate). Resampling is bilinear: bicubic's phase error pulls the estimate ~0.03 plane
     px toward whole pixels (measured on exact Fourier shifts), bilinear's < 0.01. Finer than the
     quadratic fit on the costs (median error 0.03–0.04 against 0.06–0.11 mosaic px on Kodak image 1
-    under handheld shake), which matters where the scene holds detail near the sampling rate."""
+    under handheld shake), which matters where the scene holds detail near the sampling rate. Both images are
+    first blurred by a Gaussian of σ = ``blur`` plane px (:data:`LK_BLUR`; 0 = not)."""
+    if blur > 0:  # against the binned grey's aliasing (LK_BLUR)
+        reference, alternate = _blur(reference.float(), blur), _blur(alternate.float(), blur)
     h, w = reference.shape
     m, ty, tx = disp.shape[:3]
     hh, ww = ty * tile, tx * tile
