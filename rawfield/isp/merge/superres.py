@@ -105,11 +105,25 @@ def accumulate(frames: torch.Tensor, positions: torch.Tensor, weights: torch.Ten
 
         from rawfield.isp.kernels.superres import scatter
 
-        num = np.zeros((2, 3, oh, ow))
-        den = np.zeros((2, 3, oh, ow))
         f32 = lambda t: np.ascontiguousarray(t.detach().float().numpy())  # noqa: E731
-        scatter(f32(frames), f32(positions), f32(weights), channel_index_np(cfa).astype(np.int64), f32(kernels),
-                int(scale), int(scale), FILL_SIGMA**2, int(r0), num, den)
+        args = (f32(frames), f32(positions), f32(weights), channel_index_np(cfa).astype(np.int64), f32(kernels),
+                int(scale), int(scale), FILL_SIGMA**2)
+        # the loop releases the GIL: torch's threads each take a band of output rows (every output pixel is
+        # summed by one thread, in the same order as by one: the same result)
+        bands = np.linspace(0, oh, max(1, min(torch.get_num_threads(), oh // 8)) + 1).astype(int)
+        sums = [(np.zeros((2, 3, b1 - b0, ow)), np.zeros((2, 3, b1 - b0, ow))) for b0, b1 in zip(bands, bands[1:])]
+
+        def band(i: int) -> None:
+            scatter(*args, int(r0 + bands[i]), *sums[i])
+
+        if len(sums) == 1:
+            band(0)
+        else:
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(len(sums)) as pool:
+                list(pool.map(band, range(len(sums))))
+        num, den = (np.concatenate([s[k] for s in sums], axis=2) for k in (0, 1))
         rgb = (num[0] + FILL * num[1]) / np.maximum(den[0] + FILL * den[1], 1e-12)
         return torch.from_numpy(rgb).to(dt)
     chan = torch.as_tensor(channel_index_np(cfa), device=dev).repeat(hh // 2 + 1, ww // 2)[:hh]  # colour per pixel
