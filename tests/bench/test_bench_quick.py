@@ -237,7 +237,7 @@ def test_shutter_on_a_scene_folder_trains_what_rawfield_train_trains(tmp_path, m
             super().__init__(cfg, *a, **k)
 
     monkeypatch.setattr(setup, "Trainer", SpyTrainer)
-    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(scene), "--size", "16", "--seconds", "1.5",
+    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(scene), "--size", "16", "--seconds", "4",
                                    "--seeds", "1", "--columns", "∞", "--full", "-o", str(tmp_path / "b")])
     assert res.exit_code == 0, res.output
     r = json.loads((tmp_path / "b" / "bench.json").read_text())["sections"][0]["data"]["scenes"][0]
@@ -247,4 +247,5 @@ def test_shutter_on_a_scene_folder_trains_what_rawfield_train_trains(tmp_path, m
     assert [c.space for c in seen] == ["ndc"] * 3 and {c.loss for c in seen} == {"l2", "rawnerf", "nll"}
     assert all(np.allclose(c.ndc_frame, info["config"]["ndc_frame"]) for c in seen)
     steps = [v[0][0] for v in r["steps_reached"].values()]
-    assert all(s > 2 for s in steps) and r["seconds_budget"] == 1.5
+    # steps from the 4 s budget, not the run's --steps 2 (1.5 s reached only 2 steps on a slow machine under coverage)
+    assert all(s > 2 for s in steps) and r["seconds_budget"] == 4
