@@ -157,6 +157,30 @@ def test_alignment_follows_the_motion_simulate_recorded(scenes, tmp_path, shake)
         assert np.median(err) <= 0.2 and (err > 1).mean() <= 0.05, (z, sim["motion"][z], np.median(err))
 
 
+def test_alignment_holds_on_a_photograph_whose_binned_grey_aliases(shared, tmp_path):
+    """kodim06 (rigging and water near the mosaic's Nyquist) at ISO 3200, shake 2: every frame's median error
+    ≤ 0.2 px (measured worst 0.157; 0.264 without Lucas–Kanade's blur, ``align.LK_BLUR``)."""
+    from rawfield.bench.merge import read_mosaic
+    from rawfield.isp.merge import _align_all, to_planes
+    from rawfield.sim.sources import motion_displacement
+    from rawfield.workflows.simulate import simulate
+
+    sim = simulate(shared("demosaic", "kodak24", "kodim06.png"), tmp_path / "b", frames=8, iso=3200, seed=5, shake=2)
+    frames = torch.from_numpy(np.stack([read_mosaic(f) for f in sim["files"]])).float()
+    noise = sim["profiles"][0]["noise"]["G"]
+    disps, _ = _align_all(to_planes(frames), 0, 16, subpixel="lk",
+                          noise=(torch.full((4,), noise["shot"]), torch.full((4,), noise["read"])))
+    h, w = frames.shape[-2:]
+    worst = 0.0
+    for z in range(1, 8):
+        d = disps[z].numpy() * 2
+        ys, xs = np.meshgrid((np.arange(d.shape[0]) + 0.5) * 32 - 0.5, (np.arange(d.shape[1]) + 0.5) * 32 - 0.5,
+                             indexing="ij")
+        worst = max(worst, float(np.median(np.linalg.norm(d - motion_displacement(sim["motion"][z], ys, xs, h, w),
+                                                          axis=-1))))
+    assert worst <= 0.2, worst
+
+
 @pytest.mark.parametrize("scene, iso, shutter", [("texture", 100, "auto"), ("texture", 3200, "auto"),
                                                  ("chart", 800, "auto"), ("chart", 3200, "auto"),
                                                  ("texture", 3200, "1/100")])  # the last: 5 stops over, clipped

@@ -125,15 +125,15 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
     each merged coefficient ``X`` is shrunk by ``|X|² / (|X|² + k ν σ²)``, where ``ν σ²`` is the noise variance
     the merge left in it, ``ν = ((N − Σ B_z t_z)² + Σ (B_z t_z)²) / N²`` — the reference's weight and each
     alternate's in ``T̃`` (``1/N`` where all frames averaged, 1 where the reference stood alone), so tiles and
-    frequencies the merge could not average are denoised the most. Each tile (and plane) takes the ``k`` of
-    ``LADDER × spatial`` with the lowest Stein unbiased risk estimate (Stein 1981; per coefficient ``|X|² (1 −
-    s)² + ν σ² (2s + 2 |X|² k ν σ² / (|X|² + k ν σ²)²) − ν σ²``, ``s`` the shrink), 0 among them: the step
-    removes noise where that lowers the error, not texture. The DC coefficient (the tile's mean) is not
-    shrunk: the step removes noise, not signal level. Samples of the reference at or above ``saturation``
-    (clipped) count no noise in ``σ²``. ``trust``: per frame, the weights ``(4, h, w)`` with which an alternate
-    was already pulled toward the reference (``ref + t (alt − ref)``, :func:`rawfield.isp.merge.fallback`;
-    None = 1): its noise is then partly the reference's, which ``ν`` counts (``t_z``, the tile's windowed mean
-    of them)."""
+    frequencies the merge could not average are denoised the most. Each tile (its four planes together) takes
+    the ``k`` of ``LADDER × spatial`` with the lowest Stein unbiased risk estimate (Stein 1981: with ``u = |X|² /
+    νσ²``, a coefficient's risk under the shrink exceeds the untouched one's by ``νσ² k² (u − 2) / (u + k)²``),
+    0 among them: the step removes noise where that lowers the error, not texture. The DC coefficient (the
+    tile's mean) is not shrunk: the step removes noise, not signal level. Samples of the reference at or above
+    ``saturation`` (clipped) count no noise in ``σ²``. ``trust``: per frame, the weights ``(4, h, w)`` with
+    which an alternate was already pulled toward the reference (``ref + t (alt − ref)``,
+    :func:`rawfield.isp.merge.fallback`; None = 1): its noise is then partly the reference's, which ``ν``
+    counts (``t_z``, the tile's windowed mean of them)."""
     n, (c, h, w) = len(planes), planes[0].shape
     dev = planes[0].device
     pad = tile + int(max((d.abs().max().item() for d in disps if d is not None), default=0.0)) + 2
@@ -209,8 +209,8 @@ def merge_planes(planes: torch.Tensor, disps: list[torch.Tensor | None], *, refe
             nu = ((n - bt_sum).square() + bt_sq) / (n * n)  # ν = ((N − Σ B t)² + Σ (B t)²) / N²
             s2 = nu * sigma2  # the noise variance left in each merged coefficient
             m = torch.addcmul(acc_re.square(), acc_im, acc_im)
-            cw = count.expand_as(m).clone()
-            cw[..., 0, 0] = 0.0  # the tile's mean is never shrunk: it does not choose
+            cw = count.expand(tile, -1).clone()  # (T, T/2 + 1): each half-spectrum column's count, broadcast
+            cw[0, 0] = 0.0  # the tile's mean is never shrunk: it does not choose
             # SURE of each strength against k = 0, summed over the tile: with u = |X|² / νσ² a coefficient's
             # risk under the shrink u / (u + k) differs from the untouched coefficient's by νσ² k² (u − 2) / (u + k)²
             u = m / s2
