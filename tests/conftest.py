@@ -90,9 +90,10 @@ def pytest_configure(config):
         torch.set_num_threads(1)
 
 
-HEAVY_FIRST = ("tests/radiance/test_surfaces.py", "tests/bench/test_bench_quick.py")
-"""The slow tier's two longest files (a module fixture of ~12 min each): collected first, so that under
-``-n 2 --dist loadfile --no-loadscope-reorder`` each worker starts on one of them and the rest fills in."""
+HEAVY_FIRST = ("tests/bench/test_bench_quick.py", "tests/radiance/test_surfaces.py",
+               "tests/radiance/test_surface_cues.py")
+"""The slow tier's longest files (module fixtures of minutes): collected first, so that under ``-n 2 --dist loadfile
+--no-loadscope-reorder`` the workers start on them and the rest fills in."""
 
 
 def pytest_collection_modifyitems(config, items):

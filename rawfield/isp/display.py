@@ -21,6 +21,9 @@ import numpy as np
 from numba import njit, prange
 
 from rawfield.errors import unknown_method
+from rawfield.isp.kernels import keep_torch_threads
+
+keep_torch_threads()  # numba's pool must not reset torch's thread count (rawfield.isp.kernels)
 
 OCIO_CONFIG = "ocio://studio-config-latest"
 DEFAULT_DISPLAY = "sRGB - Display"

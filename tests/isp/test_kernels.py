@@ -210,3 +210,18 @@ def test_local_tone_pass_numba_equals_numpy(shape, rng):
     a, b = local_encode(lin, "srgb", 8, jit=True), local_encode(lin, "srgb", 8, jit=False)
     assert a.dtype == b.dtype == np.uint8 and a.max() < 255
     assert np.abs(a.astype(int) - b.astype(int)).max() <= 1
+
+
+def test_a_numba_kernel_keeps_the_thread_count_given_to_torch():
+    """numba's OpenMP pool (the libgomp torch loaded) would set the process's OpenMP thread count to numba's when it
+    starts: a process that gave torch one thread (a test worker) then ran torch on two, its idle pool thread spinning
+    against the other worker. A cold process: torch on 1 thread, a parallel kernel run, still 1."""
+    import subprocess
+    import sys
+
+    code = ("import torch; torch.set_num_threads(1)\n"
+            "from rawfield.isp.merge.warp import resample_planes\n"
+            "resample_planes(torch.rand(64, 64), torch.full((2, 32, 32), 0.3), 'RGGB', jit=True)\n"
+            "print(torch.get_num_threads())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1] == "1", out.stdout

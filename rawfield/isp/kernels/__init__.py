@@ -23,6 +23,23 @@ its start-up (importing numba, loading the cached kernels: 0.6–1.4 s on this 2
 2026-12-16/17) is then repaid by its speed (the numpy Menon: 0.2–0.4 s/MP; the numba one: ~0.015)."""
 
 
+def keep_torch_threads() -> None:
+    """Start numba's thread pool now, keeping torch's thread count. numba's OpenMP layer (the libgomp torch loaded)
+    sets the calling thread's OpenMP thread count — the one torch reads — to numba's when it starts its pool, so a
+    process that gave torch fewer threads (a test worker, a batch in threads) would silently get numba's count back
+    at the first parallel kernel. Called on import by every module with ``parallel=True`` kernels; nothing to keep
+    (and nothing started) when torch is not loaded."""
+    torch = sys.modules.get("torch")
+    if torch is None:
+        return
+    n = torch.get_num_threads()
+    import numba
+
+    numba.get_num_threads()  # starts the pool (once a process)
+    if torch.get_num_threads() != n:
+        torch.set_num_threads(n)
+
+
 def use_jit(pixels: int) -> bool:
     """Numba for a lone frame of ``pixels``: yes when numba is already loaded or the frame is large
     (:data:`JIT_PIXELS`); else numpy. (A batch asks for numba itself: its start-up is paid once.)"""

@@ -24,7 +24,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from rawfield.isp.kernels import keep_torch_threads
 from rawfield.isp.kernels.menon import fused_develop
+
+keep_torch_threads()  # numba's pool must not reset torch's thread count (rawfield.isp.kernels)
 
 _EPS = 1e-10  # guided-filter regularisation on the 0..255 scale (Monno et al.)
 

@@ -10,7 +10,10 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from rawfield.isp.kernels import keep_torch_threads
 from rawfield.isp.kernels.tone import tone_lut
+
+keep_torch_threads()  # numba's pool must not reset torch's thread count (rawfield.isp.kernels)
 
 
 @njit(inline="always")

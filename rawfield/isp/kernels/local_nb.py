@@ -8,6 +8,10 @@ import math
 
 from numba import njit, prange
 
+from rawfield.isp.kernels import keep_torch_threads
+
+keep_torch_threads()  # numba's pool must not reset torch's thread count (rawfield.isp.kernels)
+
 
 @njit(parallel=True, nogil=True, cache=True)
 def pool_logmax(lin, f, out):

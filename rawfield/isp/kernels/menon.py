@@ -8,8 +8,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from rawfield.isp.kernels import keep_torch_threads
 from rawfield.isp.kernels.bilinear import _refl
 from rawfield.isp.kernels.tone import tone_lut
+
+keep_torch_threads()  # numba's pool must not reset torch's thread count (rawfield.isp.kernels)
 
 # Same maths, order and mirror borders as rawfield.isp.demosaic.menon2007 (its torch twin is the
 # oracle in the tests). Arrays are (H, W) float32; ``c`` is the colour index map of the 2x2 tile.

@@ -16,6 +16,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from rawfield.isp.kernels import keep_torch_threads
+
+keep_torch_threads()  # numba's pool must not reset torch's thread count (rawfield.isp.kernels)
+
 _A = np.float32(-0.75)
 
 
