@@ -111,21 +111,26 @@ def accumulate(frames: torch.Tensor, positions: torch.Tensor, weights: torch.Ten
         # the loop releases the GIL: torch's threads each take a band of output rows (every output pixel is
         # summed by one thread, in the same order as by one: the same result)
         bands = np.linspace(0, oh, max(1, min(torch.get_num_threads(), oh // 8)) + 1).astype(int)
-        sums = [(np.zeros((2, 3, b1 - b0, ow)), np.zeros((2, 3, b1 - b0, ow))) for b0, b1 in zip(bands, bands[1:])]
+        num, den = np.zeros((2, 3, oh, ow)), np.zeros((2, 3, oh, ow))  # each band adds into its own rows (views)
 
         def band(i: int) -> None:
-            scatter(*args, int(r0 + bands[i]), *sums[i])
+            b0, b1 = int(bands[i]), int(bands[i + 1])
+            scatter(*args, r0 + b0, num[:, :, b0:b1], den[:, :, b0:b1])
 
-        if len(sums) == 1:
+        if len(bands) == 2:
             band(0)
         else:
             from concurrent.futures import ThreadPoolExecutor
 
-            with ThreadPoolExecutor(len(sums)) as pool:
-                list(pool.map(band, range(len(sums))))
-        num, den = (np.concatenate([s[k] for s in sums], axis=2) for k in (0, 1))
-        rgb = (num[0] + FILL * num[1]) / np.maximum(den[0] + FILL * den[1], 1e-12)
-        return torch.from_numpy(rgb).to(dt)
+            with ThreadPoolExecutor(len(bands) - 1) as pool:
+                list(pool.map(band, range(len(bands) - 1)))
+        num[1] *= FILL  # RGB = (num_kernel + FILL · num_fill) / (den_kernel + FILL · den_fill), in place
+        num[0] += num[1]
+        den[1] *= FILL
+        den[0] += den[1]
+        np.maximum(den[0], 1e-12, out=den[0])
+        num[0] /= den[0]
+        return torch.from_numpy(num[0]).to(dt)
     chan = torch.as_tensor(channel_index_np(cfa), device=dev).repeat(hh // 2 + 1, ww // 2)[:hh]  # colour per pixel
     r = scale  # output px either side of a sample
     offs = torch.arange(-r, r + 1, device=dev)
