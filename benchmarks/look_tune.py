@@ -28,7 +28,10 @@ from _common import ROOT, SHARED, write_results
 from look_bench import BASELINES, SHARED_RAWS, luma8, make_dngs, rawpy_default
 
 TUNE = ("kodim08", "kodim09", "kodim10", "kodim12")
-GRID = {"target": (0.5, 0.6, 0.7), "knee_stops": (1.0, 1.5, 2.0), "detail": (1.0, 1.5), "rolloff_knee": (0.8, 0.9)}
+GRID = {"target": (0.4, 0.5, 0.6), "knee_stops": (1.5, 2.0, 2.5), "detail": (1.0, 1.5, 2.0, 2.5, 3.0),
+        "rolloff_knee": (0.9, 0.95)}
+"""The second grid: the first (target 0.5–0.7, knee 1–2 stops, detail 1–1.5, roll-off knee 0.8–0.9; git history)
+chose target 0.5, knee 2 stops, detail 1.5 and roll-off knee 0.9, at two of its edges."""
 
 
 def _linear(path: Path) -> np.ndarray:
