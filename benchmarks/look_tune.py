@@ -7,9 +7,11 @@ operator's settings (:func:`rawfield.isp.kernels.local.local_display`: the targe
 below it in stops, the detail boost, the roll-off's knee). Each DNG is developed once to scene-linear
 (``develop(raw, tonemap="none", encoding="linear", bits=32)``, what the default develop feeds its second pass:
 the script checks that the default settings give ``rawfield develop``'s output within one code value), then
-each setting is applied to it. The rule: the largest minimum ratio over images and baselines with ≤ 1.5%
-clipped; the shared raws' median luma within ±5% of the look before (``look_bench.json``'s
-``baseline_median_luma``) for the settings reported. Run alone.
+each setting is applied to it. The rule: among the settings with ≤ 1.5% clipped whose minimum ratio over images
+and baselines is at least :data:`MARGIN` (the target 0.8 with room for unseen images), the one with the smallest
+mean ratio (the least extra contrast on average: the ratio grows without bound with the detail boost, so its
+largest value is no rule), whose shared raws' median luma is within ±5% of the look before (``look_bench.json``'s
+``baseline_median_luma``). Run alone.
 
     python benchmarks/look_tune.py
 """
@@ -31,7 +33,10 @@ TUNE = ("kodim08", "kodim09", "kodim10", "kodim12")
 GRID = {"target": (0.4, 0.5, 0.6), "knee_stops": (1.5, 2.0, 2.5), "detail": (1.0, 1.5, 2.0, 2.5, 3.0),
         "rolloff_knee": (0.9, 0.95)}
 """The second grid: the first (target 0.5–0.7, knee 1–2 stops, detail 1–1.5, roll-off knee 0.8–0.9; git history)
-chose target 0.5, knee 2 stops, detail 1.5 and roll-off knee 0.9, at two of its edges."""
+chose target 0.5, knee 2 stops, detail 1.5 and roll-off knee 0.9 by the largest minimum ratio, at two of its edges.
+"""
+MARGIN = 1.0
+"""The smallest minimum ratio on the tuning images a chosen setting needs (the target is 0.8 on the look bench's)."""
 
 
 def _linear(path: Path) -> np.ndarray:
@@ -80,26 +85,35 @@ def main() -> None:
     ok = sorted((r for r in rows if r["max_clipped"] <= 0.015), key=lambda r: -r["min_ratio"])
     prev = json.loads((args.out / "look_bench" / "look_bench.json").read_text())["baseline_median_luma"]["values"]
     lins = {rel: _linear(SHARED / "raw" / rel) for rel in SHARED_RAWS if (SHARED / "raw" / rel).is_file()}
+
+    def medians(r: dict) -> dict:
+        if "median_change" not in r:
+            kw = {k: r[k] for k in GRID}
+            r["median_change"] = {rel: float(np.median(luma8(_encode(lin, **kw)))) / prev[rel] - 1
+                                  for rel, lin in lins.items()}
+        return r["median_change"]
+
     for r in ok[: args.top]:
-        kw = {k: r[k] for k in GRID}
-        r["median_change"] = {rel: float(np.median(luma8(_encode(lin, **kw)))) / prev[rel] - 1
-                              for rel, lin in lins.items()}
-    chosen = next((r for r in ok[: args.top] if all(abs(v) <= 0.05 for v in r["median_change"].values())), None)
-    results = {"images": list(TUNE), "baselines": list(BASELINES), "grid": GRID, "rows": rows, "grid_s": grid_s,
-               "chosen": chosen}
+        medians(r)
+    candidates = sorted((r for r in ok if r["min_ratio"] >= MARGIN), key=lambda r: r["mean_ratio"])
+    chosen = next((r for r in candidates if all(abs(v) <= 0.05 for v in medians(r).values())), None)
+    results = {"images": list(TUNE), "baselines": list(BASELINES), "grid": GRID, "margin": MARGIN, "rows": rows,
+               "grid_s": grid_s, "chosen": chosen}
     cols = list(GRID)
     lines = [f"# The default look's settings, chosen on {', '.join(TUNE)} ({time.strftime('%Y-%m-%d %H:%M')})", "",
              "Highlight luma std against rawpy's default (min and mean over 4 images × BaselineExposure 0, +1.5, "
-             "+3) for each setting with ≤ 1.5% clipped, best first; the shared raws' median luma against the look "
-             "before for the first few (target ±5%).", "",
+             "+3) for each setting with ≤ 1.5% clipped, by minimum ratio; the shared raws' median luma against the "
+             "look before for the first few and the chosen (target ±5%). Rule: of the settings with a minimum ratio "
+             f"≥ {MARGIN:g}, the smallest mean ratio.", "",
              "| " + " | ".join(cols) + " | min ratio | mean ratio | clipped max % | shared medians |",
              "|" + "---|" * (len(cols) + 4)]
     for r in ok:
         med = ", ".join(f"{v * 100:+.1f}%" for v in r.get("median_change", {}).values()) or "—"
         lines.append("| " + " | ".join(f"{r[c]:g}" for c in cols)
                      + f" | {r['min_ratio']:.3f} | {r['mean_ratio']:.3f} | {r['max_clipped'] * 100:.2f} | {med} |")
-    lines += ["", "Chosen: " + (", ".join(f"{c} {chosen[c]:g}" for c in cols) if chosen else "none of the first "
-                                f"{args.top} keeps the shared medians")]
+    lines += ["", "Chosen: " + (", ".join(f"{c} {chosen[c]:g}" for c in cols)
+                                + f" (minimum ratio {chosen['min_ratio']:.3f}, mean {chosen['mean_ratio']:.3f})"
+                                if chosen else f"no setting with a minimum ratio ≥ {MARGIN:g} keeps the medians")]
     write_results(args.out / "look_tune", "look_tune", results, lines)
 
 
