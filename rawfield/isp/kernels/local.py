@@ -15,13 +15,14 @@ window is detail (kept), more is an edge (the base follows it: no halo)."""
 LOCAL_TARGET = 0.5
 """Display-linear level the brightest base (its 99.5th percentile) maps to: headroom above it for the detail
 riding on top (chosen on Kodak 08, 09, 10 and 12, not the look benchmark's images)."""
-LOCAL_DETAIL = 1.0
+LOCAL_DETAIL = 3.0
 """Detail boost where the base is compressed: the detail is scaled by ``1 + LOCAL_DETAIL · (1 − slope)``,
-``slope`` the base curve's local slope (1 where nothing is compressed)."""
-LOCAL_KNEE = 1.0
+``slope`` the base curve's local slope (1 where nothing is compressed). This and the next two were chosen by
+``benchmarks/look_tune.py`` on its tuning images."""
+LOCAL_KNEE = 2.0
 """Stops under the target where the base's shoulder starts (:func:`knee_is_fixed`; lower for a top far above
 white)."""
-ROLLOFF_KNEE, ROLLOFF_TOP = 0.8, 0.995
+ROLLOFF_KNEE, ROLLOFF_TOP = 0.9, 0.995
 """The last step: the largest channel above ``ROLLOFF_KNEE`` rolls off (tanh) towards ``ROLLOFF_TOP``, all
 channels scaled alike (hue kept): nothing reaches white, nothing clips."""
 
