@@ -132,6 +132,33 @@ def _sr_row(source: Path, work: Path, *, iso: float, frames: int, scale: int, qu
             "s_per_mp_frame": rec["seconds"] / frames_mp / frames}
 
 
+def _warm_super_resolution() -> None:
+    """Compile (or load from numba's cache) the super-resolution scatter before the timed rows, as a user's first
+    merge does once per install: the rows then time the merge, not the compiler."""
+    from rawfield.isp.merge import superres
+
+    g = torch.Generator().manual_seed(0)
+    frames = torch.rand(2, 64, 64, generator=g)
+    yy, xx = torch.meshgrid(torch.arange(64.0), torch.arange(64.0), indexing="ij")
+    pos = torch.stack([yy, xx]).expand(2, 2, 64, 64).contiguous()
+    kern = superres._kernels(torch.rand(32, 32, generator=g), torch.full((32, 32), 1e-4))
+    for threads in {1, torch.get_num_threads()}:  # one band (contiguous accumulators) and several (row views)
+        with _torch_threads(threads):
+            superres.accumulate(frames, pos, torch.ones(2, 64, 64), "RGGB", kern, 2, jit=True)
+
+
+class _torch_threads:
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def __enter__(self) -> None:
+        self.old = torch.get_num_threads()
+        torch.set_num_threads(self.n)
+
+    def __exit__(self, *exc) -> None:
+        torch.set_num_threads(self.old)
+
+
 def cli_tables(work: Path, quick: bool) -> tuple[list[Table], dict]:
     """The command-line rows (module doc): every Kodak image at ISO 3200 with shake 2; kodim01–06 × ISO ×
     shake; the issue's over-exposed setting (1/100 s at ISO 3200: most pixels clipped); 8 consecutive
@@ -197,6 +224,7 @@ def cli_tables(work: Path, quick: bool) -> tuple[list[Table], dict]:
                                 head, brows))
             data["beer"] = brows
     sr_rows = []
+    _warm_super_resolution()
     jobs = ([(sources[0], 100, 8, 2)] if quick else
             [(s, iso, n, sc) for s in sources[:4] for iso in (100, 800) for n in (8, 15) for sc in (2, 1)])
     for src, iso, n, sc in jobs:
