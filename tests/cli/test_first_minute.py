@@ -139,8 +139,12 @@ def test_baseline_exposure_keeps_highlights_by_default(tmp_path):
     assert float((hard == 255).any(-1).mean()) > 0.3  # the old look: most of the ramp blown out
     plain = develop(raw, baseline_exposure=False)  # no lift: the mid-tones as a clip renders them
     clip = develop(raw, baseline_exposure=False, tonemap="none")
-    mid = (clip < 128).all(-1)  # display-linear < 0.22: under the local operator's knee (0.25 of white)
-    assert mid.mean() > 0.15 and np.abs(plain[mid].astype(int) - clip[mid].astype(int)).max() <= 1
+    from rawfield.isp.kernels.local import LOCAL_KNEE, LOCAL_TARGET
+
+    knee = LOCAL_TARGET * 2.0**-LOCAL_KNEE  # display-linear: the local operator's knee (0.125 of white)
+    code = round(255 * (1.055 * (0.8 * knee) ** (1 / 2.4) - 0.055))  # sRGB code of 0.8 × the knee
+    mid = (clip < code).all(-1)  # under the knee (with room for the base's smoothing)
+    assert mid.mean() > 0.04 and np.abs(plain[mid].astype(int) - clip[mid].astype(int)).max() <= 1
     assert float((plain == 255).any(-1).mean()) == 0.0  # and the highlights roll off short of white
 
 
