@@ -119,9 +119,14 @@ def local_display(lin: np.ndarray, target: float = LOCAL_TARGET, detail: float =
     """:func:`rawfield.isp.tonemap.local` on ``lin (H, W, 3)`` float32 scene-linear → display-linear
     ``(H, W, 3)`` float32 in ``[0, 1)`` (the settings are the default look's unless given:
     ``benchmarks/look_tune.py`` chooses them)."""
-    x = np.clip(np.nan_to_num(lin.astype(np.float32), nan=0.0, posinf=1e6), 0.0, 1e6)
+    x = np.clip(lin.astype(np.float32, copy=False), 0.0, 1e6)  # ±inf to the range; NaN below
+    mx = x.max(axis=2)  # (H, W) largest channel: every later step is a per-pixel scale of it
+    bad = np.isnan(mx)
+    if bad.any():
+        x[bad] = np.clip(np.nan_to_num(x[bad], nan=0.0), 0.0, 1e6)
+        mx[bad] = x[bad].max(axis=-1)
     h, w = x.shape[:2]
-    log_n = np.log2(np.maximum(x.max(axis=2), 1e-8))
+    log_n = np.log2(np.maximum(mx, 1e-8))
     f = 4 if min(h, w) >= 64 else 1
     base, compress, knee, c = _operator(_pool(log_n, f) if f > 1 else log_n, target, knee_stops)
     if compress:
@@ -131,11 +136,14 @@ def local_display(lin: np.ndarray, target: float = LOCAL_TARGET, detail: float =
         den = 1.0 + u * np.float32(c)
         gain = np.where(base > knee, knee + u / den - base, 0.0)
         boost = np.float32(detail) * (1.0 - 1.0 / (den * den))
-        x = x * np.exp2(gain + boost * (log_n - base)).astype(np.float32)[..., None]
-    m = np.maximum(x.max(axis=2, keepdims=True), 1e-12)
+        scale = np.exp2(gain + boost * (log_n - base)).astype(np.float32)
+    else:
+        scale = np.ones_like(mx)
+    m = np.maximum(mx * scale, 1e-12)  # the largest channel after the gain (the gain is > 0: the same channel)
     span = ROLLOFF_TOP - rolloff_knee
     soft = rolloff_knee + span * np.tanh((m - rolloff_knee) / span)
-    return (x * np.where(m > rolloff_knee, soft / m, 1.0)).astype(np.float32)
+    scale *= np.where(m > rolloff_knee, soft / m, 1.0).astype(np.float32)
+    return x * scale[..., None]
 
 
 def encode_lut(y: np.ndarray, encoding: str, bits: int) -> np.ndarray:
@@ -144,5 +152,6 @@ def encode_lut(y: np.ndarray, encoding: str, bits: int) -> np.ndarray:
     from rawfield.isp.kernels.tone import tone_lut
 
     lut, _ = tone_lut("none", encoding, bits)
-    idx = np.clip(np.rint(y * (lut.size - 1)), 0, lut.size - 1).astype(np.int64)
-    return lut[idx]
+    idx = np.clip(y, 0.0, 1.0).astype(np.float32, copy=False) * np.float32(lut.size - 1)
+    idx += np.float32(0.5)  # round half up (rint would round half to even: the same but at exact halves)
+    return lut[idx.astype(np.int32)]
