@@ -346,13 +346,14 @@ def validation_mse(model, rays, loss: str, chunk: int = 8192) -> float:
 
 
 def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, steps: int,
-                       candidates: tuple[float, ...], n_val: int | None = None, log=None) -> dict:
-    """Each trained row's depth-cue weight for one column, chosen on its training data alone: the
-    column's seed-0 training captures split into ``n_val`` validation frames (default one in eight)
-    (:func:`validation_split`) and the rest; each candidate trained on the rest (cues from those
-    cameras only) and scored by :func:`validation_mse` on the validation frames' own noisy data.
-    Returns ``{method: {"weight", "validation_mse": {weight: mse}}}``; the smallest error wins (ties: the
-    first candidate)."""
+                       candidates: tuple[float, ...], n_val: int | None = None, log=None,
+                       setting: str = "depth_weight", methods: tuple[str, ...] | None = None) -> dict:
+    """Each trained row's depth-cue weight (or another ``setting`` of its config) for one column, chosen on
+    its training data alone: the column's seed-0 training captures split into ``n_val`` validation frames
+    (default one in eight) (:func:`validation_split`) and the rest; each candidate trained on the rest (cues
+    from those cameras only) and scored by :func:`validation_mse` on the validation frames' own noisy data.
+    ``methods``: those rows only (default all). Returns ``{method: {"weight", "validation_mse": {weight:
+    mse}}}``; the smallest error wins (ties: the first candidate)."""
     from rawfield.radiance import RayBatchSource, build_training
 
     d = _training_data(sc, sensor, shutter, 0, steps)
@@ -361,15 +362,18 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
     cues = _depth_cues(sc["poses"], [sc["cams"][i] for i in fit]) if sc["cues"] is not None else None
     chosen = {}
     for method, (cfg, cams, ims, noise) in d["runs"].items():
+        if methods is not None and method not in methods:
+            continue
         train_rays = RayBatchSource.from_frames([cams[i] for i in fit], [ims[i] for i in fit])
         val_rays = RayBatchSource.from_frames([cams[i] for i in val], [ims[i] for i in val])
         errs = {}
         for w in candidates:
-            tr = build_training(cfg.replace(depth_weight=w, seed=0), train_rays, sc["aabb"], noise=noise, cues=cues)
+            tr = build_training(cfg.replace(**{setting: w}, seed=0), train_rays, sc["aabb"], noise=noise, cues=cues)
             tr.train(progress=False)
             errs[w] = validation_mse(tr.model, val_rays, cfg.loss)
             if log:
-                log(f"cue weight {method} {w}: validation MSE {errs[w]:.6g} on frames {val}")
+                log(f"{setting} {method} {w}: validation MSE {errs[w]:.6g} on frames {val}"
+                    + (f" (data scale {tr.data_scale:.3g})" if cfg.loss == "nll" else ""))
         chosen[method] = {"weight": min(errs, key=errs.get), "validation_mse": errs}
     return chosen
 

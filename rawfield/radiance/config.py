@@ -114,6 +114,10 @@ class RadianceConfig:
     """The ``nll`` loss times the training frames' median noise variance in rendered units
     (:func:`rawfield.radiance.losses.nll_reference_variance`), so it weighs against the regularisers as an L2 does
     at any noise level (runs saved before: ``False``). (Measurements: docs/radiance_notes.md.)"""
+    nll_prior_noise: float = 0.0
+    """With ``nll_scale``: the scale is capped at this noise variance (rendered units), so on frames noisier
+    than that the regularisers (TV, distortion, cues) weigh more against the likelihood, in proportion to the
+    noise, as a prior's weight does against a likelihood (MAP); 0: no cap."""
     coarse_loss: bool = True
     """Add the photometric loss of the coarse (stratified) pass to the fine one's (NeRF's two-pass loss)."""
     tv_weight: float = 0.0
@@ -198,8 +202,8 @@ COMPONENTS: dict[str, tuple[str, ...]] = {
     "sampler": ("coarse_samples", "fine_samples", "separate_coarse", "occupancy", "occupancy_every",
                 "occupancy_resolution", "occupancy_threshold", "occupancy_warmup", "shrink_step", "size_reference"),
     "renderer": ("sdf_render", "colour_threshold", "background", "beta_end", "beta_from", "beta_until", "precision"),
-    "loss": ("loss", "nll_scale", "coarse_loss", "tv_weight", "tv_appearance_ratio", "distortion_weight",
-             "eikonal_weight", "eikonal_points"),
+    "loss": ("loss", "nll_scale", "nll_prior_noise", "coarse_loss", "tv_weight", "tv_appearance_ratio",
+             "distortion_weight", "eikonal_weight", "eikonal_points"),
     "cues": ("depth_weight", "depth_loss", "point_weight", "depth_batch"),
     "appearance": ("learn_exposure", "frame_gains"),
     "optimiser": ("steps", "batch_rays", "target_samples", "lr", "lr_final", "mlp_lr_scale", "warmup", "grad_clip",

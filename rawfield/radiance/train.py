@@ -196,6 +196,8 @@ class Trainer:
         if cfg.loss == "nll" and cfg.nll_scale:
             r, (a, b) = self.rays, self.noise
             self.data_scale = nll_reference_variance(r.targets, r.masks, r.gain, a, b, r.noise_id)
+            if cfg.nll_prior_noise > 0:
+                self.data_scale = min(self.data_scale, cfg.nll_prior_noise)
         torch.manual_seed(cfg.seed)
         n_groups = int(rays.group.max()) + 1
         with self.device:  # build on the device: no tensor of the model is ever made elsewhere

@@ -171,6 +171,18 @@ def test_scaled_nll_weighs_like_an_l2_at_any_noise_level(read):
         torch.testing.assert_close(got, want * factor, rtol=1e-4, atol=1e-9 * factor)
 
 
+def test_the_prior_noise_caps_the_nll_scale_so_regularisers_grow_with_the_noise():
+    """``nll_prior_noise``: the NLL's scale is the frames' median variance up to the cap, the cap above it
+    (so on frames noisier than the cap the regularisers weigh more, in proportion to the noise)."""
+    cams, imgs = noisy_frames(2, 8)
+    rays = RayBatchSource.from_frames(cams, imgs)
+    cfg = get_preset("fast").replace(**{**CFG, "steps": 1}, loss="nll")
+    for read, cap, want in ((1e-2, 1e-3, 1e-3), (1e-4, 1e-3, 1e-4), (1e-2, 0.0, 1e-2)):
+        noise = NoiseModel(shot=[0.0] * 3, read=[read] * 3)
+        tr = Trainer(cfg.replace(nll_prior_noise=cap), rays, SCENE.aabb, noise=noise)
+        assert tr.data_scale == pytest.approx(want, rel=1e-6)
+
+
 @pytest.mark.slow
 def test_an_upsample_step_keeps_the_rendered_image():
     """TensoRF's coarse-to-fine step (the factor grids re-gridded at a higher resolution, the Adam moments
