@@ -114,11 +114,11 @@ class RadianceConfig:
     """The ``nll`` loss times the training frames' median noise variance in rendered units
     (:func:`rawfield.radiance.losses.nll_reference_variance`), so it weighs against the regularisers as an L2 does
     at any noise level (runs saved before: ``False``). (Measurements: docs/radiance_notes.md.)"""
-    nll_prior_noise: float = 1e-2
+    nll_prior_noise: float = 0.0
     """With ``nll_scale``: the scale is capped at this noise variance (rendered units), so on frames noisier
     than that the regularisers (TV, distortion, cues) weigh more against the likelihood, in proportion to the
-    noise, as a prior's weight does against a likelihood (MAP); 0: no cap (runs saved before). 1e-2: chosen on
-    a validation split of fern's noisy training frames (benchmarks/results/shutter_prior)."""
+    noise, as a prior's weight does against a likelihood (MAP); 0: no cap. Off by default: 1e-2, chosen on
+    fern's validation split, gained 2.6 dB on fern at 1/240 and lost 2.6 on beer (benchmarks/results/shutter_prior)."""
     coarse_loss: bool = True
     """Add the photometric loss of the coarse (stratified) pass to the fine one's (NeRF's two-pass loss)."""
     tv_weight: float = 0.0
@@ -216,7 +216,7 @@ checks every setting is in exactly one)."""
 
 SAVED_BEFORE = {"beta_end": 0.0, "beta_from": 0.0, "beta_until": 0.8, "contract": False, "sdf_render": "volsdf",
                 "point_weight": 0.1, "depth_loss": "inverse",
-                "nll_scale": False, "nll_prior_noise": 0.0}
+                "nll_scale": False}
 """Settings a run saved before they existed is read with: the behaviour it was trained with (no β cap)."""
 
 PRESETS = {name: RadianceConfig(**settings) for name, settings in PRESET_SETTINGS.items()}
