@@ -117,8 +117,8 @@ class RadianceConfig:
     nll_prior_noise: float = 0.0
     """With ``nll_scale``: the scale is capped at this noise variance (rendered units), so on frames noisier
     than that the regularisers (TV, distortion, cues) weigh more against the likelihood, in proportion to the
-    noise, as a prior's weight does against a likelihood (MAP); 0: no cap. Off by default: 1e-2, chosen on
-    fern's validation split, gained 2.6 dB on fern at 1/240 and lost 2.6 on beer (benchmarks/results/shutter_prior)."""
+    noise, as a prior's weight does against a likelihood (MAP); 0: no cap (the default: no one value carried
+    across captures, benchmarks/results/shutter_prior)."""
     coarse_loss: bool = True
     """Add the photometric loss of the coarse (stratified) pass to the fine one's (NeRF's two-pass loss)."""
     tv_weight: float = 0.0
