@@ -116,11 +116,13 @@ def guided_filter(guide: torch.Tensor, src: torch.Tensor, radius: int, eps: floa
 from rawfield.isp.kernels.local import (  # noqa: E402  (torch-free: the fused develop reads them too)
     LOCAL_DETAIL,
     LOCAL_EPS,
+    LOCAL_FLOOR,
     LOCAL_KNEE,
     LOCAL_TARGET,
     ROLLOFF_KNEE,
     ROLLOFF_TOP,
-    knee_is_fixed,
+    knee_rule,
+    knee_value,
 )
 
 
@@ -134,18 +136,20 @@ def rolloff(x: torch.Tensor, knee: float = ROLLOFF_KNEE, top: float = ROLLOFF_TO
 
 
 def local(x: torch.Tensor, target: float = LOCAL_TARGET, detail: float = LOCAL_DETAIL,
-          knee_stops: float = LOCAL_KNEE) -> torch.Tensor:
+          knee_stops: float = LOCAL_KNEE, floor: float = LOCAL_FLOOR) -> torch.Tensor:
     """Highlight compression that keeps local contrast: the default look (``auto``). Durand & Dorsey 2002's
     base/detail split on ``log2`` of each pixel's largest channel (so saturated skies fit too, not only
     their luminance): the base is :func:`guided_filter` of itself (He et al. 2010; window ~1/16 of the image,
-    at ¼ resolution, upsampled), the detail the rest. Above a knee ``κ = min(target · 2^-knee_stops, top^-½)``
-    (:func:`~rawfield.isp.kernels.local.knee_is_fixed`) the base
+    at ¼ resolution, upsampled), the detail the rest. Above a knee (:func:`~rawfield.isp.kernels.local.knee_rule`:
+    ``knee_stops`` under the target, lower for a top far above white, and low enough that the shoulder's mean
+    slope is at least ``floor``, :data:`~rawfield.isp.kernels.local.LOCAL_FLOOR`) the base
     goes through a rational shoulder in stops, ``g(u) = u / (1 + u (1/V − 1/U))`` (slope 1 at the knee), that
     maps the base's 99.5th percentile ``top`` (``U`` stops over the knee) to ``target`` (``V``); nothing is
     compressed when ``top ≤ target``. The detail rides on top, boosted where the base was compressed
     (``detail``; :data:`LOCAL_DETAIL`), every channel scaled alike, then :func:`rolloff`. Below the knee the
-    image is unchanged (the mid-tones of a normal exposure), so a sky pushed stops over white keeps its clouds
-    where a global curve flattens them. ``x (..., 3, H, W)`` scene-linear ≥ 0 → display-linear ``[0, 1)``."""
+    image is unchanged (the mid-tones of a normal exposure; a sky far over white lowers the knee, and the
+    mid-tones give back part of the brightening), so a sky pushed stops over white keeps its clouds where a
+    global curve flattens them. ``x (..., 3, H, W)`` scene-linear ≥ 0 → display-linear ``[0, 1)``."""
     xf = _prep(x, "local")
     norm = xf.amax(-3).clamp_min(1e-8)  # (..., H, W)
     h, w = norm.shape[-2:]
@@ -163,7 +167,7 @@ def local(x: torch.Tensor, target: float = LOCAL_TARGET, detail: float = LOCAL_D
     base = base.reshape(log_n.shape)
     if top <= big_v:  # nothing to compress
         return rolloff(xf)
-    knee = big_v - knee_stops if knee_is_fixed(top, target, knee_stops) else -0.5 * top_t
+    knee = knee_value(knee_rule(top, target, knee_stops, floor), top_t, target, knee_stops, floor)
     u_top, v_top = top_t - knee, big_v - knee
     u = (base - knee).clamp_min(0.0)
     den = 1.0 + u * (1.0 / v_top - 1.0 / u_top)

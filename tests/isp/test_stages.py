@@ -246,9 +246,10 @@ def test_grey_world_ignores_invalid_pixels():
 def test_local_tonemap_keeps_texture_in_highlights_a_global_shoulder_flattens():
     """A sky pushed 3 stops over white: textured (±20% detail) on a gradient. The local operator (base/detail
     split, guided filter) keeps far more of the sky's texture in display values than the per-pixel shoulder
-    with the same white, leaves the dark part untouched (below the knee), keeps each pixel's RGB ratios
-    (the roll-off scales the channels alike) and never reaches white; its numpy twin (the fused develop's
-    second pass) gives the same image."""
+    with the same white, keeps each pixel's RGB ratios (the roll-off scales the channels alike) and never reaches
+    white; without the shoulder's floor the dark part is untouched (below the knee), with it the sky keeps at
+    least the floor's² share of its large-scale gradient (the knee moves down); its numpy twin (the fused
+    develop's second pass) gives the same image."""
     from rawfield.isp.kernels.local import local_display
     from rawfield.isp.tonemap import guided_filter
 
@@ -271,7 +272,19 @@ def test_local_tonemap_keeps_texture_in_highlights_a_global_shoulder_flattens():
                      .std())
 
     assert tex(loc) > 2.0 * tex(glob)
-    torch.testing.assert_close(loc[:, -8:], x[:, -8:], atol=1e-4, rtol=1e-3)  # the ground, far from the sky
+    no_floor = tonemap(x, "local", floor=0.0)
+    torch.testing.assert_close(no_floor[:, -8:], x[:, -8:], atol=1e-4, rtol=1e-3)  # the ground, far from the sky
+    assert float((loc[:, -8:] - x[:, -8:]).abs().max()) > 1e-3  # the floor lowers the knee under the ground
+
+    def gradient(y: torch.Tensor) -> float:  # stops from the sky's dim end to its bright end (8-px columns)
+        m = y.amax(0)[: h // 2]
+        return float(torch.log2(m[:, -8:].mean() / m[:, :8].mean()))
+
+    from rawfield.isp.kernels.local import LOCAL_FLOOR
+
+    mean_slope = gradient(loc) / gradient(x)
+    # the shoulder's slope at its top is LOCAL_FLOOR² (rational curve, mean slope LOCAL_FLOOR), less the roll-off
+    assert mean_slope >= 0.8 * LOCAL_FLOOR**2 and mean_slope > 4.0 * gradient(no_floor) / gradient(x)
     ratio = loc[0] / loc[2].clamp_min(1e-6)
     assert float((ratio - 1.25).abs().max()) < 1e-3  # hue kept everywhere
     twin = local_display(x.permute(1, 2, 0).numpy().astype(np.float32))

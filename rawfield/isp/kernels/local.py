@@ -6,6 +6,7 @@ runs it in numba (:mod:`.local_nb`: two passes over the frame) or in numpy (:fun
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 import numpy as np
 
@@ -22,6 +23,12 @@ LOCAL_DETAIL = 3.0
 LOCAL_KNEE = 2.0
 """Stops under the target where the base's shoulder starts (:func:`knee_is_fixed`; lower for a top far above
 white)."""
+LOCAL_FLOOR = 0.7
+"""The least mean slope of the base's shoulder (output stops per input stop between the knee and the top): the knee
+moves down until ``(log2(target) − knee) / (top − knee) ≥ LOCAL_FLOOR`` (:func:`knee_rule`), so a sky pushed far
+over white keeps at least this share of its large-scale contrast, and the mid-tones give back part of a high
+BaselineExposure's brightening instead (0: the fixed knee alone). Chosen by ``benchmarks/look_tune.py --stage
+floor`` (the largest minimum ratio on its eight tuning images)."""
 ROLLOFF_KNEE, ROLLOFF_TOP = 0.9, 0.995
 """The last step: the largest channel above ``ROLLOFF_KNEE`` rolls off (tanh) towards ``ROLLOFF_TOP``, all
 channels scaled alike (hue kept): nothing reaches white, nothing clips."""
@@ -71,15 +78,30 @@ def _upsample(x: np.ndarray, h: int, w: int) -> np.ndarray:
     return rows[:, c0] * (1 - fc)[None] + rows[:, c1] * fc[None]
 
 
-def knee_is_fixed(top: float, target: float, knee_stops: float = LOCAL_KNEE) -> bool:
-    """The shoulder's knee rule, shared by :func:`rawfield.isp.tonemap.local` and its twin here: True when the
-    knee is ``log2(target) − knee_stops`` (in stops), False when it is lower, at ``−top / 2`` (a base ``top`` stops
-    above white; the knee is the smaller of the two)."""
-    return top <= 0 or math.log2(target) - knee_stops <= -0.5 * top
+def knee_rule(top: float, target: float, knee_stops: float = LOCAL_KNEE,
+              floor: float = LOCAL_FLOOR) -> Literal["fixed", "half", "floor"]:
+    """Which knee the shoulder takes (shared by :func:`rawfield.isp.tonemap.local` and its twin here), for a base
+    whose 99.5th percentile is ``top`` stops (``> log2(target)``): the lowest of ``fixed`` = ``log2(target) −
+    knee_stops``, ``half`` = ``−top / 2`` (a top far above white) and ``floor`` = ``(log2(target) − floor · top) /
+    (1 − floor)`` (the knee at which the shoulder's mean slope is ``floor``; ``0 ≤ floor < 1``)."""
+    if not 0.0 <= floor < 1.0:
+        raise ValueError(f"the shoulder's floor must be in [0, 1), got {floor}")
+    big_v = math.log2(target)
+    knees = {"fixed": big_v - knee_stops, "half": -0.5 * top, "floor": (big_v - floor * top) / (1.0 - floor)}
+    return min(knees, key=lambda k: (knees[k], k != "fixed"))
 
 
-def _operator(small: np.ndarray, target: float = LOCAL_TARGET,
-              knee_stops: float = LOCAL_KNEE) -> tuple[np.ndarray, bool, float, float]:
+def knee_value(rule: str, top, target: float, knee_stops: float, floor: float):
+    """The knee in stops for :func:`knee_rule`'s answer; ``top`` a float or a tensor (the torch operator keeps the
+    knee differentiable in it)."""
+    big_v = math.log2(target)
+    if rule == "fixed":
+        return big_v - knee_stops
+    return -0.5 * top if rule == "half" else (big_v - floor * top) / (1.0 - floor)
+
+
+def _operator(small: np.ndarray, target: float = LOCAL_TARGET, knee_stops: float = LOCAL_KNEE,
+              floor: float = LOCAL_FLOOR) -> tuple[np.ndarray, bool, float, float]:
     """The base (guided filter of the pooled log2 max-channel ``small``) and the curve's constants:
     ``(base, compress, knee, c)`` with ``c = 1/V − 1/U`` (:func:`rawfield.isp.tonemap.local`)."""
     radius = max(1, round(max(small.shape) / 32))
@@ -89,7 +111,7 @@ def _operator(small: np.ndarray, target: float = LOCAL_TARGET,
     big_v = math.log2(target)
     if top <= big_v:
         return base, False, 0.0, 0.0
-    knee = big_v - knee_stops if knee_is_fixed(top, target, knee_stops) else -0.5 * top
+    knee = knee_value(knee_rule(top, target, knee_stops, floor), top, target, knee_stops, floor)
     return base, True, knee, 1.0 / (big_v - knee) - 1.0 / (top - knee)
 
 
@@ -115,7 +137,8 @@ def local_encode(lin: np.ndarray, encoding: str, bits: int, jit: bool = True) ->
 
 
 def local_display(lin: np.ndarray, target: float = LOCAL_TARGET, detail: float = LOCAL_DETAIL,
-                  rolloff_knee: float = ROLLOFF_KNEE, knee_stops: float = LOCAL_KNEE) -> np.ndarray:
+                  rolloff_knee: float = ROLLOFF_KNEE, knee_stops: float = LOCAL_KNEE,
+                  floor: float = LOCAL_FLOOR) -> np.ndarray:
     """:func:`rawfield.isp.tonemap.local` on ``lin (H, W, 3)`` float32 scene-linear → display-linear
     ``(H, W, 3)`` float32 in ``[0, 1)`` (the settings are the default look's unless given:
     ``benchmarks/look_tune.py`` chooses them)."""
@@ -128,7 +151,7 @@ def local_display(lin: np.ndarray, target: float = LOCAL_TARGET, detail: float =
     h, w = x.shape[:2]
     log_n = np.log2(np.maximum(mx, 1e-8))
     f = 4 if min(h, w) >= 64 else 1
-    base, compress, knee, c = _operator(_pool(log_n, f) if f > 1 else log_n, target, knee_stops)
+    base, compress, knee, c = _operator(_pool(log_n, f) if f > 1 else log_n, target, knee_stops, floor)
     if compress:
         if f > 1:
             base = _upsample(base, h, w)
