@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The GPU check, one short script (under 10 minutes on one GPU): the device-generic tests on the device,
 # one fast-preset training on lego (fp32, then --precision auto: bf16 on CUDA) with its held-out PSNR and
-# steps/s, one render, and fern through `rawfield train --size 504 --seconds 240` + `rawfield eval`; the log goes to
+# steps/s, one render, fern through `rawfield train --size 504 --seconds 240` + `rawfield eval`, and the live viewer's
+# render times on that run (viewer_bench.py); the log goes to
 # benchmarks/results/gpu_check_<device>.log (+ .json/.md).
 #   bash benchmarks/gpu_check.sh                # on a CUDA machine
 #   bash benchmarks/gpu_check.sh --device cpu   # the dry run on any machine (a short training)
@@ -70,6 +71,12 @@ LOG=benchmarks/results/gpu_check_${KIND}.log
     "$PY" -m rawfield train "$FERN" -o /tmp/gpu_check_fern --size 504 --seconds $SECS --device "$DEVICE" &&
       "$PY" -m rawfield eval /tmp/gpu_check_fern --json --no-images --device "$DEVICE" \
         > benchmarks/results/gpu_check_${KIND}_fern.json
+    runs=$(( runs || $? ))
+    # the live viewer's coarse and full images on the fern run, on the device (issue 49's full speed on CUDA;
+    # the CPU dry run: two views, no open aperture, whose 8 lens samples take minutes a view there)
+    VIEWS=(--views 6); [[ "$KIND" == "cpu" ]] && VIEWS=(--views 2 --pinhole-only)
+    (cd benchmarks && "$PY" viewer_bench.py /tmp/gpu_check_fern --device "$DEVICE" --out results \
+      --name gpu_check_${KIND}_viewer "${VIEWS[@]}")
     runs=$(( runs || $? ))
   fi
   echo "# tests exit $tests, trainings exit $runs"

@@ -5,6 +5,7 @@ training camera of a run; with the aperture open too (8 lens samples a pixel). R
 
     python benchmarks/viewer_bench.py RUN          # a trained run (e.g. rawfield train beer --size 160 ...)
     python benchmarks/viewer_bench.py              # trains beer at 160 px for 60 s first
+    python benchmarks/viewer_bench.py RUN --device cuda --out DIR --name NAME   # gpu_check.sh's viewer row
 """
 
 from __future__ import annotations
@@ -24,7 +25,11 @@ from _common import ROOT, SHARED, write_results
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", nargs="?", type=Path, default=None)
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "viewer_bench")
+    ap.add_argument("--name", default="viewer_bench", help="the report's file name (OUT/NAME.md, .json)")
+    ap.add_argument("--device", default="cpu", help="the viewer's torch device (cpu, cuda)")
+    ap.add_argument("--views", type=int, default=0, help="the first N training cameras (0: all; at least 2)")
+    ap.add_argument("--pinhole-only", action="store_true", help="skip the open-aperture rows")
     args = ap.parse_args()
     run = args.run
     if run is None:
@@ -38,23 +43,23 @@ def main() -> None:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    v = Viewer(run, port=port, device="cpu")
+    v = Viewer(run, port=port, device=args.device)
     rows, res = [], {}
     try:
         w, h = v.cams[0].width, v.cams[0].height
         fov = 2 * np.arctan(0.5 * h / v.cams[0].fy)
         from scipy.spatial.transform import Rotation
 
-        for aperture in (0.0, 0.01 * float(v.info.get("far") or 1.0)):
+        for aperture in (0.0,) if args.pinhole_only else (0.0, 0.01 * float(v.info.get("far") or 1.0)):
             v.aperture.value = aperture
             for scale in (COARSE, 1.0):
                 times = []
-                for c in v.cams:
+                for c in v.cams[: args.views or None]:
                     x, y, z, q = Rotation.from_matrix(c.c2w[:, :3]).as_quat()
                     cam = browser_camera(c.c2w[:, 3], (q, x, y, z), fov, max(1, round(w * scale)),
                                          max(1, round(h * scale)))
                     t0 = time.perf_counter()
-                    v.display(v.render(cam))
+                    v.display(v.render(cam))  # display() returns the 8-bit image on the host: the GPU has finished
                     times.append(time.perf_counter() - t0)
                 times = times[1:]  # the first call warms up
                 key = f"{'coarse' if scale < 1 else 'full'}{'_aperture' if aperture else ''}"
@@ -65,13 +70,14 @@ def main() -> None:
     finally:
         v.stop()
     coarse = res["coarse"]["max_s"]
-    lines = [f"# Viewer render times ({time.strftime('%Y-%m-%d %H:%M')}, {torch.get_num_threads()} CPU threads, run "
-             f"`{run}`: {w}×{h} training size)", "",
+    where = f"{torch.get_num_threads()} CPU threads" if args.device == "cpu" else f"device {args.device}"
+    lines = [f"# Viewer render times ({time.strftime('%Y-%m-%d %H:%M')}, {where}, run `{run}`: {w}×{h} training size)",
+             "",
              "`Viewer.render` + `Viewer.display` (the default look) at every training camera, run alone.",
              "", "| image | size | median s | max s | views |", "|---|---|---|---|---|", *rows, "",
              f"Coarse image while moving: max {coarse:.3f} s against the ≤ 0.5 s target: "
              f"**{'hit' if coarse <= 0.5 else 'missed'}**."]
-    write_results(args.out / "viewer_bench", "viewer_bench", {"run": str(run), "train_size": [w, h], **res}, lines)
+    write_results(args.out, args.name, {"run": str(run), "train_size": [w, h], "device": args.device, **res}, lines)
 
 
 if __name__ == "__main__":
