@@ -55,6 +55,11 @@ camera makes dark captures and scored as the paper's code scores them.
    Noise2Noise), then trains its seeds on all 40 with it. The held-out views and their clean images are
    not used: the weight is tuned as a user could tune it, the same way for every row (its tables, of
    earlier code, are in git's history).
+9. **The NLL's prior noise, chosen on training data** (``nll_prior`` a tuple of candidates, ``--nll-prior
+   0,1e-2``; :attr:`~rawfield.radiance.config.RadianceConfig.nll_prior_noise`): per column, the NLL row
+   trains every candidate on the same validation split as step 8 and keeps the smallest validation error;
+   one value: that cap for the NLL row; None: the preset's (off). The cap gained on fern and lost on beer
+   when one value served both (``benchmarks/results/shutter_prior``): a capture chooses its own.
 """
 
 from __future__ import annotations
@@ -80,6 +85,7 @@ PAPER = {"noisy input": [None, 23.33, None, None, None, None, 7.18],
          "RawNeRF": [32.15, 32.11, None, None, None, None, 27.73]}
 METHODS = ("noisy input", "BM3D-VST (1 frame)", "burst merge (HDR+)", "LDR NeRF", "RawNeRF", "ours (noise-aware NLL)")
 TRAINED = ("LDR NeRF", "RawNeRF", "ours (noise-aware NLL)")
+NLL = TRAINED[-1]
 BEER = SHARED_DATA / "multiview" / "beer"
 LEGO = SHARED_DATA / "multiview" / "lego"
 
@@ -272,11 +278,13 @@ def _bm3d_frame(capture: torch.Tensor, est) -> torch.Tensor:
 
 
 def _training_data(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps: int,
-                   depth_weight: float | dict[str, float] | None = None) -> dict:
+                   depth_weight: float | dict[str, float] | None = None,
+                   overrides: dict[str, dict[str, float]] | None = None) -> dict:
     """A column's training captures for ``seed`` and each trained row's run: ``{"g", "scale", "capture",
     "scorers", "est", "runs": {method: (cfg, cameras, images, noise)}}``. ``g`` has drawn the training
     captures only, so the caller's next draws (held-out captures) follow them as before. ``depth_weight``:
-    one weight for every row, ``{method: weight}``, or None (the preset's)."""
+    one weight for every row, ``{method: weight}``, or None (the preset's); ``overrides``: ``{method:
+    {setting: value}}`` on top (e.g. the NLL's ``nll_prior_noise``)."""
     from rawfield.calibration.noise import fit_frames
     from rawfield.capture.burst import bin2x2
     from rawfield.isp.noise import NoiseModel
@@ -306,6 +314,9 @@ def _training_data(sc: dict, sensor: DarkSensor, shutter: float | None, seed: in
     if depth_weight is not None:
         w = depth_weight if isinstance(depth_weight, dict) else dict.fromkeys(runs, depth_weight)
         runs = {m: (cfg.replace(depth_weight=w[m]), *rest) for m, (cfg, *rest) in runs.items()}
+    for m, kw in (overrides or {}).items():
+        cfg, *rest = runs[m]
+        runs[m] = (cfg.replace(**kw), *rest)
     return {"g": g, "scale": scale, "capture": capture, "scorers": scorers, "ldr_gain": ldr_gain, "est": est,
             "runs": runs}
 
@@ -380,16 +391,18 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
 
 def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps: int,
           train: bool = True, depth_weight: float | dict[str, float] | None = None,
-          seconds: float | None = None, fit_steps: bool = False) -> dict:
+          seconds: float | None = None, fit_steps: bool = False,
+          overrides: dict[str, dict[str, float]] | None = None) -> dict:
     """One column and seed: every method trained and scored (``train`` False: only the rows that
     need no training, with the same captures); returns ``{method: (psnr, ssim)}``, seconds and steps
     per method and the NLL's estimated noise. ``depth_weight``: the cues' weight, one for every trained
     row or ``{method: weight}`` (None: the preset's). ``seconds``: each training's wall-clock budget
-    (``fit_steps``: the budget sets the steps, as ``rawfield train --seconds``; else the first reached)."""
+    (``fit_steps``: the budget sets the steps, as ``rawfield train --seconds``; else the first reached).
+    ``overrides``: :func:`_training_data`'s."""
     from rawfield.isp.encode import decode
     from rawfield.radiance import build_training, render_view
 
-    d = _training_data(sc, sensor, shutter, seed, steps, depth_weight)
+    d = _training_data(sc, sensor, shutter, seed, steps, depth_weight, overrides)
     space, scale, capture, scorers, est, g = sc["space"], d["scale"], d["capture"], d["scorers"], d["est"], d["g"]
     out: dict = {"noisy input": float("inf") if shutter is None else tuple(
         float(v) for v in np.mean([s.score(_develop(capture(m)) / scale)
@@ -434,13 +447,16 @@ def _fmt(vals: list[float]) -> str:
 def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, steps: int, seeds: int,
               shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None, train: bool = True,
               depth_cues: bool = True, depth_weight: float | tuple[float, ...] | None = None,
-              seconds: float | None = None, fit_steps: bool = False) -> dict:
+              seconds: float | None = None, fit_steps: bool = False,
+              nll_prior: float | tuple[float, ...] | None = None) -> dict:
     """The experiment on one scene: ``{"name", "sensor", "columns", "rows": {method: [[psnr per seed]
     per column]}, "ssim", "seconds", "noise", "depth_cues", "depth_loss", "depth_weight", "cue_selection"}``.
     ``depth_weight``: one weight for every trained row; a tuple of candidates: each row's weight chosen
     per column on its training frames (:func:`select_cue_weights`; recorded in ``cue_selection``, one
     ``{method: {"weight", "validation_mse"}}`` per column); None: the preset's. ``seconds``/``fit_steps``:
-    each training's budget (:func:`_cell`); ``steps_reached``: ``{method: [[steps per seed] per column]}``."""
+    each training's budget (:func:`_cell`); ``steps_reached``: ``{method: [[steps per seed] per column]}``.
+    ``nll_prior``: the NLL row's ``nll_prior_noise`` (the module doc's step 9): one value, or candidates chosen
+    per column on the training frames (recorded in ``prior_selection``), or None (the preset's)."""
     sc = _scene(scene, size, views, depth_cues=depth_cues)
     sc["crop"] = crop = max(2, min(sc["size"]) // 32)
     sensor = _calibrate(sc, crop, target_db)
@@ -451,7 +467,22 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
     secs: list[float] = []
     noise, selection, trainings = [], [], 0
     select = isinstance(depth_weight, tuple | list) and train and sc["cues"] is not None
+    choose_prior = isinstance(nll_prior, tuple | list) and len(nll_prior) > 1 and train
+    prior_selection = []
     for label, shutter in shutters:
+        overrides = None
+        if choose_prior:
+            psel = select_cue_weights(sc, sensor, shutter, steps, tuple(nll_prior), log=log,
+                                      setting="nll_prior_noise", methods=(NLL,))[NLL]
+            prior_selection.append({"column": label, **psel})
+            trainings += len(nll_prior)
+            overrides = {NLL: {"nll_prior_noise": psel["weight"]}}
+            if log:
+                log(f"shutter {sc['name']} {label}: the NLL's prior noise chosen on validation frames: "
+                    f"{psel['weight']}")
+        elif nll_prior is not None:
+            overrides = {NLL: {"nll_prior_noise": float(nll_prior[0] if isinstance(nll_prior, tuple | list)
+                                                         else nll_prior)}}
         weight = depth_weight
         if select:
             sel = select_cue_weights(sc, sensor, shutter, steps, tuple(depth_weight), log=log)
@@ -469,7 +500,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
                     + "; the preset's weight stands")
         cells = []
         for seed in range(seeds):
-            cells.append(_cell(sc, sensor, shutter, seed, steps, train, weight, seconds, fit_steps))
+            cells.append(_cell(sc, sensor, shutter, seed, steps, train, weight, seconds, fit_steps, overrides))
             trainings += len(TRAINED) if train else 0
             if log:
                 log(f"shutter {sc['name']} {label} seed {seed}: " + ", ".join(
@@ -499,7 +530,10 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
                              preset_w if depth_weight is None or isinstance(depth_weight, tuple | list)
                              else depth_weight),
             "cue_selection": [{"column": c, **{m: v for m, v in sel.items()}}
-                              for c, sel in zip([lbl for lbl, _ in shutters], selection, strict=False)]}
+                              for c, sel in zip([lbl for lbl, _ in shutters], selection, strict=False)],
+            "nll_prior_noise": ("chosen per column" if choose_prior else sc["cfg"].nll_prior_noise
+                                if nll_prior is None else overrides[NLL]["nll_prior_noise"]),
+            "prior_selection": prior_selection}
 
 
 def time_target(seconds: float, results: list[dict], budget_min: float = 90.0) -> str:
@@ -547,7 +581,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                     target_db: float = 23.33, log=None, train: bool = True,
                     columns: list[str] | None = None, depth_cues: bool = True,
                     depth_weight: float | tuple[float, ...] | None = None,
-                    seconds: float | None = None) -> Section:
+                    seconds: float | None = None, nll_prior: float | tuple[float, ...] | None = None) -> Section:
     """The experiment of the module doc: on ``scene`` (else beer, with lego as the synthetic
     control; the built-in tabletop without shared data). Quick mode: the built-in tabletop (unless
     ``scene``) at 64 px, 3 columns, 1 seed. ``columns``: shutter labels to run (default all);
@@ -555,7 +589,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
     trained row, or candidates each row chooses among per column on its training frames (module doc,
     step 8); None: the preset's. ``views``: at most that many training and held-out views (default: a
     scene folder's whole split, ``rawfield train``'s; lego 40 + 5; quick 10 + 2). ``seconds``: each training's
-    budget; without ``steps`` it sets the steps (``rawfield train --seconds``), with them the first reached."""
+    budget; without ``steps`` it sets the steps (``rawfield train --seconds``), with them the first reached.
+    ``nll_prior``: the NLL row's prior noise, one value or candidates chosen per column (module doc, step 9)."""
     size = size or (64 if quick else 160)
     fit_steps = seconds is not None and steps is None
     steps = steps or (300 if quick else 1000)
@@ -576,7 +611,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
     t_all = time.perf_counter()
     results = [run_scene(s, size=size, views=views, steps=steps, seeds=seeds, shutters=cols,
                          target_db=target_db, log=log, train=train, depth_cues=depth_cues,
-                         depth_weight=depth_weight, seconds=seconds, fit_steps=fit_steps) for s, cols in scenes]
+                         depth_weight=depth_weight, seconds=seconds, fit_steps=fit_steps, nll_prior=nll_prior)
+               for s, cols in scenes]
     main = results[0]
     sec = Section("shutter", f"RawNeRF shutter-speed experiment on {main['name']}"
                   + (f" (control: {', '.join(r['name'] for r in results[1:])})" if len(results) > 1 else ""))
@@ -618,6 +654,14 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                 ["method"] + [c["column"] for c in r["cue_selection"]],
                 [[m] + [f"{c[m]['weight']} (" + " / ".join(f"{e:.5g}" for e in c[m]["validation_mse"].values()) + ")"
                         for c in r["cue_selection"]] for m in TRAINED]))
+        if r.get("prior_selection"):
+            cands = list(r["prior_selection"][0]["validation_mse"])
+            sec.tables.append(Table(
+                f"{r['name']}: the NLL's prior noise chosen per column on its training frames (the same split; "
+                f"candidates {', '.join(map(str, cands))}); cell: chosen value (validation MSE per candidate)",
+                ["method"] + [c["column"] for c in r["prior_selection"]],
+                [[NLL] + [f"{c['weight']} (" + " / ".join(f"{e:.5g}" for e in c["validation_mse"].values()) + ")"
+                          for c in r["prior_selection"]]]))
     xs = [T_REF / t for lbl, t in SHUTTERS if lbl in main["columns"] and t is not None]
     sec.plots.append(plot_lines(out / "shutter_psnr.png",
                                 {m: (xs, [float(np.mean(v)) for c, v in zip(main["columns"], vals, strict=True)

@@ -41,6 +41,10 @@ def bench_cli(
                                                      "trained row (default: the preset's); several, e.g. "
                                                      "'0.03,0.1,0.3': each row's chosen per column on its "
                                                      "training frames (one in eight held back).")] = None,
+    nll_prior: Annotated[str | None, typer.Option(help="shutter: the NLL row's prior noise (RadianceConfig."
+                                                  "nll_prior_noise; 0: off, the default); several, e.g. "
+                                                  "'0,1e-2': chosen per column on its training frames (the "
+                                                  "same split as --depth-weight's).")] = None,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
@@ -60,6 +64,15 @@ def bench_cli(
             raise InvalidInputError(f"--depth-weight {depth_weight!r}",
                                     hint="give a weight ≥ 0, or several to choose among, e.g. 0.03,0.1,0.3")
         shutter["depth_weight"] = ws[0] if len(ws) == 1 else ws
+    if nll_prior is not None:
+        try:
+            ps = tuple(dict.fromkeys(float(w) for w in nll_prior.split(",") if w.strip()))
+        except ValueError:
+            ps = ()
+        if not ps or any(not (0 <= w < float("inf")) for w in ps):
+            raise InvalidInputError(f"--nll-prior {nll_prior!r}",
+                                    hint="give a noise variance ≥ 0 (0: off), or several to choose among, e.g. 0,1e-2")
+        shutter["nll_prior"] = ps[0] if len(ps) == 1 else ps
     if views is not None:
         parts = views.split(",")
         if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):

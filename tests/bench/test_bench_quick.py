@@ -194,6 +194,41 @@ def test_shutter_chooses_each_rows_cue_weight_on_its_training_frames(shared, tmp
         assert res.exit_code == 1 and "0.03,0.1,0.3" in res.output
 
 
+def test_shutter_chooses_the_nll_prior_on_its_training_frames(shared, tmp_path, monkeypatch):
+    """``--nll-prior 0,1e-2``: the NLL row alone trains each candidate on 7 of its 8 training frames, the
+    smallest validation error picks its prior noise, and its seeds then train on all 8 with it (the other rows
+    keep the preset's, off); the report records the choice; a bad value is a clear error."""
+    import rawfield.bench.shutter as shutter
+    import rawfield.radiance as radiance
+    import rawfield.radiance.setup as setup
+
+    lego = shared("multiview", "lego")
+    runs, real_trainer = [], radiance.Trainer
+
+    class SpyTrainer(real_trainer):
+        def __init__(self, cfg, rays, *a, **k):
+            runs.append((cfg.loss, cfg.nll_prior_noise, len(rays)))
+            super().__init__(cfg, rays, *a, **k)
+
+    monkeypatch.setattr(setup, "Trainer", SpyTrainer)
+    monkeypatch.setattr(shutter, "validation_mse", lambda model, rays, loss: 1.0 - model.cfg.nll_prior_noise)
+    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "16", "--steps", "5",
+                                   "--seeds", "1", "--views", "8,1", "--columns", "1/240", "--nll-prior", "0,1e-2",
+                                   "-o", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    select, final = runs[:2], runs[2:]
+    assert [(loss, p) for loss, p, _ in select] == [("nll", 0.0), ("nll", 1e-2)]
+    assert [(loss, p) for loss, p, _ in final] == [("l2", 0.0), ("rawnerf", 0.0), ("nll", 1e-2)]
+    assert all(n * 8 == final[-1][2] * 7 for _, _, n in select)  # one frame of eight held back
+    sec = json.loads((tmp_path / "bench.json").read_text())["sections"][0]
+    scene = sec["data"]["scenes"][0]
+    assert scene["prior_selection"][0]["column"] == "1/240" and scene["prior_selection"][0]["weight"] == 1e-2
+    assert scene["nll_prior_noise"] == "chosen per column" and scene["trainings"] == 5
+    assert any("prior noise chosen per column" in t["caption"] for t in sec["tables"])
+    res = CliRunner().invoke(app, ["bench", "shutter", "--nll-prior", "x", "-o", str(tmp_path)])
+    assert res.exit_code == 1 and "0,1e-2" in res.output
+
+
 def test_shutter_says_when_cue_weight_candidates_have_nothing_to_choose(shared, tmp_path, monkeypatch):
     """Candidates with no training (``--skip-training``) or on a scene without cues (lego) are not
     silently dropped: the log says the preset's weight stands, nothing trains, and the report has no
