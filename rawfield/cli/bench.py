@@ -43,7 +43,7 @@ def bench_cli(
                                                      "training frames (one in eight held back).")] = None,
     nll_prior: Annotated[str | None, typer.Option(help="shutter: the NLL row's prior noise (RadianceConfig."
                                                   "nll_prior_noise; 0: off, the default); several, e.g. "
-                                                  "'0,1e-2': chosen per column on its training frames (the "
+                                                  "'0,1e-2,1e-3,1e-4': chosen per column on its training frames (the "
                                                   "same split as --depth-weight's).")] = None,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
@@ -71,7 +71,8 @@ def bench_cli(
             ps = ()
         if not ps or any(not (0 <= w < float("inf")) for w in ps):
             raise InvalidInputError(f"--nll-prior {nll_prior!r}",
-                                    hint="give a noise variance ≥ 0 (0: off), or several to choose among, e.g. 0,1e-2")
+                                    hint="give a noise variance ≥ 0 (0: off), or several to choose among, "
+                                         "e.g. 0,1e-2,1e-3,1e-4")
         shutter["nll_prior"] = ps[0] if len(ps) == 1 else ps
     if views is not None:
         parts = views.split(",")
