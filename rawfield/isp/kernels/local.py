@@ -21,8 +21,8 @@ LOCAL_DETAIL = 3.0
 ``slope`` the base curve's local slope (1 where nothing is compressed). This and the next two were chosen by
 ``benchmarks/look_tune.py`` on its tuning images."""
 LOCAL_KNEE = 2.0
-"""Stops under the target where the base's shoulder starts (:func:`knee_is_fixed`; lower for a top far above
-white)."""
+"""Stops under the target where the base's shoulder starts (:func:`knee_rule`; lower for a top far above
+white, or where :data:`LOCAL_FLOOR` asks)."""
 LOCAL_FLOOR = 0.7
 """The least mean slope of the base's shoulder (output stops per input stop between the knee and the top): the knee
 moves down until ``(log2(target) − knee) / (top − knee) ≥ LOCAL_FLOOR`` (:func:`knee_rule`), so a sky pushed far
@@ -91,7 +91,7 @@ def knee_rule(top: float, target: float, knee_stops: float = LOCAL_KNEE,
     return min(knees, key=lambda k: (knees[k], k != "fixed"))
 
 
-def knee_value(rule: str, top, target: float, knee_stops: float, floor: float):
+def knee_value(rule: Literal["fixed", "half", "floor"], top, target: float, knee_stops: float, floor: float):
     """The knee in stops for :func:`knee_rule`'s answer; ``top`` a float or a tensor (the torch operator keeps the
     knee differentiable in it)."""
     big_v = math.log2(target)
