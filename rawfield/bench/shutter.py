@@ -56,8 +56,9 @@ camera makes dark captures and scored as the paper's code scores them.
    not used: the weight is tuned as a user could tune it, the same way for every row (its tables, of
    earlier code, are in git's history).
 9. **The NLL's prior noise, chosen on training data** (``nll_prior`` a tuple of candidates, ``--nll-prior
-   0,1e-2``; :attr:`~rawfield.radiance.config.RadianceConfig.nll_prior_noise`): per column, the NLL row
-   trains every candidate on the same validation split as step 8 and keeps the smallest validation error;
+   0,1e-2,1e-3,1e-4``; :attr:`~rawfield.radiance.config.RadianceConfig.nll_prior_noise`): per column, the NLL
+   row trains every candidate on the same validation split as step 8 (with the preset's cue weight: each of the
+   two choices is made on its own) and keeps the smallest validation error;
    one value: that cap for the NLL row; None: the preset's (off). The cap gained on fern and lost on beer
    when one value served both (``benchmarks/results/shutter_prior``): a capture chooses its own.
 """

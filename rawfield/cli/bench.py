@@ -56,24 +56,11 @@ def bench_cli(
                      "train": False if skip_training else None,
                      "depth_cues": None if depth_cues else False}
     if depth_weight is not None:
-        try:
-            ws = tuple(dict.fromkeys(float(w) for w in depth_weight.split(",") if w.strip()))
-        except ValueError:
-            ws = ()
-        if not ws or any(not (0 <= w < float("inf")) for w in ws):
-            raise InvalidInputError(f"--depth-weight {depth_weight!r}",
-                                    hint="give a weight ≥ 0, or several to choose among, e.g. 0.03,0.1,0.3")
-        shutter["depth_weight"] = ws[0] if len(ws) == 1 else ws
+        shutter["depth_weight"] = _candidates("--depth-weight", depth_weight,
+                                              "give a weight ≥ 0, or several to choose among, e.g. 0.03,0.1,0.3")
     if nll_prior is not None:
-        try:
-            ps = tuple(dict.fromkeys(float(w) for w in nll_prior.split(",") if w.strip()))
-        except ValueError:
-            ps = ()
-        if not ps or any(not (0 <= w < float("inf")) for w in ps):
-            raise InvalidInputError(f"--nll-prior {nll_prior!r}",
-                                    hint="give a noise variance ≥ 0 (0: off), or several to choose among, "
-                                         "e.g. 0,1e-2,1e-3,1e-4")
-        shutter["nll_prior"] = ps[0] if len(ps) == 1 else ps
+        shutter["nll_prior"] = _candidates("--nll-prior", nll_prior, "give a noise variance ≥ 0 (0: off), or "
+                                           "several to choose among, e.g. 0,1e-2,1e-3,1e-4")
     if views is not None:
         parts = views.split(",")
         if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):
@@ -91,3 +78,17 @@ def bench_cli(
                        shutter={k: v for k, v in shutter.items() if v is not None},
                        log=lambda m: console.print(f"  {m}"))
     console.print(f"report [bold]{md}[/] (data {js})")
+
+
+def _candidates(option: str, text: str, hint: str) -> float | tuple[float, ...]:
+    """``"a,b,…"`` → one finite value ≥ 0, or a tuple of distinct candidates (in order) to choose among;
+    anything else is an :class:`~rawfield.errors.InvalidInputError` naming ``option`` with ``hint``."""
+    from rawfield.errors import InvalidInputError
+
+    try:
+        vals = tuple(dict.fromkeys(float(w) for w in text.split(",") if w.strip()))
+    except ValueError:
+        vals = ()
+    if not vals or any(not (0 <= w < float("inf")) for w in vals):
+        raise InvalidInputError(f"{option} {text!r}", hint=hint)
+    return vals[0] if len(vals) == 1 else vals
