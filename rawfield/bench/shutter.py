@@ -58,7 +58,8 @@ camera makes dark captures and scored as the paper's code scores them.
 9. **The NLL's prior noise, chosen on training data** (``nll_prior`` a tuple of candidates, ``--nll-prior
    0,1e-2,1e-3,1e-4``; :attr:`~rawfield.radiance.config.RadianceConfig.nll_prior_noise`): per column, the NLL
    row trains every candidate on the same validation split as step 8 (with the preset's cue weight: each of the
-   two choices is made on its own) and keeps the smallest validation error;
+   two choices is made on its own) and keeps the smallest validation error (a cap at or above the frames' own
+   noise leaves the training as it is off: it takes that error, untrained again, so a clean column trains once);
    one value: that cap for the NLL row; None: the preset's (off). The cap gained on fern and lost on beer
    when one value served both (``benchmarks/results/shutter_prior``): a capture chooses its own.
 """
@@ -364,9 +365,12 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
     its training data alone: the column's seed-0 training captures split into ``n_val`` validation frames
     (default one in eight) (:func:`validation_split`) and the rest; each candidate trained on the rest (cues
     from those cameras only) and scored by :func:`validation_mse` on the validation frames' own noisy data.
-    ``methods``: those rows only (default all). Returns ``{method: {"weight", "validation_mse": {weight:
-    mse}}}``; the smallest error wins (ties: the first candidate)."""
+    ``methods``: those rows only (default all). A candidate that leaves the training unchanged (a prior noise at
+    or above the frames' own, :func:`~rawfield.radiance.train.nll_data_scale`) takes the error of the first
+    that trained the same, without training again. Returns ``{method: {"weight", "validation_mse": {weight:
+    mse}, "trainings"}}``; the smallest error wins (ties: the first candidate)."""
     from rawfield.radiance import RayBatchSource, build_training
+    from rawfield.radiance.train import nll_data_scale
 
     d = _training_data(sc, sensor, shutter, 0, steps)
     val = validation_split(len(sc["cams"]), n_val or max(1, len(sc["cams"]) // 8))
@@ -378,15 +382,25 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
             continue
         train_rays = RayBatchSource.from_frames([cams[i] for i in fit], [ims[i] for i in fit])
         val_rays = RayBatchSource.from_frames([cams[i] for i in val], [ims[i] for i in val])
-        errs = {}
+        errs, trained = {}, {}  # what sets the training (the candidate, or the NLL's factor) → (candidate, error)
         for w in candidates:
-            tr = build_training(cfg.replace(**{setting: w}, seed=0), train_rays, sc["aabb"], noise=noise, cues=cues)
+            c = cfg.replace(**{setting: w}, seed=0)
+            key = w
+            if setting == "nll_prior_noise" and noise is not None:
+                key = nll_data_scale(c, train_rays, *(torch.tensor([getattr(noise, k)]) for k in ("shot", "read")))
+            if key in trained:
+                first, errs[w] = trained[key]
+                if log:
+                    log(f"{setting} {method} {w}: trains as {first} (data scale {key:.3g}), not trained again")
+                continue
+            tr = build_training(c, train_rays, sc["aabb"], noise=noise, cues=cues)
             tr.train(progress=False)
             errs[w] = validation_mse(tr.model, val_rays, cfg.loss)
+            trained[key] = (w, errs[w])
             if log:
                 log(f"{setting} {method} {w}: validation MSE {errs[w]:.6g} on frames {val}"
                     + (f" (data scale {tr.data_scale:.3g})" if cfg.loss == "nll" else ""))
-        chosen[method] = {"weight": min(errs, key=errs.get), "validation_mse": errs}
+        chosen[method] = {"weight": min(errs, key=errs.get), "validation_mse": errs, "trainings": len(trained)}
     return chosen
 
 
@@ -476,7 +490,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
             psel = select_cue_weights(sc, sensor, shutter, steps, tuple(nll_prior), log=log,
                                       setting="nll_prior_noise", methods=(NLL,))[NLL]
             prior_selection.append({"column": label, **psel})
-            trainings += len(nll_prior)
+            trainings += psel["trainings"]
             overrides = {NLL: {"nll_prior_noise": psel["weight"]}}
             if log:
                 log(f"shutter {sc['name']} {label}: the NLL's prior noise chosen on validation frames: "
@@ -488,7 +502,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
         if select:
             sel = select_cue_weights(sc, sensor, shutter, steps, tuple(depth_weight), log=log)
             selection.append(sel)
-            trainings += len(depth_weight) * len(sel)
+            trainings += sum(v["trainings"] for v in sel.values())
             weight = {m: v["weight"] for m, v in sel.items()}
             if log:
                 log(f"shutter {sc['name']} {label}: cue weights chosen on validation frames: "
@@ -659,7 +673,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
             cands = list(r["prior_selection"][0]["validation_mse"])
             sec.tables.append(Table(
                 f"{r['name']}: the NLL's prior noise chosen per column on its training frames (the same split; "
-                f"candidates {', '.join(map(str, cands))}); cell: chosen value (validation MSE per candidate)",
+                f"candidates {', '.join(map(str, cands))}; a cap at or above the frames' own noise trains as off, "
+                f"once); cell: chosen value (validation MSE per candidate)",
                 ["method"] + [c["column"] for c in r["prior_selection"]],
                 [[NLL] + [f"{c['weight']} (" + " / ".join(f"{e:.5g}" for e in c["validation_mse"].values()) + ")"
                           for c in r["prior_selection"]]]))

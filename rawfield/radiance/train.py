@@ -153,6 +153,19 @@ def _world() -> tuple[int, int]:
     return 0, 1
 
 
+def nll_data_scale(cfg: RadianceConfig, rays: RayBatchSource, shot: torch.Tensor, read: torch.Tensor) -> float:
+    """The factor on the NLL loss (``RadianceConfig.nll_scale``): the training samples' median noise variance in
+    rendered units (:func:`~rawfield.radiance.losses.nll_reference_variance`; ``shot``, ``read`` ``(K, 3)``, row k
+    for ``noise_id`` k), capped at ``nll_prior_noise`` when that is set; 1 for other losses or without the scale.
+    Two configs with the same factor train the same field."""
+    if cfg.loss != "nll" or not cfg.nll_scale:
+        return 1.0
+    dev = shot.device
+    scale = nll_reference_variance(rays.targets.to(dev), rays.masks.to(dev), rays.gain.to(dev), shot, read,
+                                   rays.noise_id.to(dev))
+    return min(scale, cfg.nll_prior_noise) if cfg.nll_prior_noise > 0 else scale
+
+
 class Trainer:
     """Owns model, optimiser, RNG and step; :meth:`train` runs to ``cfg.steps`` (or ``until``),
     :meth:`save`/:meth:`load` give exact resume (model, optimiser, RNG states, step).
@@ -192,12 +205,8 @@ class Trainer:
                                         f"{len(models)} given", hint="give one NoiseModel per noise_id")
             self.noise = tuple(torch.tensor([getattr(m, k) for m in models], dtype=torch.float32, device=self.device)
                                for k in ("shot", "read"))
-        self.data_scale = 1.0  # the NLL's weight against the regularisers (RadianceConfig.nll_scale)
-        if cfg.loss == "nll" and cfg.nll_scale:
-            r, (a, b) = self.rays, self.noise
-            self.data_scale = nll_reference_variance(r.targets, r.masks, r.gain, a, b, r.noise_id)
-            if cfg.nll_prior_noise > 0:
-                self.data_scale = min(self.data_scale, cfg.nll_prior_noise)
+        # the NLL's weight against the regularisers (RadianceConfig.nll_scale)
+        self.data_scale = nll_data_scale(cfg, self.rays, *self.noise) if self.noise is not None else 1.0
         torch.manual_seed(cfg.seed)
         n_groups = int(rays.group.max()) + 1
         with self.device:  # build on the device: no tensor of the model is ever made elsewhere

@@ -195,9 +195,10 @@ def test_shutter_chooses_each_rows_cue_weight_on_its_training_frames(shared, tmp
 
 
 def test_shutter_chooses_the_nll_prior_on_its_training_frames(shared, tmp_path, monkeypatch):
-    """``--nll-prior 0,1e-2``: the NLL row alone trains each candidate on 7 of its 8 training frames, the
+    """``--nll-prior 0,1e-2,1e3``: the NLL row alone trains each candidate on 7 of its 8 training frames, the
     smallest validation error picks its prior noise, and its seeds then train on all 8 with it (the other rows
-    keep the preset's, off); the report records the choice; a bad value is a clear error."""
+    keep the preset's, off); a cap above the frames' own noise (1e3) trains as off and is not trained again; the
+    report records the choice; a bad value is a clear error."""
     import rawfield.bench.shutter as shutter
     import rawfield.radiance as radiance
     import rawfield.radiance.setup as setup
@@ -213,16 +214,19 @@ def test_shutter_chooses_the_nll_prior_on_its_training_frames(shared, tmp_path, 
     monkeypatch.setattr(setup, "Trainer", SpyTrainer)
     monkeypatch.setattr(shutter, "validation_mse", lambda model, rays, loss: 1.0 - model.cfg.nll_prior_noise)
     res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "16", "--steps", "5",
-                                   "--seeds", "1", "--views", "8,1", "--columns", "1/240", "--nll-prior", "0,1e-2",
-                                   "-o", str(tmp_path)])
+                                   "--seeds", "1", "--views", "8,1", "--columns", "1/240", "--nll-prior",
+                                   "0,1e-2,1e3", "-o", str(tmp_path)])
     assert res.exit_code == 0, res.output
     select, final = runs[:2], runs[2:]
-    assert [(loss, p) for loss, p, _ in select] == [("nll", 0.0), ("nll", 1e-2)]
+    assert [(loss, p) for loss, p, _ in select] == [("nll", 0.0), ("nll", 1e-2)]  # 1e3 not trained
     assert [(loss, p) for loss, p, _ in final] == [("l2", 0.0), ("rawnerf", 0.0), ("nll", 1e-2)]
     assert all(n * 8 == final[-1][2] * 7 for _, _, n in select)  # one frame of eight held back
     sec = json.loads((tmp_path / "bench.json").read_text())["sections"][0]
     scene = sec["data"]["scenes"][0]
-    assert scene["prior_selection"][0]["column"] == "1/240" and scene["prior_selection"][0]["weight"] == 1e-2
+    chosen = scene["prior_selection"][0]
+    assert chosen["column"] == "1/240" and chosen["weight"] == 1e-2 and chosen["trainings"] == 2
+    errs = chosen["validation_mse"]
+    assert errs["1000.0"] == errs["0.0"] == 1.0 and errs["0.01"] == 0.99  # 1e3 takes off's error
     assert scene["nll_prior_noise"] == "chosen per column" and scene["trainings"] == 5
     assert any("prior noise chosen per column" in t["caption"] for t in sec["tables"])
     res = CliRunner().invoke(app, ["bench", "shutter", "--nll-prior", "x", "-o", str(tmp_path)])
