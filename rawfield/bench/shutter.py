@@ -52,7 +52,8 @@ camera makes dark captures and scored as the paper's code scores them.
    0.03,0.1,0.3``): per column, each trained row trains every candidate on 35 of its 40 training frames
    (seed 0's captures; cues from those cameras) and keeps the one with the smallest error on the other 5
    against their own noisy data (:func:`validation_mse`: unbiased for the ranking by the clean error,
-   Noise2Noise), then trains its seeds on all 40 with it. The held-out views and their clean images are
+   Noise2Noise), then trains its seeds on all 40 with it; each candidate's training has the cells' budget
+   (``--seconds`` and ``--steps`` as theirs). The held-out views and their clean images are
    not used: the weight is tuned as a user could tune it, the same way for every row (its tables, of
    earlier code, are in git's history).
 9. **The NLL's prior noise, chosen on training data** (``nll_prior`` a tuple of candidates, ``--nll-prior
@@ -358,19 +359,32 @@ def validation_mse(model, rays, loss: str, chunk: int = 8192) -> float:
     return float(sq / n.clamp_min(1.0))
 
 
+def _trains_as(cfg, setting: str, value: float, rays, noise) -> float:
+    """What ``setting`` = ``value`` changes in a training on ``rays``: the NLL's factor for its prior noise
+    (:func:`~rawfield.radiance.train.nll_data_scale`), else the value itself."""
+    if setting != "nll_prior_noise" or noise is None:
+        return value
+    from rawfield.radiance.train import nll_data_scale
+
+    shot, read = (torch.tensor([getattr(noise, k)]) for k in ("shot", "read"))
+    return nll_data_scale(cfg.replace(nll_prior_noise=value), rays, shot, read)
+
+
 def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, steps: int,
                        candidates: tuple[float, ...], n_val: int | None = None, log=None,
-                       setting: str = "depth_weight", methods: tuple[str, ...] | None = None) -> dict:
+                       setting: str = "depth_weight", methods: tuple[str, ...] | None = None,
+                       seconds: float | None = None, fit_steps: bool = False) -> dict:
     """Each trained row's depth-cue weight (or another ``setting`` of its config) for one column, chosen on
     its training data alone: the column's seed-0 training captures split into ``n_val`` validation frames
     (default one in eight) (:func:`validation_split`) and the rest; each candidate trained on the rest (cues
     from those cameras only) and scored by :func:`validation_mse` on the validation frames' own noisy data.
-    ``methods``: those rows only (default all). A candidate that leaves the training unchanged (a prior noise at
-    or above the frames' own, :func:`~rawfield.radiance.train.nll_data_scale`) takes the error of the first
-    that trained the same, without training again. Returns ``{method: {"weight", "validation_mse": {weight:
+    ``methods``: those rows only (default all); ``seconds``/``fit_steps``: each training's budget, as the
+    cells' (:func:`_cell`). A candidate that leaves the training unchanged (a prior noise at or above the frames'
+    own, :func:`~rawfield.radiance.train.nll_data_scale`) takes the error of the first that trained the same,
+    without training again; when every candidate trains the same, nothing trains (errors NaN, the first kept).
+    Returns ``{method: {"weight", "validation_mse": {weight:
     mse}, "trainings"}}``; the smallest error wins (ties: the first candidate)."""
     from rawfield.radiance import RayBatchSource, build_training
-    from rawfield.radiance.train import nll_data_scale
 
     d = _training_data(sc, sensor, shutter, 0, steps)
     val = validation_split(len(sc["cams"]), n_val or max(1, len(sc["cams"]) // 8))
@@ -382,19 +396,24 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
             continue
         train_rays = RayBatchSource.from_frames([cams[i] for i in fit], [ims[i] for i in fit])
         val_rays = RayBatchSource.from_frames([cams[i] for i in val], [ims[i] for i in val])
-        errs, trained = {}, {}  # what sets the training (the candidate, or the NLL's factor) → (candidate, error)
+        keys = {w: _trains_as(cfg, setting, w, train_rays, noise) for w in candidates}
+        if len(set(keys.values())) == 1:
+            chosen[method] = {"weight": candidates[0], "validation_mse": dict.fromkeys(candidates, float("nan")),
+                              "trainings": 0}
+            if log:
+                log(f"{setting} {method}: every candidate trains the same (data scale {keys[candidates[0]]:.3g}); "
+                    f"{candidates[0]} kept, nothing trained")
+            continue
+        errs, trained = {}, {}  # key → (the candidate that trained it, its error)
         for w in candidates:
-            c = cfg.replace(**{setting: w}, seed=0)
-            key = w
-            if setting == "nll_prior_noise" and noise is not None:
-                key = nll_data_scale(c, train_rays, *(torch.tensor([getattr(noise, k)]) for k in ("shot", "read")))
+            c, key = cfg.replace(**{setting: w}, seed=0), keys[w]
             if key in trained:
                 first, errs[w] = trained[key]
                 if log:
                     log(f"{setting} {method} {w}: trains as {first} (data scale {key:.3g}), not trained again")
                 continue
             tr = build_training(c, train_rays, sc["aabb"], noise=noise, cues=cues)
-            tr.train(progress=False)
+            tr.train(progress=False, seconds=seconds, fit_steps=fit_steps)
             errs[w] = validation_mse(tr.model, val_rays, cfg.loss)
             trained[key] = (w, errs[w])
             if log:
@@ -488,7 +507,8 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
         overrides = None
         if choose_prior:
             psel = select_cue_weights(sc, sensor, shutter, steps, tuple(nll_prior), log=log,
-                                      setting="nll_prior_noise", methods=(NLL,))[NLL]
+                                      setting="nll_prior_noise", methods=(NLL,), seconds=seconds,
+                                      fit_steps=fit_steps)[NLL]
             prior_selection.append({"column": label, **psel})
             trainings += psel["trainings"]
             overrides = {NLL: {"nll_prior_noise": psel["weight"]}}
@@ -500,7 +520,8 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
                                                          else nll_prior)}}
         weight = depth_weight
         if select:
-            sel = select_cue_weights(sc, sensor, shutter, steps, tuple(depth_weight), log=log)
+            sel = select_cue_weights(sc, sensor, shutter, steps, tuple(depth_weight), log=log, seconds=seconds,
+                                     fit_steps=fit_steps)
             selection.append(sel)
             trainings += sum(v["trainings"] for v in sel.values())
             weight = {m: v["weight"] for m, v in sel.items()}

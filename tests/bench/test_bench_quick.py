@@ -197,8 +197,9 @@ def test_shutter_chooses_each_rows_cue_weight_on_its_training_frames(shared, tmp
 def test_shutter_chooses_the_nll_prior_on_its_training_frames(shared, tmp_path, monkeypatch):
     """``--nll-prior 0,1e-2,1e3``: the NLL row alone trains each candidate on 7 of its 8 training frames, the
     smallest validation error picks its prior noise, and its seeds then train on all 8 with it (the other rows
-    keep the preset's, off); a cap above the frames' own noise (1e3) trains as off and is not trained again; the
-    report records the choice; a bad value is a clear error."""
+    keep the preset's, off); a cap above the frames' own noise (1e3) trains as off and is not trained again, and
+    where every candidate does, nothing trains to choose; the report records the choice; a bad value is a clear
+    error."""
     import rawfield.bench.shutter as shutter
     import rawfield.radiance as radiance
     import rawfield.radiance.setup as setup
@@ -229,6 +230,14 @@ def test_shutter_chooses_the_nll_prior_on_its_training_frames(shared, tmp_path, 
     assert errs["1000.0"] == errs["0.0"] == 1.0 and errs["0.01"] == 0.99  # 1e3 takes off's error
     assert scene["nll_prior_noise"] == "chosen per column" and scene["trainings"] == 5
     assert any("prior noise chosen per column" in t["caption"] for t in sec["tables"])
+    runs.clear()  # caps of 1e2 and 1e3 both lie above these frames' noise: nothing to choose between
+    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "16", "--steps", "5",
+                                   "--seeds", "1", "--views", "8,1", "--columns", "1/240", "--nll-prior", "1e2,1e3",
+                                   "-o", str(tmp_path)])
+    assert res.exit_code == 0 and [loss for loss, _, _ in runs] == ["l2", "rawnerf", "nll"], res.output
+    chosen = json.loads((tmp_path / "bench.json").read_text())["sections"][0]["data"]["scenes"][0]["prior_selection"]
+    assert chosen[0]["weight"] == 1e2 and chosen[0]["trainings"] == 0
+    assert all(math.isnan(e) for e in chosen[0]["validation_mse"].values())
     res = CliRunner().invoke(app, ["bench", "shutter", "--nll-prior", "x", "-o", str(tmp_path)])
     assert res.exit_code == 1 and "0,1e-2" in res.output
 
