@@ -4,9 +4,10 @@ noisy training captures and scored by its error on the validation frames' own no
 (:func:`rawfield.bench.shutter.select_cue_weights`: no clean image, no held-out view used).
 
 ``python benchmarks/shutter_prior.py [--scene DIR] [--size 160] [--steps 2000] [--columns 1/60,1/240]
-[--candidates 0,1e-2,1e-3,1e-4]``: the scene (default ``../shared/data/multiview/fern``) as ``rawfield bench
-shutter`` builds it (its split, sensor calibration and captures). Run it alone (2 cores). Writes
-``shutter_prior.{json,md}`` under ``-o``.
+[--candidates 0,1e-2,1e-3,1e-4] [--seconds S]``: the scene (default ``../shared/data/multiview/fern``) as
+``rawfield bench shutter`` builds it (its split, sensor calibration and captures); ``--seconds``: each
+training's budget sets its steps, as the bench's cells' (``rawfield bench shutter --seconds``). Run it alone
+(2 cores). Writes ``shutter_prior.{json,md}`` under ``-o``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ def main() -> None:
     ap.add_argument("--scene", type=Path, default=SHARED / "multiview" / "fern")
     ap.add_argument("--size", type=int, default=160)
     ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--seconds", type=float, default=None, help="each training's budget (sets the steps)")
     ap.add_argument("--columns", default="1/60,1/240")
     ap.add_argument("--candidates", default="0,1e-2,1e-3,1e-4")
     ap.add_argument("--setting", default="nll_prior_noise", help="the config setting the candidates are of")
@@ -41,11 +43,13 @@ def main() -> None:
     t0, rows = time.perf_counter(), {}
     for col in a.columns.split(","):
         sel = select_cue_weights(sc, sensor, shutters[col], a.steps, cands, log=print, setting=a.setting,
-                                 methods=tuple(a.methods.split(",")))
+                                 methods=tuple(a.methods.split(",")), seconds=a.seconds,
+                                 fit_steps=a.seconds is not None)
         rows[col] = sel
     lines = [f"# `{a.setting}` on {sc['name']}: validation MSE (noisy validation frames, lower is better)", "",
-             f"{len(sc['cams'])} training frames (one in eight for validation), {a.size} px, {a.steps} steps a "
-             f"training, {time.perf_counter() - t0:.0f} s in all, run alone", "",
+             f"{len(sc['cams'])} training frames (one in eight for validation), {a.size} px, "
+             + (f"{a.seconds:g} s" if a.seconds else f"{a.steps} steps") + " a training, "
+             f"{time.perf_counter() - t0:.0f} s in all, run alone", "",
              "| column | " + " | ".join(f"{c:g}" for c in cands) + " | chosen |",
              "|---|" + "---|" * (len(cands) + 1)]
     for col, by_method in rows.items():
@@ -53,7 +57,7 @@ def main() -> None:
             lines.append(f"| {col} {m} | " + " | ".join(f"{sel['validation_mse'][c]:.6g}" for c in cands)
                          + f" | {sel['weight']:g} |")
     write_results(a.output, "shutter_prior", {"scene": str(a.scene), "size": a.size, "steps": a.steps,
-                                              "setting": a.setting, "candidates": cands,
+                                              "seconds": a.seconds, "setting": a.setting, "candidates": cands,
                                               "columns": rows}, lines)
 
 
