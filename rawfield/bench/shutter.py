@@ -471,6 +471,13 @@ def _cell(sc: dict, sensor: DarkSensor, shutter: float | None, seed: int, steps:
             "noise_estimate": {"shot": list(est.shot), "read": list(est.read)}}
 
 
+def _choice_cell(sel: dict) -> str:
+    """A choice's table cell: the chosen value (the validation MSE per candidate), or that none trained."""
+    if not sel.get("trainings", 1):
+        return f"{sel['weight']} (every candidate trains the same: none trained)"
+    return f"{sel['weight']} (" + " / ".join(f"{e:.5g}" for e in sel["validation_mse"].values()) + ")"
+
+
 def _fmt(vals: list[float]) -> str:
     vals = [v for v in vals if math.isfinite(v)]
     if not vals:
@@ -688,8 +695,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                 f"one in eight held back, validation MSE on those in the row's own training data, candidates "
                 f"{', '.join(map(str, cands))}); cell: chosen weight (validation MSE per candidate)",
                 ["method"] + [c["column"] for c in r["cue_selection"]],
-                [[m] + [f"{c[m]['weight']} (" + " / ".join(f"{e:.5g}" for e in c[m]["validation_mse"].values()) + ")"
-                        for c in r["cue_selection"]] for m in TRAINED]))
+                [[m] + [_choice_cell(c[m]) for c in r["cue_selection"]] for m in TRAINED]))
         if r.get("prior_selection"):
             cands = list(r["prior_selection"][0]["validation_mse"])
             sec.tables.append(Table(
@@ -697,8 +703,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                 f"candidates {', '.join(map(str, cands))}; a cap at or above the frames' own noise trains as off, "
                 f"once); cell: chosen value (validation MSE per candidate)",
                 ["method"] + [c["column"] for c in r["prior_selection"]],
-                [[NLL] + [f"{c['weight']} (" + " / ".join(f"{e:.5g}" for e in c["validation_mse"].values()) + ")"
-                          for c in r["prior_selection"]]]))
+                [[NLL] + [_choice_cell(c) for c in r["prior_selection"]]]))
     xs = [T_REF / t for lbl, t in SHUTTERS if lbl in main["columns"] and t is not None]
     sec.plots.append(plot_lines(out / "shutter_psnr.png",
                                 {m: (xs, [float(np.mean(v)) for c, v in zip(main["columns"], vals, strict=True)

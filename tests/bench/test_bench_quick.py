@@ -238,6 +238,8 @@ def test_shutter_chooses_the_nll_prior_on_its_training_frames(shared, tmp_path, 
     chosen = json.loads((tmp_path / "bench.json").read_text())["sections"][0]["data"]["scenes"][0]["prior_selection"]
     assert chosen[0]["weight"] == 1e2 and chosen[0]["trainings"] == 0
     assert all(math.isnan(e) for e in chosen[0]["validation_mse"].values())
+    table = json.loads((tmp_path / "bench.json").read_text())["sections"][0]["tables"][-1]
+    assert "none trained" in table["rows"][0][1] and "nan" not in table["rows"][0][1]
     res = CliRunner().invoke(app, ["bench", "shutter", "--nll-prior", "x", "-o", str(tmp_path)])
     assert res.exit_code == 1 and "0,1e-2" in res.output
 
