@@ -4,7 +4,8 @@ noisy training captures and scored by its error on the validation frames' own no
 (:func:`rawfield.bench.shutter.select_cue_weights`: no clean image, no held-out view used).
 
 ``python benchmarks/shutter_prior.py [--scene DIR] [--size 160] [--steps 2000] [--columns 1/60,1/240]
-[--candidates 0,1e-2,1e-3,1e-4] [--seconds S]``: the scene (default ``../shared/data/multiview/fern``) as
+[--candidates 0,1e-2,1e-3,1e-4] [--seconds S] [--methods ROWS] [--set SETTING=VALUE]``:
+the scene (default ``../shared/data/multiview/fern``) as
 ``rawfield bench shutter`` builds it (its split, sensor calibration and captures); ``--seconds``: each
 training's budget sets its steps, as the bench's cells' (``rawfield bench shutter --seconds``). Run it alone
 (2 cores). Writes ``shutter_prior.{json,md}`` under ``-o``.
@@ -33,9 +34,13 @@ def main() -> None:
     ap.add_argument("--candidates", default="0,1e-2,1e-3,1e-4")
     ap.add_argument("--setting", default="nll_prior_noise", help="the config setting the candidates are of")
     ap.add_argument("--methods", default=NLL, help="rows, comma-separated (default: the NLL)")
+    ap.add_argument("--set", action="append", default=[], metavar="SETTING=VALUE",
+                    help="a setting of those rows fixed under the candidates (e.g. one chosen before), repeatable")
     ap.add_argument("-o", "--output", type=Path, default=ROOT / "benchmarks" / "results" / "shutter_prior")
     a = ap.parse_args()
     cands = tuple(float(c) for c in a.candidates.split(","))
+    methods = tuple(a.methods.split(","))
+    fixed = {k: float(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     sc = _scene(a.scene, a.size, None)
     sc["crop"] = max(2, min(sc["size"]) // 32)
     sensor = _calibrate(sc, sc["crop"], 23.33)
@@ -43,13 +48,14 @@ def main() -> None:
     t0, rows = time.perf_counter(), {}
     for col in a.columns.split(","):
         sel = select_cue_weights(sc, sensor, shutters[col], a.steps, cands, log=print, setting=a.setting,
-                                 methods=tuple(a.methods.split(",")), seconds=a.seconds,
-                                 fit_steps=a.seconds is not None)
+                                 methods=methods, seconds=a.seconds, fit_steps=a.seconds is not None,
+                                 overrides=dict.fromkeys(methods, fixed) if fixed else None)
         rows[col] = sel
     lines = [f"# `{a.setting}` on {sc['name']}: validation MSE (noisy validation frames, lower is better)", "",
              f"{len(sc['cams'])} training frames (one in eight for validation), {a.size} px, "
              + (f"{a.seconds:g} s" if a.seconds else f"{a.steps} steps") + " a training, "
-             f"{time.perf_counter() - t0:.0f} s in all, run alone", "",
+             + (f"with {', '.join(a.set)}, " if a.set else "")
+             + f"{time.perf_counter() - t0:.0f} s in all, run alone", "",
              "| column | " + " | ".join(f"{c:g}" for c in cands) + " | chosen |",
              "|---|" + "---|" * (len(cands) + 1)]
     for col, by_method in rows.items():
@@ -58,7 +64,7 @@ def main() -> None:
                          + f" | {sel['weight']:g} |")
     write_results(a.output, "shutter_prior", {"scene": str(a.scene), "size": a.size, "steps": a.steps,
                                               "seconds": a.seconds, "setting": a.setting, "candidates": cands,
-                                              "columns": rows}, lines)
+                                              "fixed": fixed, "columns": rows}, lines)
 
 
 if __name__ == "__main__":

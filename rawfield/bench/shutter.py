@@ -63,6 +63,11 @@ camera makes dark captures and scored as the paper's code scores them.
    noise leaves the training as it is off: it takes that error, untrained again, so a clean column trains once);
    one value: that cap for the NLL row; None: the preset's (off). The cap gained on fern and lost on beer
    when one value served both (``benchmarks/results/shutter_prior``): a capture chooses its own.
+10. **RawNeRF's ε, chosen on training data** (``rawnerf_eps`` candidates, ``--rawnerf-eps 1e-3,1e-2,1e-1``;
+   :attr:`~rawfield.radiance.config.RadianceConfig.rawnerf_eps`, the paper's 1e-3 the preset's): the RawNeRF row
+   trains each on the same split and keeps the smallest validation error, as step 9 does for the NLL. Its weight
+   ``1 / (ŷ + ε)²`` spans 700× between fern's darkest and brightest raw values at 1/240 with the paper's ε, so
+   the loss fits the darks' noise; fern's 1/240 split chose 1e-2 (``benchmarks/results/shutter_prior``).
 """
 
 from __future__ import annotations
@@ -324,6 +329,12 @@ def _training_data(sc: dict, sensor: DarkSensor, shutter: float | None, seed: in
             "runs": runs}
 
 
+ROW_CHOICES = {"nll_prior_noise": (NLL, "nll_prior_noise"), "rawnerf_eps": ("RawNeRF", "rawnerf_eps"),
+               "rawnerf_tv_weight": ("RawNeRF", "tv_weight")}
+"""The per-row settings :func:`run_scene` can choose on the training frames (module doc, steps 9 and 10): its
+record's key → (row, config setting), in the order they are chosen."""
+
+
 def validation_split(n: int, k: int) -> list[int]:
     """``k`` validation frames of ``n`` training frames, spread evenly over them (the middle of each of
     ``k`` equal runs of the capture order)."""
@@ -373,20 +384,22 @@ def _trains_as(cfg, setting: str, value: float, rays, noise) -> float:
 def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, steps: int,
                        candidates: tuple[float, ...], n_val: int | None = None, log=None,
                        setting: str = "depth_weight", methods: tuple[str, ...] | None = None,
-                       seconds: float | None = None, fit_steps: bool = False) -> dict:
+                       seconds: float | None = None, fit_steps: bool = False,
+                       overrides: dict[str, dict[str, float]] | None = None) -> dict:
     """Each trained row's depth-cue weight (or another ``setting`` of its config) for one column, chosen on
     its training data alone: the column's seed-0 training captures split into ``n_val`` validation frames
     (default one in eight) (:func:`validation_split`) and the rest; each candidate trained on the rest (cues
     from those cameras only) and scored by :func:`validation_mse` on the validation frames' own noisy data.
     ``methods``: those rows only (default all); ``seconds``/``fit_steps``: each training's budget, as the
-    cells' (:func:`_cell`). A candidate that leaves the training unchanged (a prior noise at or above the frames'
+    cells' (:func:`_cell`); ``overrides``: :func:`_training_data`'s (settings chosen before this one). A
+    candidate that leaves the training unchanged (a prior noise at or above the frames'
     own, :func:`~rawfield.radiance.train.nll_data_scale`) takes the error of the first that trained the same,
     without training again; when every candidate trains the same, nothing trains (errors NaN, the first kept).
     Returns ``{method: {"weight", "validation_mse": {weight:
     mse}, "trainings"}}``; the smallest error wins (ties: the first candidate)."""
     from rawfield.radiance import RayBatchSource, build_training
 
-    d = _training_data(sc, sensor, shutter, 0, steps)
+    d = _training_data(sc, sensor, shutter, 0, steps, overrides=overrides)
     val = validation_split(len(sc["cams"]), n_val or max(1, len(sc["cams"]) // 8))
     fit = [i for i in range(len(sc["cams"])) if i not in val]
     cues = _depth_cues(sc["poses"], [sc["cams"][i] for i in fit]) if sc["cues"] is not None else None
@@ -489,15 +502,19 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
               shutters: list[tuple[str, float | None]], target_db: float = 23.33, log=None, train: bool = True,
               depth_cues: bool = True, depth_weight: float | tuple[float, ...] | None = None,
               seconds: float | None = None, fit_steps: bool = False,
-              nll_prior: float | tuple[float, ...] | None = None) -> dict:
+              nll_prior: float | tuple[float, ...] | None = None,
+              rawnerf_eps: float | tuple[float, ...] | None = None,
+              rawnerf_tv: float | tuple[float, ...] | None = None) -> dict:
     """The experiment on one scene: ``{"name", "sensor", "columns", "rows": {method: [[psnr per seed]
     per column]}, "ssim", "seconds", "noise", "depth_cues", "depth_loss", "depth_weight", "cue_selection"}``.
     ``depth_weight``: one weight for every trained row; a tuple of candidates: each row's weight chosen
     per column on its training frames (:func:`select_cue_weights`; recorded in ``cue_selection``, one
     ``{method: {"weight", "validation_mse"}}`` per column); None: the preset's. ``seconds``/``fit_steps``:
     each training's budget (:func:`_cell`); ``steps_reached``: ``{method: [[steps per seed] per column]}``.
-    ``nll_prior``: the NLL row's ``nll_prior_noise`` (the module doc's step 9): one value, or candidates chosen
-    per column on the training frames (recorded in ``prior_selection``), or None (the preset's)."""
+    ``nll_prior``: the NLL row's ``nll_prior_noise`` (the module doc's step 9), ``rawnerf_eps``: the RawNeRF row's
+    ε and ``rawnerf_tv`` its TV weight (step 10): each one value, or candidates chosen per column on the training
+    frames (recorded in ``prior_selection``, one entry per column and choice, its ``"method"`` and ``"setting"``
+    named; in :data:`ROW_CHOICES`' order, each with the choices before it), or None (the preset's)."""
     sc = _scene(scene, size, views, depth_cues=depth_cues)
     sc["crop"] = crop = max(2, min(sc["size"]) // 32)
     sensor = _calibrate(sc, crop, target_db)
@@ -508,23 +525,27 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
     secs: list[float] = []
     noise, selection, trainings = [], [], 0
     select = isinstance(depth_weight, tuple | list) and train and sc["cues"] is not None
-    choose_prior = isinstance(nll_prior, tuple | list) and len(nll_prior) > 1 and train
+    # each row's settings chosen in this order, a later choice trained with the earlier ones (ROW_CHOICES)
+    values = {"nll_prior_noise": nll_prior, "rawnerf_eps": rawnerf_eps, "rawnerf_tv_weight": rawnerf_tv}
+    per_row = [(m, setting, key, values[key]) for key, (m, setting) in ROW_CHOICES.items() if values[key] is not None]
+    chosen = {key for _, _, key, v in per_row if isinstance(v, tuple | list) and len(v) > 1 and train}
     prior_selection = []
     for label, shutter in shutters:
-        overrides = None
-        if choose_prior:
-            psel = select_cue_weights(sc, sensor, shutter, steps, tuple(nll_prior), log=log,
-                                      setting="nll_prior_noise", methods=(NLL,), seconds=seconds,
-                                      fit_steps=fit_steps)[NLL]
-            prior_selection.append({"column": label, **psel})
-            trainings += psel["trainings"]
-            overrides = {NLL: {"nll_prior_noise": psel["weight"]}}
-            if log:
-                log(f"shutter {sc['name']} {label}: the NLL's prior noise chosen on validation frames: "
-                    f"{psel['weight']}")
-        elif nll_prior is not None:
-            overrides = {NLL: {"nll_prior_noise": float(nll_prior[0] if isinstance(nll_prior, tuple | list)
-                                                         else nll_prior)}}
+        overrides: dict[str, dict[str, float]] = {}
+        for method, setting, key, value in per_row:
+            if key in chosen:
+                psel = select_cue_weights(sc, sensor, shutter, steps, tuple(value), log=log, setting=setting,
+                                          methods=(method,), seconds=seconds, fit_steps=fit_steps,
+                                          overrides={method: dict(overrides.get(method, {}))})[method]
+                prior_selection.append({"column": label, "method": method, "setting": setting, **psel})
+                trainings += psel["trainings"]
+                overrides.setdefault(method, {})[setting] = psel["weight"]
+                if log:
+                    log(f"shutter {sc['name']} {label}: {method}'s {setting} chosen on validation frames: "
+                        f"{psel['weight']}")
+            else:
+                overrides.setdefault(method, {})[setting] = float(value[0] if isinstance(value, tuple | list)
+                                                                  else value)
         weight = depth_weight
         if select:
             sel = select_cue_weights(sc, sensor, shutter, steps, tuple(depth_weight), log=log, seconds=seconds,
@@ -574,8 +595,8 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
                              else depth_weight),
             "cue_selection": [{"column": c, **{m: v for m, v in sel.items()}}
                               for c, sel in zip([lbl for lbl, _ in shutters], selection, strict=False)],
-            "nll_prior_noise": ("chosen per column" if choose_prior else sc["cfg"].nll_prior_noise
-                                if nll_prior is None else overrides[NLL]["nll_prior_noise"]),
+            **{key: ("chosen per column" if key in chosen else getattr(sc["cfg"], setting)
+                     if values[key] is None else overrides[m][setting]) for key, (m, setting) in ROW_CHOICES.items()},
             "prior_selection": prior_selection}
 
 
@@ -624,7 +645,9 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                     target_db: float = 23.33, log=None, train: bool = True,
                     columns: list[str] | None = None, depth_cues: bool = True,
                     depth_weight: float | tuple[float, ...] | None = None,
-                    seconds: float | None = None, nll_prior: float | tuple[float, ...] | None = None) -> Section:
+                    seconds: float | None = None, nll_prior: float | tuple[float, ...] | None = None,
+                    rawnerf_eps: float | tuple[float, ...] | None = None,
+                    rawnerf_tv: float | tuple[float, ...] | None = None) -> Section:
     """The experiment of the module doc: on ``scene`` (else beer, with lego as the synthetic
     control; the built-in tabletop without shared data). Quick mode: the built-in tabletop (unless
     ``scene``) at 64 px, 3 columns, 1 seed. ``columns``: shutter labels to run (default all);
@@ -633,7 +656,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
     step 8); None: the preset's. ``views``: at most that many training and held-out views (default: a
     scene folder's whole split, ``rawfield train``'s; lego 40 + 5; quick 10 + 2). ``seconds``: each training's
     budget; without ``steps`` it sets the steps (``rawfield train --seconds``), with them the first reached.
-    ``nll_prior``: the NLL row's prior noise, one value or candidates chosen per column (module doc, step 9)."""
+    ``nll_prior``: the NLL row's prior noise, ``rawnerf_eps`` and ``rawnerf_tv`` the RawNeRF row's ε and TV weight,
+    each one value or candidates chosen per column (module doc, steps 9 and 10)."""
     size = size or (64 if quick else 160)
     fit_steps = seconds is not None and steps is None
     steps = steps or (300 if quick else 1000)
@@ -654,7 +678,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
     t_all = time.perf_counter()
     results = [run_scene(s, size=size, views=views, steps=steps, seeds=seeds, shutters=cols,
                          target_db=target_db, log=log, train=train, depth_cues=depth_cues,
-                         depth_weight=depth_weight, seconds=seconds, fit_steps=fit_steps, nll_prior=nll_prior)
+                         depth_weight=depth_weight, seconds=seconds, fit_steps=fit_steps, nll_prior=nll_prior,
+                         rawnerf_eps=rawnerf_eps, rawnerf_tv=rawnerf_tv)
                for s, cols in scenes]
     main = results[0]
     sec = Section("shutter", f"RawNeRF shutter-speed experiment on {main['name']}"
@@ -696,14 +721,18 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                 f"{', '.join(map(str, cands))}); cell: chosen weight (validation MSE per candidate)",
                 ["method"] + [c["column"] for c in r["cue_selection"]],
                 [[m] + [_choice_cell(c[m]) for c in r["cue_selection"]] for m in TRAINED]))
-        if r.get("prior_selection"):
-            cands = list(r["prior_selection"][0]["validation_mse"])
+        by_row: dict[tuple[str, str], list] = {}
+        for c in r.get("prior_selection") or []:  # entries before rawnerf_eps are the NLL's prior noise
+            by_row.setdefault((c.get("method", NLL), c.get("setting", "nll_prior_noise")), []).append(c)
+        for (m, setting), sels in by_row.items():
+            what = ("the NLL's prior noise" if setting == "nll_prior_noise" else f"{m}'s {setting}")
+            cands = list(sels[0]["validation_mse"])
             sec.tables.append(Table(
-                f"{r['name']}: the NLL's prior noise chosen per column on its training frames (the same split; "
-                f"candidates {', '.join(map(str, cands))}; a cap at or above the frames' own noise trains as off, "
-                f"once); cell: chosen value (validation MSE per candidate)",
-                ["method"] + [c["column"] for c in r["prior_selection"]],
-                [[NLL] + [_choice_cell(c) for c in r["prior_selection"]]]))
+                f"{r['name']}: {what} chosen per column on its training frames (the same split; candidates "
+                f"{', '.join(map(str, cands))}"
+                + ("; a cap at or above the frames' own noise trains as off, once" if setting == "nll_prior_noise"
+                   else "") + "); cell: chosen value (validation MSE per candidate)",
+                ["method"] + [c["column"] for c in sels], [[m] + [_choice_cell(c) for c in sels]]))
     xs = [T_REF / t for lbl, t in SHUTTERS if lbl in main["columns"] and t is not None]
     sec.plots.append(plot_lines(out / "shutter_psnr.png",
                                 {m: (xs, [float(np.mean(v)) for c, v in zip(main["columns"], vals, strict=True)

@@ -45,6 +45,13 @@ def bench_cli(
                                                   "nll_prior_noise; 0: off, the default); several, e.g. "
                                                   "'0,1e-2,1e-3,1e-4': chosen per column on its training frames (the "
                                                   "same split as --depth-weight's).")] = None,
+    rawnerf_eps: Annotated[str | None, typer.Option(help="shutter: the RawNeRF row's ε (RadianceConfig.rawnerf_eps;"
+                                                    " default the paper's 1e-3); several, e.g. '1e-3,1e-2,1e-1': "
+                                                    "chosen per column on its training frames (the same split).")]
+    = None,
+    rawnerf_tv: Annotated[str | None, typer.Option(help="shutter: the RawNeRF row's TV weight (its prior's strength;"
+                                                   " default the preset's); several, e.g. '0.05,120,500,2000': "
+                                                   "chosen per column after its ε, with it.")] = None,
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
@@ -61,6 +68,12 @@ def bench_cli(
     if nll_prior is not None:
         shutter["nll_prior"] = _candidates("--nll-prior", nll_prior, "give a noise variance ≥ 0 (0: off), or "
                                            "several to choose among, e.g. 0,1e-2,1e-3,1e-4")
+    if rawnerf_eps is not None:
+        shutter["rawnerf_eps"] = _candidates("--rawnerf-eps", rawnerf_eps, "give an ε ≥ 0, or several to choose "
+                                             "among, e.g. 1e-3,1e-2,1e-1")
+    if rawnerf_tv is not None:
+        shutter["rawnerf_tv"] = _candidates("--rawnerf-tv", rawnerf_tv, "give a TV weight ≥ 0, or several to "
+                                            "choose among, e.g. 0.05,120,500,2000")
     if views is not None:
         parts = views.split(",")
         if len(parts) != 2 or not all(p.strip().isdigit() and int(p) > 0 for p in parts):

@@ -119,6 +119,9 @@ class RadianceConfig:
     than that the regularisers (TV, distortion, cues) weigh more against the likelihood, in proportion to the
     noise, as a prior's weight does against a likelihood (MAP); 0: no cap (the default: no one value carried
     across captures, benchmarks/results/shutter_prior)."""
+    rawnerf_eps: float = 1e-3
+    """The ``rawnerf`` loss's ε (normalised raw units, white = 1): the floor of its weight ``1 / (sg(ŷ) + ε)``, so
+    ``ln(ŷ + ε)`` is the tone curve it matches; the paper's 1e-3 (Mildenhall et al. 2022 §3.1)."""
     coarse_loss: bool = True
     """Add the photometric loss of the coarse (stratified) pass to the fine one's (NeRF's two-pass loss)."""
     tv_weight: float = 0.0
@@ -203,7 +206,7 @@ COMPONENTS: dict[str, tuple[str, ...]] = {
     "sampler": ("coarse_samples", "fine_samples", "separate_coarse", "occupancy", "occupancy_every",
                 "occupancy_resolution", "occupancy_threshold", "occupancy_warmup", "shrink_step", "size_reference"),
     "renderer": ("sdf_render", "colour_threshold", "background", "beta_end", "beta_from", "beta_until", "precision"),
-    "loss": ("loss", "nll_scale", "nll_prior_noise", "coarse_loss", "tv_weight", "tv_appearance_ratio",
+    "loss": ("loss", "nll_scale", "nll_prior_noise", "rawnerf_eps", "coarse_loss", "tv_weight", "tv_appearance_ratio",
              "distortion_weight", "eikonal_weight", "eikonal_points"),
     "cues": ("depth_weight", "depth_loss", "point_weight", "depth_batch"),
     "appearance": ("learn_exposure", "frame_gains"),

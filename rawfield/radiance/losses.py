@@ -105,23 +105,24 @@ def grid_tv(planes: torch.Tensor, lines: torch.Tensor, line_ratio: float = 0.1) 
     return dx + dy + line_ratio * dl
 
 
-def _rawnerf(pred, target, mask, noise):
-    return rawnerf_loss(pred, target, mask)
+def _rawnerf(pred, target, mask, noise, cfg):
+    return rawnerf_loss(pred, target, mask, eps=cfg.rawnerf_eps)
 
 
-def _nll(pred, target, mask, noise):
+def _nll(pred, target, mask, noise, cfg):
     return noise_nll_loss(pred, target, noise, mask)
 
 
-def _l2(pred, target, mask, noise):
+def _l2(pred, target, mask, noise, cfg):
     return ldr_l2_loss(pred.clamp(0, 1), target, mask)
 
 
-def _srgb(pred, target, mask, noise):
+def _srgb(pred, target, mask, noise, cfg):
     return srgb_l2_loss(pred, target, mask)
 
 
 LOSSES = {"rawnerf": _rawnerf, "nll": _nll, "l2": _l2, "srgb": _srgb}
-"""Loss name → ``f(pred (R, 3), target (R, 3), mask (R, 3), noise) -> scalar``; ``nll`` needs the
+"""Loss name → ``f(pred (R, 3), target (R, 3), mask (R, 3), noise, cfg) -> scalar`` (``cfg`` the
+:class:`~rawfield.radiance.config.RadianceConfig`: ``rawnerf`` reads its ε); ``nll`` needs the
 noise model (:class:`rawfield.isp.noise.NoiseModel`), ``l2`` clips the render to [0, 1] (LDR), ``srgb`` compares
 sRGB encodings (8-bit image inputs)."""

@@ -241,7 +241,7 @@ class Trainer:
 
     def _loss(self, pred, target, mask, idx):
         noise = None if self.noise is None else tuple(t[self.rays.noise_id[idx]] for t in self.noise)
-        return self.data_scale * LOSSES[self.cfg.loss](pred, target, mask, noise)
+        return self.data_scale * LOSSES[self.cfg.loss](pred, target, mask, noise, self.cfg)
 
     def _geometry_terms(self, rays: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
         """Surface fields: the eikonal regulariser on uniform points of the box, and the depth-cue

@@ -244,6 +244,52 @@ def test_shutter_chooses_the_nll_prior_on_its_training_frames(shared, tmp_path, 
     assert res.exit_code == 1 and "0,1e-2" in res.output
 
 
+def test_shutter_chooses_rawnerf_eps_on_its_training_frames(shared, tmp_path, monkeypatch):
+    """``--rawnerf-eps 1e-3,1e-2 --rawnerf-tv 0.05,500``: the RawNeRF row alone trains each ε on 7 of its 8
+    training frames, the smallest validation error picks it, then each TV weight with that ε, and its seed then
+    trains on all 8 with both (the loss reads ε); with ``--nll-prior`` too, each row makes its own choice; the
+    report has one table per choice; a bad value is a clear error."""
+    import rawfield.bench.shutter as shutter
+    import rawfield.radiance as radiance
+    import rawfield.radiance.setup as setup
+
+    lego = shared("multiview", "lego")
+    runs, real_trainer = [], radiance.Trainer
+
+    class SpyTrainer(real_trainer):
+        def __init__(self, cfg, rays, *a, **k):
+            runs.append((cfg.loss, cfg.rawnerf_eps, cfg.nll_prior_noise, cfg.tv_weight, len(rays)))
+            super().__init__(cfg, rays, *a, **k)
+
+    monkeypatch.setattr(setup, "Trainer", SpyTrainer)
+    monkeypatch.setattr(shutter, "validation_mse",  # ε 1e-2, prior 1e-2 and TV 500 win
+                        lambda model, rays, loss: abs(model.cfg.rawnerf_eps - 1e-2) + abs(model.cfg.nll_prior_noise
+                                                                                          - 1e-2)
+                        + abs(model.cfg.tv_weight - 500) * 1e-6)
+    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "16", "--steps", "5",
+                                   "--seeds", "1", "--views", "8,1", "--columns", "1/240", "--rawnerf-eps",
+                                   "1e-3,1e-2", "--rawnerf-tv", "0.05,500", "--nll-prior", "0,1e-2", "-o",
+                                   str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    select, final = runs[:6], runs[6:]
+    tv = runs[-1][3]  # the preset's
+    assert [r[:4] for r in select] == [("nll", 1e-3, 0.0, tv), ("nll", 1e-3, 1e-2, tv), ("rawnerf", 1e-3, 0.0, tv),
+                                       ("rawnerf", 1e-2, 0.0, tv), ("rawnerf", 1e-2, 0.0, 0.05),
+                                       ("rawnerf", 1e-2, 0.0, 500)]
+    assert [r[:4] for r in final] == [("l2", 1e-3, 0.0, tv), ("rawnerf", 1e-2, 0.0, 500), ("nll", 1e-3, 1e-2, tv)]
+    assert all(r[4] * 8 == final[-1][4] * 7 for r in select)  # one frame of eight held back
+    sec = json.loads((tmp_path / "bench.json").read_text())["sections"][0]
+    scene = sec["data"]["scenes"][0]
+    by = {c["setting"]: c for c in scene["prior_selection"]}
+    assert by["rawnerf_eps"]["method"] == "RawNeRF" and by["rawnerf_eps"]["weight"] == 1e-2
+    assert by["tv_weight"]["method"] == "RawNeRF" and by["tv_weight"]["weight"] == 500
+    assert by["nll_prior_noise"]["weight"] == 1e-2 and scene["trainings"] == 9
+    assert scene["rawnerf_eps"] == scene["rawnerf_tv_weight"] == scene["nll_prior_noise"] == "chosen per column"
+    assert sum("chosen per column on its training frames" in t["caption"] for t in sec["tables"]) == 3
+    res = CliRunner().invoke(app, ["bench", "shutter", "--rawnerf-eps", "-1", "-o", str(tmp_path)])
+    assert res.exit_code == 1 and "1e-3,1e-2" in res.output
+
+
 def test_shutter_says_when_cue_weight_candidates_have_nothing_to_choose(shared, tmp_path, monkeypatch):
     """Candidates with no training (``--skip-training``) or on a scene without cues (lego) are not
     silently dropped: the log says the preset's weight stands, nothing trains, and the report has no

@@ -112,6 +112,12 @@ def test_rawnerf_loss_reference_and_mask():
     p = pred.clone().requires_grad_()
     rawnerf_loss(p, tgt, mask).backward()
     assert float(p.grad[0, 2]) == 0.0 and float(p.grad[0, 1]) == 0.0  # masked, and above white
+    from rawfield.radiance import LOSSES, RadianceConfig
+
+    eps = 0.05  # the config's ε reaches the trainer's loss (RadianceConfig.rawnerf_eps)
+    expect = ((0.5 - 0.4) / (0.5 + eps)) ** 2 / 2
+    got = LOSSES["rawnerf"](pred, tgt, mask, None, RadianceConfig(rawnerf_eps=eps))
+    assert float(got) == pytest.approx(expect, rel=1e-6)
 
 
 def test_srgb_loss_is_the_squared_error_of_the_srgb_values():
