@@ -63,11 +63,13 @@ camera makes dark captures and scored as the paper's code scores them.
    noise leaves the training as it is off: it takes that error, untrained again, so a clean column trains once);
    one value: that cap for the NLL row; None: the preset's (off). The cap gained on fern and lost on beer
    when one value served both (``benchmarks/results/shutter_prior``): a capture chooses its own.
-10. **RawNeRF's ε, chosen on training data** (``rawnerf_eps`` candidates, ``--rawnerf-eps 1e-3,1e-2,1e-1``;
-   :attr:`~rawfield.radiance.config.RadianceConfig.rawnerf_eps`, the paper's 1e-3 the preset's): the RawNeRF row
-   trains each on the same split and keeps the smallest validation error, as step 9 does for the NLL. Its weight
-   ``1 / (ŷ + ε)²`` spans 700× between fern's darkest and brightest raw values at 1/240 with the paper's ε, so
-   the loss fits the darks' noise; fern's 1/240 split chose 1e-2 (``benchmarks/results/shutter_prior``).
+10. **RawNeRF's ε and TV weight, chosen on training data** (``--rawnerf-eps 1e-3,1e-2,1e-1``, then
+   ``--rawnerf-tv 0.05,120,500,2000`` with the chosen ε; :attr:`~rawfield.radiance.config.RadianceConfig.rawnerf_eps`,
+   the paper's 1e-3 the preset's): the RawNeRF row trains each on the same split and keeps the smallest validation
+   error, as step 9 does for the NLL. Its weight ``1 / (ŷ + ε)²`` spans 700× between fern's darkest and brightest
+   raw values at 1/240 with the paper's ε, so the loss fits the darks' noise; and its loss does not shrink with the
+   noise as the capped NLL's does, so its prior (TV) must grow instead. Fern's 1/240 split chose 1e-2, then 500
+   (``benchmarks/results/shutter_prior``).
 """
 
 from __future__ import annotations
