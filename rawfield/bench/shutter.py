@@ -66,10 +66,9 @@ camera makes dark captures and scored as the paper's code scores them.
 10. **RawNeRF's ε and TV weight, chosen on training data** (``--rawnerf-eps 1e-3,1e-2,1e-1``, then
    ``--rawnerf-tv 0.05,120,500,2000`` with the chosen ε; :attr:`~rawfield.radiance.config.RadianceConfig.rawnerf_eps`,
    the paper's 1e-3 the preset's): the RawNeRF row trains each on the same split and keeps the smallest validation
-   error, as step 9 does for the NLL. Its weight ``1 / (ŷ + ε)²`` spans 700× between fern's darkest and brightest
-   raw values at 1/240 with the paper's ε, so the loss fits the darks' noise; and its loss does not shrink with the
-   noise as the capped NLL's does, so its prior (TV) must grow instead. Fern's 1/240 split chose 1e-2, then 500
-   (``benchmarks/results/shutter_prior``).
+   error, as step 9 does for the NLL. On frames this dark the paper's ε lets the weight ``1 / (ŷ + ε)²`` fit the
+   darks' noise, and the loss does not shrink with the noise as the capped NLL's does, so its prior (TV) must grow
+   instead (the studies: ``benchmarks/results/shutter_prior``).
 """
 
 from __future__ import annotations
