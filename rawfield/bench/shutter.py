@@ -602,14 +602,16 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
 
 
 def time_target(seconds: float, results: list[dict], budget_min: float = 90.0) -> str:
-    """The issue's run-time target, stated hit or missed for what this run measured: ``seconds`` of the
-    whole run, ``results`` the scenes' :func:`run_scene` results (their columns named, so a run of some
-    columns is not read as the whole table)."""
+    """The issue's run-time target for what this run measured: ``seconds`` of the whole run, ``results`` the
+    scenes' :func:`run_scene` results. Only a run of every column and the control is judged hit or missed; a
+    run of some columns states its time and names its columns, so it cannot read as the full run's verdict."""
     cols = "; ".join(f"{r['name']} {', '.join(r['columns'])}" for r in results)
     every = len(results) > 1 and len(results[0]["columns"]) == len(SHUTTERS)
-    what = "the full run (every column and the control)" if every else f"this run ({cols})"
-    return (f"target full run ≤ {budget_min:.0f} minutes here: {what} took {seconds / 60:.0f} min — "
-            + ("hit" if seconds <= 60 * budget_min else "missed"))
+    if not every:
+        return (f"target full run ≤ {budget_min:.0f} minutes here: not measured — this run ({cols}) is a part of "
+                f"the table and took {seconds / 60:.0f} min")
+    return (f"target full run ≤ {budget_min:.0f} minutes here: the full run (every column and the control) took "
+            f"{seconds / 60:.0f} min — " + ("hit" if seconds <= 60 * budget_min else "missed"))
 
 
 def _targets(res: dict) -> list[str]:

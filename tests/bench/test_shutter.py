@@ -105,8 +105,8 @@ def test_validation_mse_is_the_clean_error_plus_the_noise_variance():
 
 
 def test_time_target_names_what_the_run_measured():
-    """The ≤ 90-minute line is hit or missed on the run's own seconds, and a run of some columns says so
-    rather than reading as the whole table."""
+    """The ≤ 90-minute line is hit or missed on the full run's own seconds; a run of some columns gives no
+    verdict (a 16-minute column is not the 90-minute table)."""
     from rawfield.bench.shutter import SHUTTERS, time_target
 
     every = [lbl for lbl, _ in SHUTTERS]
@@ -114,5 +114,7 @@ def test_time_target_names_what_the_run_measured():
     assert time_target(89.5 * 60, full).endswith("the full run (every column and the control) took 90 min — hit")
     assert time_target(91 * 60, full).endswith("took 91 min — missed")
     part = time_target(78 * 60, [{"name": "beer", "columns": ["∞", "1/7", "1/60", "1/240"]}])
-    assert "this run (beer ∞, 1/7, 1/60, 1/240) took 78 min — hit" in part
-    assert "full run (every" not in time_target(10, full[:1])  # no control scene: not the full run
+    assert "not measured — this run (beer ∞, 1/7, 1/60, 1/240) is a part of the table and took 78 min" in part
+    assert "hit" not in part and "missed" not in part
+    alone = time_target(10, full[:1])  # every column but no control scene: not the full run
+    assert "full run (every" not in alone and "not measured" in alone
