@@ -69,6 +69,10 @@ camera makes dark captures and scored as the paper's code scores them.
    error, as step 9 does for the NLL. On frames this dark the paper's ε lets the weight ``1 / (ŷ + ε)²`` fit the
    darks' noise, and the loss does not shrink with the noise as the capped NLL's does, so its prior (TV) must grow
    instead (the studies: ``benchmarks/results/shutter_prior``).
+11. **What a choice minimises** (``--select-on``): ``linear`` (default), the squared error in the training data's
+   space, which on raw data is ruled by the lights; ``display``, that error weighted by the slope of the scoring's
+   exposure and sRGB curve at the candidates' mean render, with the noise variance (estimated from the training
+   frames) subtracted (:func:`validation_error`), so the shadows weigh as the reported scores weigh them.
 """
 
 from __future__ import annotations
@@ -78,6 +82,7 @@ import math
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -344,31 +349,77 @@ def validation_split(n: int, k: int) -> list[int]:
     return [int((i + 0.5) * n / k) for i in range(k)]
 
 
+SelectOn = Literal["linear", "display"]
+"""What a choice on the validation split minimises (``--select-on``): ``linear``, the squared error in the
+training data's space (:func:`validation_mse`); ``display``, that error weighted to the display, as the
+reported scores see it (:func:`validation_error`)."""
+
+
 @torch.no_grad()
-def validation_mse(model, rays, loss: str, chunk: int = 8192) -> float:
-    """Mean squared error of a trained field against frames it did not train on, in its own
-    training data's space: ``rays`` a :class:`~rawfield.radiance.RayBatchSource` of those frames, the
-    render brightened by each ray's gain (× the learned group gain) as in training, measured channels
-    only; clipped at white (raw losses) or to [0, 1] (``loss`` ``l2``: 8-bit images), as the losses
-    clip it. On noisy frames its expectation is the error against the frames' expected value plus the
-    noise variance, the same for every model (the noise is independent of a model that never saw the
-    frame: Noise2Noise, Lehtinen et al. 2018), so it ranks models as that error would, with no clean
-    image used: for raw data the expected value is the clean frame; for 8-bit images (``l2``) it is
-    the expected 8-bit image (clipping at 0 biases it), which is what that loss fits. The rays'
-    exposure groups index the learned gains as in training when every frame has one gain (each
-    column of the bench)."""
+def validation_render(model, rays, loss: str, chunk: int = 8192) -> torch.Tensor:
+    """A trained field's render of frames it did not train on, in its training data's space: ``(R, 3)`` for
+    the ``rays`` of a :class:`~rawfield.radiance.RayBatchSource`, brightened by each ray's gain (× the learned
+    group gain) as in training; clipped at white (raw losses) or to [0, 1] (``loss`` ``l2``: 8-bit images), as
+    the losses clip it. The rays' exposure groups index the learned gains as in training when every frame has
+    one gain (each column of the bench)."""
     model.eval()
     dev = next(model.parameters()).device
     r = rays.to(dev)
-    sq, n = torch.zeros((), dtype=torch.float64, device=dev), torch.zeros((), dtype=torch.float64, device=dev)
+    parts = []
     for s in range(0, len(r), chunk):
         out = model.render_rays(r.origins[s : s + chunk], r.dirs[s : s + chunk])
         pred = out["rgb"].float() * r.gain[s : s + chunk, None] * model.gains(r.group[s : s + chunk])
-        pred = pred.clamp(0.0, 1.0) if loss == "l2" else pred.clamp(max=1.0)
-        m = r.masks[s : s + chunk]
-        sq += (((pred - r.targets[s : s + chunk]) * m) ** 2).sum().double()
-        n += m.sum().double()
-    return float(sq / n.clamp_min(1.0))
+        parts.append(pred.clamp(0.0, 1.0) if loss == "l2" else pred.clamp(max=1.0))
+    return torch.cat(parts).cpu()
+
+
+def validation_mse(model, rays, loss: str, chunk: int = 8192) -> float:
+    """Mean squared error of :func:`validation_render` against the frames' own data, measured channels only.
+    On noisy frames its expectation is the error against the frames' expected value plus the noise variance,
+    the same for every model (the noise is independent of a model that never saw the frame: Noise2Noise,
+    Lehtinen et al. 2018), so it ranks models as that error would, with no clean image used: for raw data the
+    expected value is the clean frame; for 8-bit images (``l2``) it is the expected 8-bit image (clipping at 0
+    biases it), which is what that loss fits."""
+    pred = validation_render(model, rays, loss, chunk).double()
+    m = rays.masks.double()
+    return float((((pred - rays.targets.double()) * m) ** 2).sum() / m.sum().clamp_min(1.0))
+
+
+def display_weight(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """``(d/dx srgb(k·x))²`` for linear values ``x (R, 3)`` and per-channel exposures ``k (3,)``: the first-order
+    factor that turns a squared error at ``x`` into one after the exposure and the sRGB curve (IEC 61966-2-1).
+    Past display white the curve's slope at white is kept, so no error is weightless."""
+    v = (k * x).clamp(0.0, 1.0)
+    slope = torch.where(v <= 0.0031308, torch.full_like(v, 12.92),
+                        1.055 / 2.4 * v.clamp_min(0.0031308) ** (1 / 2.4 - 1))
+    return (k * slope) ** 2
+
+
+def validation_error(preds: dict, rays, loss: str, select_on: SelectOn = "linear", noise=None) -> dict:
+    """Each candidate's error on the validation frames from its :func:`validation_render` (``preds``:
+    ``{candidate: (R, 3)}``, the same ``rays``). ``linear``: :func:`validation_mse`'s. ``display`` (raw
+    losses): the squared error weighted by :func:`display_weight` at the candidates' mean render (the same
+    weight for every candidate, and independent of the validation frames' noise, which no candidate saw),
+    with each channel's exposure putting that render's 97th percentile at 0.9 (the scoring's exposure, step 4);
+    on noisy frames (``noise``: a :class:`~rawfield.isp.noise.NoiseModel` estimated from the training frames,
+    variance ``shot·y + read`` per channel) each sample's variance, ``shot·y + read`` at its own datum, is
+    subtracted: its expectation is the variance, so the error estimates the weighted error against the clean
+    frame without bias, not only its ranking. ``l2`` rows (8-bit images) are display-referred already: their
+    linear error."""
+    m = rays.masks.cpu() > 0
+    y = rays.targets.double().cpu()
+    if select_on == "linear" or loss == "l2":
+        return {c: float(((p.double() - y)[m] ** 2).mean()) for c, p in preds.items()}
+    ref = torch.stack([p.double() for p in preds.values()]).mean(0)
+    k = torch.stack([0.9 / torch.quantile(ref[m[:, c], c], 0.97).clamp_min(1e-8) for c in range(3)])
+    w = display_weight(ref, k)
+    var = torch.zeros_like(y)
+    if noise is not None:
+        shot, read = (torch.as_tensor(getattr(noise, a), dtype=torch.float64).reshape(-1, 3) for a in ("shot", "read"))
+        row = (torch.zeros(len(y), dtype=torch.long) if rays.noise_id is None
+               else rays.noise_id.long().cpu().clamp(max=len(shot) - 1))
+        var = shot[row] * y + read[row]
+    return {c: float((w * ((p.double() - y) ** 2 - var))[m].mean()) for c, p in preds.items()}
 
 
 def _trains_as(cfg, setting: str, value: float, rays, noise) -> float:
@@ -386,7 +437,8 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
                        candidates: tuple[float, ...], n_val: int | None = None, log=None,
                        setting: str = "depth_weight", methods: tuple[str, ...] | None = None,
                        seconds: float | None = None, fit_steps: bool = False,
-                       overrides: dict[str, dict[str, float]] | None = None) -> dict:
+                       overrides: dict[str, dict[str, float]] | None = None,
+                       select_on: SelectOn = "linear") -> dict:
     """Each trained row's depth-cue weight (or another ``setting`` of its config) for one column, chosen on
     its training data alone: the column's seed-0 training captures split into ``n_val`` validation frames
     (default one in eight) (:func:`validation_split`) and the rest; each candidate trained on the rest (cues
@@ -418,22 +470,27 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
                 log(f"{setting} {method}: every candidate trains the same (data scale {keys[candidates[0]]:.3g}); "
                     f"{candidates[0]} kept, nothing trained")
             continue
-        errs, trained = {}, {}  # key → (the candidate that trained it, its error)
+        first, preds, scales = {}, {}, {}  # key → the candidate that trained it; candidate → its error or render
         for w in candidates:
             c, key = cfg.replace(**{setting: w}, seed=0), keys[w]
-            if key in trained:
-                first, errs[w] = trained[key]
+            if key in first:
                 if log:
-                    log(f"{setting} {method} {w}: trains as {first} (data scale {key:.3g}), not trained again")
+                    log(f"{setting} {method} {w}: trains as {first[key]} (data scale {key:.3g}), not trained again")
                 continue
             tr = build_training(c, train_rays, sc["aabb"], noise=noise, cues=cues)
             tr.train(progress=False, seconds=seconds, fit_steps=fit_steps)
-            errs[w] = validation_mse(tr.model, val_rays, cfg.loss)
-            trained[key] = (w, errs[w])
-            if log:
-                log(f"{setting} {method} {w}: validation MSE {errs[w]:.6g} on frames {val}"
-                    + (f" (data scale {tr.data_scale:.3g})" if cfg.loss == "nll" else ""))
-        chosen[method] = {"weight": min(errs, key=errs.get), "validation_mse": errs, "trainings": len(trained)}
+            first[key], scales[w] = w, tr.data_scale
+            preds[w] = (validation_mse(tr.model, val_rays, cfg.loss) if select_on == "linear"
+                        else validation_render(tr.model, val_rays, cfg.loss))
+        trained = preds if select_on == "linear" else validation_error(
+            preds, val_rays, cfg.loss, select_on, None if shutter is None else d["est"])
+        errs = {w: trained[first[keys[w]]] for w in candidates}
+        if log:
+            for w in preds:
+                log(f"{setting} {method} {w}: validation {'MSE' if select_on == 'linear' else 'display error'} "
+                    f"{errs[w]:.6g} on frames {val}" + (f" (data scale {scales[w]:.3g})" if cfg.loss == "nll" else ""))
+        chosen[method] = {"weight": min(errs, key=errs.get), "validation_mse": errs, "trainings": len(preds),
+                          "select_on": select_on}
     return chosen
 
 
@@ -505,7 +562,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
               seconds: float | None = None, fit_steps: bool = False,
               nll_prior: float | tuple[float, ...] | None = None,
               rawnerf_eps: float | tuple[float, ...] | None = None,
-              rawnerf_tv: float | tuple[float, ...] | None = None) -> dict:
+              rawnerf_tv: float | tuple[float, ...] | None = None, select_on: SelectOn = "linear") -> dict:
     """The experiment on one scene: ``{"name", "sensor", "columns", "rows": {method: [[psnr per seed]
     per column]}, "ssim", "seconds", "noise", "depth_cues", "depth_loss", "depth_weight", "cue_selection"}``.
     ``depth_weight``: one weight for every trained row; a tuple of candidates: each row's weight chosen
@@ -515,7 +572,8 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
     ``nll_prior``: the NLL row's ``nll_prior_noise`` (the module doc's step 9), ``rawnerf_eps``: the RawNeRF row's
     ε and ``rawnerf_tv`` its TV weight (step 10): each one value, or candidates chosen per column on the training
     frames (recorded in ``prior_selection``, one entry per column and choice, its ``"method"`` and ``"setting"``
-    named; in :data:`ROW_CHOICES`' order, each with the choices before it), or None (the preset's)."""
+    named; in :data:`ROW_CHOICES`' order, each with the choices before it), or None (the preset's). ``select_on``:
+    what every choice minimises on the validation split (:data:`SelectOn`)."""
     sc = _scene(scene, size, views, depth_cues=depth_cues)
     sc["crop"] = crop = max(2, min(sc["size"]) // 32)
     sensor = _calibrate(sc, crop, target_db)
@@ -537,7 +595,8 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
             if key in chosen:
                 psel = select_cue_weights(sc, sensor, shutter, steps, tuple(value), log=log, setting=setting,
                                           methods=(method,), seconds=seconds, fit_steps=fit_steps,
-                                          overrides={method: dict(overrides.get(method, {}))})[method]
+                                          overrides={method: dict(overrides.get(method, {}))},
+                                          select_on=select_on)[method]
                 prior_selection.append({"column": label, "method": method, "setting": setting, **psel})
                 trainings += psel["trainings"]
                 overrides.setdefault(method, {})[setting] = psel["weight"]
@@ -550,7 +609,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
         weight = depth_weight
         if select:
             sel = select_cue_weights(sc, sensor, shutter, steps, tuple(depth_weight), log=log, seconds=seconds,
-                                     fit_steps=fit_steps)
+                                     fit_steps=fit_steps, select_on=select_on)
             selection.append(sel)
             trainings += sum(v["trainings"] for v in sel.values())
             weight = {m: v["weight"] for m, v in sel.items()}
@@ -598,7 +657,7 @@ def run_scene(scene: Path | None, *, size: int, views: tuple[int, int] | None, s
                               for c, sel in zip([lbl for lbl, _ in shutters], selection, strict=False)],
             **{key: ("chosen per column" if key in chosen else getattr(sc["cfg"], setting)
                      if values[key] is None else overrides[m][setting]) for key, (m, setting) in ROW_CHOICES.items()},
-            "prior_selection": prior_selection}
+            "prior_selection": prior_selection, "select_on": select_on}
 
 
 def time_target(seconds: float, results: list[dict], budget_min: float = 90.0) -> str:
@@ -650,7 +709,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                     depth_weight: float | tuple[float, ...] | None = None,
                     seconds: float | None = None, nll_prior: float | tuple[float, ...] | None = None,
                     rawnerf_eps: float | tuple[float, ...] | None = None,
-                    rawnerf_tv: float | tuple[float, ...] | None = None) -> Section:
+                    rawnerf_tv: float | tuple[float, ...] | None = None, select_on: SelectOn = "linear") -> Section:
     """The experiment of the module doc: on ``scene`` (else beer, with lego as the synthetic
     control; the built-in tabletop without shared data). Quick mode: the built-in tabletop (unless
     ``scene``) at 64 px, 3 columns, 1 seed. ``columns``: shutter labels to run (default all);
@@ -660,7 +719,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
     scene folder's whole split, ``rawfield train``'s; lego 40 + 5; quick 10 + 2). ``seconds``: each training's
     budget; without ``steps`` it sets the steps (``rawfield train --seconds``), with them the first reached.
     ``nll_prior``: the NLL row's prior noise, ``rawnerf_eps`` and ``rawnerf_tv`` the RawNeRF row's ε and TV weight,
-    each one value or candidates chosen per column (module doc, steps 9 and 10)."""
+    each one value or candidates chosen per column (module doc, steps 9 and 10); ``select_on``: what those choices
+    minimise on the validation split (:data:`SelectOn`)."""
     size = size or (64 if quick else 160)
     fit_steps = seconds is not None and steps is None
     steps = steps or (300 if quick else 1000)
@@ -682,7 +742,7 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
     results = [run_scene(s, size=size, views=views, steps=steps, seeds=seeds, shutters=cols,
                          target_db=target_db, log=log, train=train, depth_cues=depth_cues,
                          depth_weight=depth_weight, seconds=seconds, fit_steps=fit_steps, nll_prior=nll_prior,
-                         rawnerf_eps=rawnerf_eps, rawnerf_tv=rawnerf_tv)
+                         rawnerf_eps=rawnerf_eps, rawnerf_tv=rawnerf_tv, select_on=select_on)
                for s, cols in scenes]
     main = results[0]
     sec = Section("shutter", f"RawNeRF shutter-speed experiment on {main['name']}"
@@ -734,7 +794,9 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                 f"{r['name']}: {what} chosen per column on its training frames (the same split; candidates "
                 f"{', '.join(map(str, cands))}"
                 + ("; a cap at or above the frames' own noise trains as off, once" if setting == "nll_prior_noise"
-                   else "") + "); cell: chosen value (validation MSE per candidate)",
+                   else "") + "); cell: chosen value (validation "
+                + ("display-weighted error, noise variance subtracted" if sels[0].get("select_on") == "display"
+                   else "MSE") + " per candidate)",
                 ["method"] + [c["column"] for c in sels], [[m] + [_choice_cell(c) for c in sels]]))
     xs = [T_REF / t for lbl, t in SHUTTERS if lbl in main["columns"] and t is not None]
     sec.plots.append(plot_lines(out / "shutter_psnr.png",

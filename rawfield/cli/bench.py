@@ -52,16 +52,23 @@ def bench_cli(
     rawnerf_tv: Annotated[str | None, typer.Option(help="shutter: the RawNeRF row's TV weight (its prior's strength;"
                                                    " default the preset's); several, e.g. '0.05,120,500,2000': "
                                                    "chosen per column after its ε, with it.")] = None,
+    select_on: Annotated[str, typer.Option(help="shutter: what those choices minimise on the validation "
+                                                "frames: linear (the squared error in the training data's space) "
+                                                "or display (weighted to the sRGB display the scores see, the "
+                                                "noise variance subtracted).")] = "linear",
 ) -> None:
     """Accuracy against time for every method choice: JSON, a markdown report and PNG plots."""
     from rawfield.bench import run_suite
     from rawfield.errors import InvalidInputError
 
+    if select_on not in ("linear", "display"):
+        raise InvalidInputError(f"--select-on {select_on!r}", hint="give linear or display")
     if seconds is not None and not seconds > 0:
         raise InvalidInputError(f"--seconds {seconds}", hint="give a positive number of seconds per training")
     shutter: dict = {"size": size, "steps": steps, "seconds": seconds, "seeds": seeds,
                      "train": False if skip_training else None,
-                     "depth_cues": None if depth_cues else False}
+                     "depth_cues": None if depth_cues else False,
+                     "select_on": None if select_on == "linear" else select_on}
     if depth_weight is not None:
         shutter["depth_weight"] = _candidates("--depth-weight", depth_weight,
                                               "give a weight ≥ 0, or several to choose among, e.g. 0.03,0.1,0.3")

@@ -290,6 +290,41 @@ def test_shutter_chooses_rawnerf_eps_on_its_training_frames(shared, tmp_path, mo
     assert res.exit_code == 1 and "1e-3,1e-2" in res.output
 
 
+def test_shutter_chooses_on_the_display_weighted_error_when_asked(shared, tmp_path, monkeypatch):
+    """``--select-on display``: each candidate's validation render is scored by the display-weighted error
+    (every render of the choice first, one weight for all), not the linear MSE; the noise estimated from the
+    training frames goes with a dark column; the choice and the report say so; a bad value is a clear error."""
+    import rawfield.bench.shutter as shutter
+
+    lego = shared("multiview", "lego")
+    calls = []
+
+    def no_linear(*a, **k):
+        raise AssertionError("the linear MSE scored a display choice")
+
+    def spy(preds, rays, loss, select_on, noise):
+        calls.append((sorted(preds), loss, select_on, noise is not None))
+        return real(preds, rays, loss, select_on, noise)
+
+    real = shutter.validation_error
+    monkeypatch.setattr(shutter, "validation_mse", no_linear)
+    monkeypatch.setattr(shutter, "validation_error", spy)
+    res = CliRunner().invoke(app, ["bench", "shutter", "--scene", str(lego), "--size", "16", "--steps", "5",
+                                   "--seeds", "1", "--views", "8,1", "--columns", "1/240", "--rawnerf-eps",
+                                   "1e-3,1e-2", "--select-on", "display", "-o", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert calls == [([1e-3, 1e-2], "rawnerf", "display", True)]
+    sec = json.loads((tmp_path / "bench.json").read_text())["sections"][0]
+    scene = sec["data"]["scenes"][0]
+    chosen = scene["prior_selection"][0]
+    assert scene["select_on"] == chosen["select_on"] == "display" and chosen["trainings"] == 2
+    assert all(math.isfinite(e) for e in chosen["validation_mse"].values())
+    assert chosen["weight"] == float(min(chosen["validation_mse"], key=chosen["validation_mse"].get))
+    assert any("display-weighted error" in t["caption"] for t in sec["tables"])
+    res = CliRunner().invoke(app, ["bench", "shutter", "--select-on", "srgb", "-o", str(tmp_path)])
+    assert res.exit_code == 1 and "linear or display" in res.output
+
+
 def test_shutter_says_when_cue_weight_candidates_have_nothing_to_choose(shared, tmp_path, monkeypatch):
     """Candidates with no training (``--skip-training``) or on a scene without cues (lego) are not
     silently dropped: the log says the preset's weight stands, nothing trains, and the report has no

@@ -118,3 +118,82 @@ def test_time_target_names_what_the_run_measured():
     assert "hit" not in part and "missed" not in part
     alone = time_target(10, full[:1])  # every column but no control scene: not the full run
     assert "full run (every" not in alone and "not measured" in alone
+
+
+def test_display_weight_is_the_squared_slope_of_the_exposed_srgb_curve():
+    """Against finite differences of the sRGB encoding after the exposure k, on both branches of the curve;
+    past display white the slope at white is kept (no error is weightless)."""
+    from rawfield.bench.shutter import display_weight
+    from rawfield.isp.encode import ENCODINGS
+
+    srgb = ENCODINGS["srgb"][0]
+
+    k = torch.tensor([2.0, 8.0, 30.0], dtype=torch.float64)
+    x = torch.tensor([[1e-4, 1e-4, 5e-5], [0.01, 0.02, 0.003], [0.3, 0.1, 0.03]], dtype=torch.float64)
+    h = 1e-7
+    fd = (srgb((k * (x + h)).clamp(0, 1)) - srgb((k * (x - h)).clamp(0, 1))) / (2 * h)
+    assert torch.allclose(display_weight(x, k), fd.square(), rtol=1e-4)
+    over = display_weight(torch.full((1, 3), 5.0, dtype=torch.float64), k)
+    assert torch.allclose(over, (k * 1.055 / 2.4) ** 2, rtol=1e-9)
+
+
+def _dark_rays(n: int = 60_000):
+    """Validation 'rays' of a dark column: clean levels half in the shadows, half lit, and one capture of them
+    through the bench's sensor (exact Poisson + read noise, 14-bit), with its noise model ``shot·y + read``."""
+    from types import SimpleNamespace
+
+    from rawfield.isp.noise import NoiseModel
+
+    g = torch.Generator().manual_seed(3)
+    x = torch.cat([torch.full((n // 2, 3), 0.004), torch.full((n // 2, 3), 0.03)]) * torch.tensor([1.0, 1.3, 0.8])
+    sensor = DarkSensor(electrons=2000.0)
+    y = sensor.capture(x, g)
+    noise = NoiseModel(shot=[1 / sensor.electrons] * 3, read=[(sensor.read_e / sensor.electrons) ** 2] * 3)
+    return x, SimpleNamespace(targets=y, masks=torch.ones_like(y), noise_id=None), noise
+
+
+def test_display_error_estimates_the_clean_weighted_error_without_bias():
+    """With the noise variance subtracted, the validation error of a render equal to the clean frame is ≈ 0 and
+    that of a 20% gain error ≈ its weighted error against the clean frame; without the subtraction both carry
+    the weighted noise variance, which here is larger than the error itself."""
+    from rawfield.bench.shutter import display_weight, validation_error
+
+    x, rays, noise = _dark_rays()
+    preds = {"clean": x.clone(), "gain 1.2": 1.2 * x}
+    est = validation_error(preds, rays, "rawnerf", "display", noise)
+    ref = (x + 1.2 * x).double() / 2
+    m = torch.ones_like(ref, dtype=torch.bool)
+    k = torch.stack([0.9 / torch.quantile(ref[m[:, c], c], 0.97) for c in range(3)])
+    true = float((display_weight(ref, k) * (0.2 * x.double()) ** 2).mean())
+    assert abs(est["clean"]) < 0.1 * true
+    assert est["gain 1.2"] == pytest.approx(true, rel=0.1)
+    raw = validation_error(preds, rays, "rawnerf", "display", None)
+    assert raw["clean"] > true  # the noise term alone outweighs the error: it must go
+
+
+def test_display_error_ranks_as_the_display_does_where_the_linear_error_ties():
+    """Two renders with the same linear error, one wrong in the shadows and one in the lights: the linear
+    validation error cannot tell them apart, the display error prefers the one the 8-bit sRGB image prefers."""
+    from rawfield.bench.shutter import validation_error
+    from rawfield.isp.encode import ENCODINGS
+
+    srgb = ENCODINGS["srgb"][0]
+
+    x, rays, noise = _dark_rays()
+    dark = x[:, 1] < 0.01
+    off = torch.zeros_like(x)
+    shadows, lights = off.clone(), off.clone()
+    shadows[dark] = 0.002
+    lights[~dark] = 0.002
+    preds = {"wrong in the shadows": x + shadows, "wrong in the lights": x + lights}
+    lin = validation_error(preds, rays, "rawnerf", "linear")
+    assert lin["wrong in the shadows"] == pytest.approx(lin["wrong in the lights"], rel=0.05)
+    disp = validation_error(preds, rays, "rawnerf", "display", noise)
+    assert disp["wrong in the lights"] < 0.5 * disp["wrong in the shadows"]
+    k = 0.9 / x.quantile(0.97, dim=0)
+
+    def srgb_mse(p: torch.Tensor) -> float:
+        return float((srgb((k * p).clamp(0, 1)) - srgb((k * x).clamp(0, 1))).square().mean())
+
+    assert srgb_mse(preds["wrong in the lights"]) < srgb_mse(preds["wrong in the shadows"])
+    assert validation_error(preds, rays, "l2", "display") == validation_error(preds, rays, "l2", "linear")
