@@ -385,39 +385,49 @@ def validation_mse(model, rays, loss: str, chunk: int = 8192) -> float:
     return float((((pred - rays.targets.double()) * m) ** 2).sum() / m.sum().clamp_min(1.0))
 
 
-def display_weight(x: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
-    """``(d/dx srgb(k·x))²`` for linear values ``x (R, 3)`` and per-channel exposures ``k (3,)``: the first-order
-    factor that turns a squared error at ``x`` into one after the exposure and the sRGB curve (IEC 61966-2-1).
-    Past display white the curve's slope at white is kept, so no error is weightless."""
-    v = (k * x).clamp(0.0, 1.0)
+def display_weight(ref: torch.Tensor, to_srgb: torch.Tensor, gain: float) -> torch.Tensor:
+    """The first-order weight of a squared error in each raw channel after the scoring's display transform (step
+    4 without the affine fit and the 8 bits: ``srgb(clip(gain · to_srgb · x))``, IEC 61966-2-1): at renders ``ref
+    (R, 3)`` (camera raw), ``w[r, c] = Σ_j (gain · to_srgb[j, c] · srgb'(v[r, j]))²`` with ``v = gain · to_srgb ·
+    ref[r]`` (the Jacobian's column c, its cross terms dropped: a Bayer ray measures one channel). Past display
+    white the scoring clips, so there an error counts for nothing; here the curve's slope at white is kept, so a
+    render pushed past white is not weightless."""
+    m = gain * to_srgb.to(ref)
+    v = (ref @ m.T).clamp(0.0, 1.0)
     slope = torch.where(v <= 0.0031308, torch.full_like(v, 12.92),
                         1.055 / 2.4 * v.clamp_min(0.0031308) ** (1 / 2.4 - 1))
-    return (k * slope) ** 2
+    return (slope[:, :, None] * m[None]).square().sum(1)
 
 
-def validation_error(preds: dict, rays, loss: str, select_on: SelectOn = "linear", noise=None) -> dict:
+def validation_error(preds: dict, rays, loss: str, select_on: SelectOn = "linear", noise=None,
+                     to_srgb: torch.Tensor | None = None) -> dict:
     """Each candidate's error on the validation frames from its :func:`validation_render` (``preds``:
     ``{candidate: (R, 3)}``, the same ``rays``). ``linear``: :func:`validation_mse`'s. ``display`` (raw
-    losses): the squared error weighted by :func:`display_weight` at the candidates' mean render (the same
-    weight for every candidate, and independent of the validation frames' noise, which no candidate saw),
-    with each channel's exposure putting that render's 97th percentile at 0.9 (the scoring's exposure, step 4);
-    on noisy frames (``noise``: a :class:`~rawfield.isp.noise.NoiseModel` estimated from the training frames,
-    variance ``shot·y + read`` per channel) each sample's variance, ``shot·y + read`` at its own datum, is
-    subtracted: its expectation is the variance, so the error estimates the weighted error against the clean
-    frame without bias, not only its ranking. ``l2`` rows (8-bit images) are display-referred already: their
+    losses): the squared error weighted by :func:`display_weight` at the candidates' mean render, with the
+    scoring's colour matrix ``to_srgb`` (camera raw → linear sRGB; default identity) and its exposure (that
+    render's 97th percentile in sRGB at 0.9, step 4). The weight is the same for every candidate and independent
+    of the validation frames' noise, which no candidate saw; it does depend on which candidates are compared. On
+    noisy frames (``noise``: a :class:`~rawfield.isp.noise.NoiseModel` estimated from the training frames,
+    variance ``shot·y + read`` per channel, row ``noise_id``) each sample's variance, ``shot·y + read`` at its own
+    datum, is subtracted: its expectation is the variance, so the error estimates the weighted error against the
+    clean frame without bias, not only its ranking. ``l2`` rows (8-bit images) are display-referred already: their
     linear error."""
+    if select_on not in ("linear", "display"):
+        raise ValueError(f"select_on must be linear or display, got {select_on!r}")
     m = rays.masks.cpu() > 0
     y = rays.targets.double().cpu()
     if select_on == "linear" or loss == "l2":
         return {c: float(((p.double() - y)[m] ** 2).mean()) for c, p in preds.items()}
     ref = torch.stack([p.double() for p in preds.values()]).mean(0)
-    k = torch.stack([0.9 / torch.quantile(ref[m[:, c], c], 0.97).clamp_min(1e-8) for c in range(3)])
-    w = display_weight(ref, k)
+    t = torch.eye(3, dtype=torch.float64) if to_srgb is None else to_srgb.double()
+    gain = 0.9 / max(float(torch.quantile((ref @ t.T).reshape(-1), 0.97)), 1e-8)
+    w = display_weight(ref, t, gain)
     var = torch.zeros_like(y)
     if noise is not None:
         shot, read = (torch.as_tensor(getattr(noise, a), dtype=torch.float64).reshape(-1, 3) for a in ("shot", "read"))
-        row = (torch.zeros(len(y), dtype=torch.long) if rays.noise_id is None
-               else rays.noise_id.long().cpu().clamp(max=len(shot) - 1))
+        row = torch.zeros(len(y), dtype=torch.long) if rays.noise_id is None else rays.noise_id.long().cpu()
+        if int(row.max()) >= len(shot):
+            raise ValueError(f"noise_id {int(row.max())} has no noise model (of {len(shot)})")
         var = shot[row] * y + read[row]
     return {c: float((w * ((p.double() - y) ** 2 - var))[m].mean()) for c, p in preds.items()}
 
@@ -442,14 +452,16 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
     """Each trained row's depth-cue weight (or another ``setting`` of its config) for one column, chosen on
     its training data alone: the column's seed-0 training captures split into ``n_val`` validation frames
     (default one in eight) (:func:`validation_split`) and the rest; each candidate trained on the rest (cues
-    from those cameras only) and scored by :func:`validation_mse` on the validation frames' own noisy data.
-    ``methods``: those rows only (default all); ``seconds``/``fit_steps``: each training's budget, as the
-    cells' (:func:`_cell`); ``overrides``: :func:`_training_data`'s (settings chosen before this one). A
-    candidate that leaves the training unchanged (a prior noise at or above the frames'
-    own, :func:`~rawfield.radiance.train.nll_data_scale`) takes the error of the first that trained the same,
-    without training again; when every candidate trains the same, nothing trains (errors NaN, the first kept).
-    Returns ``{method: {"weight", "validation_mse": {weight:
-    mse}, "trainings"}}``; the smallest error wins (ties: the first candidate)."""
+    from those cameras only) and scored on the validation frames' own noisy data: by :func:`validation_mse`
+    (``select_on`` ``linear``) or by :func:`validation_error`'s display-weighted error (``display``: the noise
+    estimated from the training frames subtracted on a noisy column). ``methods``: those rows only (default
+    all); ``seconds``/``fit_steps``: each training's budget, as the cells' (:func:`_cell`); ``overrides``:
+    :func:`_training_data`'s (settings chosen before this one). A candidate that leaves the training unchanged
+    (a prior noise at or above the frames' own, :func:`~rawfield.radiance.train.nll_data_scale`) takes the error
+    of the first that trained the same, without training again; when every candidate trains the same, nothing
+    trains (errors NaN, the first kept).
+    Returns ``{method: {"weight", "validation_mse": {weight: error} (the MSE, or the display error), "trainings",
+    "select_on"}}``; the smallest error wins (ties: the first candidate)."""
     from rawfield.radiance import RayBatchSource, build_training
 
     d = _training_data(sc, sensor, shutter, 0, steps, overrides=overrides)
@@ -483,7 +495,7 @@ def select_cue_weights(sc: dict, sensor: DarkSensor, shutter: float | None, step
             preds[w] = (validation_mse(tr.model, val_rays, cfg.loss) if select_on == "linear"
                         else validation_render(tr.model, val_rays, cfg.loss))
         trained = preds if select_on == "linear" else validation_error(
-            preds, val_rays, cfg.loss, select_on, None if shutter is None else d["est"])
+            preds, val_rays, cfg.loss, select_on, None if shutter is None else d["est"], sc["space"].to_srgb)
         errs = {w: trained[first[keys[w]]] for w in candidates}
         if log:
             for w in preds:
@@ -780,8 +792,10 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
             cands = list(r["cue_selection"][0][TRAINED[0]]["validation_mse"])
             sec.tables.append(Table(
                 f"{r['name']}: depth-cue weight chosen per row and column on its training frames (seed 0's captures; "
-                f"one in eight held back, validation MSE on those in the row's own training data, candidates "
-                f"{', '.join(map(str, cands))}); cell: chosen weight (validation MSE per candidate)",
+                f"one in eight held back, validation "
+                + ("display-weighted error" if r.get("select_on") == "display" else "MSE")
+                + f" on those in the row's own training data, candidates "
+                f"{', '.join(map(str, cands))}); cell: chosen weight (validation error per candidate)",
                 ["method"] + [c["column"] for c in r["cue_selection"]],
                 [[m] + [_choice_cell(c[m]) for c in r["cue_selection"]] for m in TRAINED]))
         by_row: dict[tuple[str, str], list] = {}

@@ -294,6 +294,8 @@ def test_shutter_chooses_on_the_display_weighted_error_when_asked(shared, tmp_pa
     """``--select-on display``: each candidate's validation render is scored by the display-weighted error
     (every render of the choice first, one weight for all), not the linear MSE; the noise estimated from the
     training frames goes with a dark column; the choice and the report say so; a bad value is a clear error."""
+    import torch
+
     import rawfield.bench.shutter as shutter
 
     lego = shared("multiview", "lego")
@@ -302,9 +304,11 @@ def test_shutter_chooses_on_the_display_weighted_error_when_asked(shared, tmp_pa
     def no_linear(*a, **k):
         raise AssertionError("the linear MSE scored a display choice")
 
-    def spy(preds, rays, loss, select_on, noise):
-        calls.append((sorted(preds), loss, select_on, noise is not None))
-        return real(preds, rays, loss, select_on, noise)
+    def spy(preds, rays, loss, select_on, noise, to_srgb):
+        cam = shutter.RawSpace().to_srgb  # the scene's space: the same matrix up to its peak's scale
+        calls.append((sorted(preds), loss, select_on, noise is not None,
+                      torch.allclose(to_srgb / to_srgb[0, 0], cam / cam[0, 0], rtol=1e-5)))
+        return real(preds, rays, loss, select_on, noise, to_srgb)
 
     real = shutter.validation_error
     monkeypatch.setattr(shutter, "validation_mse", no_linear)
@@ -313,7 +317,7 @@ def test_shutter_chooses_on_the_display_weighted_error_when_asked(shared, tmp_pa
                                    "--seeds", "1", "--views", "8,1", "--columns", "1/240", "--rawnerf-eps",
                                    "1e-3,1e-2", "--select-on", "display", "-o", str(tmp_path)])
     assert res.exit_code == 0, res.output
-    assert calls == [([1e-3, 1e-2], "rawnerf", "display", True)]
+    assert calls == [([1e-3, 1e-2], "rawnerf", "display", True, True)]  # the scoring's colour matrix
     sec = json.loads((tmp_path / "bench.json").read_text())["sections"][0]
     scene = sec["data"]["scenes"][0]
     chosen = scene["prior_selection"][0]

@@ -120,21 +120,28 @@ def test_time_target_names_what_the_run_measured():
     assert "full run (every" not in alone and "not measured" in alone
 
 
-def test_display_weight_is_the_squared_slope_of_the_exposed_srgb_curve():
-    """Against finite differences of the sRGB encoding after the exposure k, on both branches of the curve;
-    past display white the slope at white is kept (no error is weightless)."""
-    from rawfield.bench.shutter import display_weight
+def test_display_weight_is_the_scorings_display_jacobian():
+    """Against finite differences of the scoring's display transform (``srgb(clip(gain · to_srgb · x))``, the
+    bench's colour matrix), on both branches of the sRGB curve: each raw channel's weight is its Jacobian column's
+    squared norm; past display white the slope at white is kept (no error is weightless)."""
+    from rawfield.bench.shutter import RawSpace, display_weight
     from rawfield.isp.encode import ENCODINGS
 
-    srgb = ENCODINGS["srgb"][0]
+    srgb, t, gain = ENCODINGS["srgb"][0], RawSpace().to_srgb.double(), 4.0
+    x = torch.tensor([[2e-4, 3e-4, 2e-4], [0.01, 0.02, 0.008], [0.05, 0.08, 0.06]], dtype=torch.float64)
 
-    k = torch.tensor([2.0, 8.0, 30.0], dtype=torch.float64)
-    x = torch.tensor([[1e-4, 1e-4, 5e-5], [0.01, 0.02, 0.003], [0.3, 0.1, 0.03]], dtype=torch.float64)
-    h = 1e-7
-    fd = (srgb((k * (x + h)).clamp(0, 1)) - srgb((k * (x - h)).clamp(0, 1))) / (2 * h)
-    assert torch.allclose(display_weight(x, k), fd.square(), rtol=1e-4)
-    over = display_weight(torch.full((1, 3), 5.0, dtype=torch.float64), k)
-    assert torch.allclose(over, (k * 1.055 / 2.4) ** 2, rtol=1e-9)
+    def display(v: torch.Tensor) -> torch.Tensor:
+        return srgb((gain * v @ t.T).clamp(0, 1))
+
+    h, w = 1e-7, torch.zeros_like(x)
+    for c in range(3):
+        e = torch.zeros(3, dtype=torch.float64)
+        e[c] = h
+        w[:, c] = ((display(x + e) - display(x - e)) / (2 * h)).square().sum(1)
+    assert torch.allclose(display_weight(x, t, gain), w, rtol=1e-4)
+    eye = torch.eye(3, dtype=torch.float64)
+    over = display_weight(torch.full((1, 3), 5.0, dtype=torch.float64), eye, gain)
+    assert torch.allclose(over, torch.full((1, 3), (gain * 1.055 / 2.4) ** 2, dtype=torch.float64), rtol=1e-9)
 
 
 def _dark_rays(n: int = 60_000):
@@ -162,38 +169,38 @@ def test_display_error_estimates_the_clean_weighted_error_without_bias():
     preds = {"clean": x.clone(), "gain 1.2": 1.2 * x}
     est = validation_error(preds, rays, "rawnerf", "display", noise)
     ref = (x + 1.2 * x).double() / 2
-    m = torch.ones_like(ref, dtype=torch.bool)
-    k = torch.stack([0.9 / torch.quantile(ref[m[:, c], c], 0.97) for c in range(3)])
-    true = float((display_weight(ref, k) * (0.2 * x.double()) ** 2).mean())
+    eye = torch.eye(3, dtype=torch.float64)
+    true = float((display_weight(ref, eye, 0.9 / float(ref.quantile(0.97))) * (0.2 * x.double()) ** 2).mean())
     assert abs(est["clean"]) < 0.1 * true
     assert est["gain 1.2"] == pytest.approx(true, rel=0.1)
     raw = validation_error(preds, rays, "rawnerf", "display", None)
     assert raw["clean"] > true  # the noise term alone outweighs the error: it must go
 
 
-def test_display_error_ranks_as_the_display_does_where_the_linear_error_ties():
+def test_display_error_ranks_as_the_scores_do_where_the_linear_error_ties():
     """Two renders with the same linear error, one wrong in the shadows and one in the lights: the linear
-    validation error cannot tell them apart, the display error prefers the one the 8-bit sRGB image prefers."""
-    from rawfield.bench.shutter import validation_error
-    from rawfield.isp.encode import ENCODINGS
-
-    srgb = ENCODINGS["srgb"][0]
+    validation error cannot tell them apart; the display error (the bench's colour matrix) prefers the one whose
+    8-bit image the bench's scorer (plain PSNR, no fit) prefers."""
+    from rawfield.bench.shutter import RawSpace, Scorer, validation_error
 
     x, rays, noise = _dark_rays()
     dark = x[:, 1] < 0.01
-    off = torch.zeros_like(x)
-    shadows, lights = off.clone(), off.clone()
+    shadows, lights = torch.zeros_like(x), torch.zeros_like(x)
     shadows[dark] = 0.002
     lights[~dark] = 0.002
     preds = {"wrong in the shadows": x + shadows, "wrong in the lights": x + lights}
     lin = validation_error(preds, rays, "rawnerf", "linear")
     assert lin["wrong in the shadows"] == pytest.approx(lin["wrong in the lights"], rel=0.05)
-    disp = validation_error(preds, rays, "rawnerf", "display", noise)
+    space = RawSpace()
+    disp = validation_error(preds, rays, "rawnerf", "display", noise, space.to_srgb)
     assert disp["wrong in the lights"] < 0.5 * disp["wrong in the shadows"]
-    k = 0.9 / x.quantile(0.97, dim=0)
 
-    def srgb_mse(p: torch.Tensor) -> float:
-        return float((srgb((k * p).clamp(0, 1)) - srgb((k * x).clamp(0, 1))).square().mean())
+    def image(v: torch.Tensor) -> torch.Tensor:  # the rays as a (3, H, W) raw image
+        return v.T.reshape(3, 200, -1)
 
-    assert srgb_mse(preds["wrong in the lights"]) < srgb_mse(preds["wrong in the shadows"])
+    scorer = Scorer(space, image(x), 0)
+    plain = {k: scorer.score(image(p))[2] for k, p in preds.items()}
+    assert plain["wrong in the lights"] > plain["wrong in the shadows"] + 3
     assert validation_error(preds, rays, "l2", "display") == validation_error(preds, rays, "l2", "linear")
+    with pytest.raises(ValueError, match="linear or display"):
+        validation_error(preds, rays, "rawnerf", "srgb")
