@@ -809,8 +809,8 @@ def shutter_section(out: Path, quick: bool, scene: Path | None = None, *, size: 
                 f"{', '.join(map(str, cands))}"
                 + ("; a cap at or above the frames' own noise trains as off, once" if setting == "nll_prior_noise"
                    else "") + "); cell: chosen value (validation "
-                + ("display-weighted error, noise variance subtracted" if sels[0].get("select_on") == "display"
-                   else "MSE") + " per candidate)",
+                + ("display-weighted error per candidate, noise variance subtracted)"
+                   if sels[0].get("select_on") == "display" else "MSE per candidate)"),
                 ["method"] + [c["column"] for c in sels], [[m] + [_choice_cell(c) for c in sels]]))
     xs = [T_REF / t for lbl, t in SHUTTERS if lbl in main["columns"] and t is not None]
     sec.plots.append(plot_lines(out / "shutter_psnr.png",
