@@ -70,9 +70,10 @@ camera makes dark captures and scored as the paper's code scores them.
    darks' noise, and the loss does not shrink with the noise as the capped NLL's does, so its prior (TV) must grow
    instead (the studies: ``benchmarks/results/shutter_prior``).
 11. **What a choice minimises** (``--select-on``): ``linear`` (default), the squared error in the training data's
-   space, which on raw data is ruled by the lights; ``display``, that error weighted by the slope of the scoring's
-   exposure and sRGB curve at the candidates' mean render, with the noise variance (estimated from the training
-   frames) subtracted (:func:`validation_error`), so the shadows weigh as the reported scores weigh them.
+   space, which on raw data is ruled by the lights; ``display``, that error weighted by the Jacobian of the
+   scoring's colour matrix, exposure and sRGB curve at the candidates' mean render, with the noise variance
+   (estimated from the training frames) subtracted (:func:`validation_error`), so the shadows weigh as the
+   reported scores weigh them.
 """
 
 from __future__ import annotations
@@ -380,9 +381,9 @@ def validation_mse(model, rays, loss: str, chunk: int = 8192) -> float:
     Lehtinen et al. 2018), so it ranks models as that error would, with no clean image used: for raw data the
     expected value is the clean frame; for 8-bit images (``l2``) it is the expected 8-bit image (clipping at 0
     biases it), which is what that loss fits."""
-    pred = validation_render(model, rays, loss, chunk).double()
-    m = rays.masks.double()
-    return float((((pred - rays.targets.double()) * m) ** 2).sum() / m.sum().clamp_min(1.0))
+    pred = validation_render(model, rays, loss, chunk).double()  # on the host, as the rays' data may not be
+    m = rays.masks.double().cpu()
+    return float((((pred - rays.targets.double().cpu()) * m) ** 2).sum() / m.sum().clamp_min(1.0))
 
 
 def display_weight(ref: torch.Tensor, to_srgb: torch.Tensor, gain: float) -> torch.Tensor:
